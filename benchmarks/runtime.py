@@ -24,7 +24,7 @@ import simplejpeg
 from PIL import Image
 
 REPO = Path(__file__).resolve().parents[1]
-CKPT = REPO / "checkpoints" / "demo_tiny"
+CKPT = REPO / "checkpoints" / "demo"
 
 
 def bench_decode(reps: int = 60) -> None:

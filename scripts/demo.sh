@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
-CKPT=checkpoints/demo_tiny
+CKPT=checkpoints/demo
 if [ ! -f "$CKPT/config.json" ]; then
   echo "[demo] $CKPT is missing; rebuild it with: bash scripts/train_demo_checkpoint.sh" >&2
   exit 1

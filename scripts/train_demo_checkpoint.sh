@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Rebuild checkpoints/demo_tiny from scratch, the way it was made: scripted-expert demos in the
+# Rebuild checkpoints/demo from scratch, the way it was made: scripted-expert demos in the
 # MuJoCo sim -> LeRobot v3 dataset (ground-truth subtasks from the expert) -> SFT of the tiny
 # config. About 2-6 min collect, 30 s export, 6-12 min train on 2 CPU cores. Env: EPISODES, STEPS, WORK.
 set -euo pipefail
@@ -13,8 +13,8 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # tiny model: one thread is fastes
 .venv/bin/atomvla dataset export "$WORK/demos" --out "$WORK/dataset" --overwrite
 .venv/bin/atomvla train sft --config tiny --dataset "$WORK/dataset" --steps "$STEPS" --batch-size 8 \
   --out "$WORK/checkpoint" --overwrite
-rm -rf checkpoints/demo_tiny && mkdir -p checkpoints
+rm -rf checkpoints/demo && mkdir -p checkpoints
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-mkdir checkpoints/demo_tiny
-cp -r "$WORK/checkpoint"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo_tiny/
-echo "[train_demo_checkpoint] wrote checkpoints/demo_tiny"
+mkdir checkpoints/demo
+cp -r "$WORK/checkpoint"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+echo "[train_demo_checkpoint] wrote checkpoints/demo"

@@ -46,7 +46,7 @@ def version() -> None:
 # ---- commands of each area are added below this line (one block per area) ----
 
 # ---- runtime: the full stack in simulation (atomvla_ros.launcher) ----
-DEMO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "demo_tiny"
+DEMO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "demo"
 
 
 @run_app.command("sim")

@@ -1,6 +1,6 @@
 """The whole stack in simulation on loopback: shim + camera + policy + monitor + streamer.
 
-Uses the project's demo checkpoint (checkpoints/demo_tiny, trained on its own scripted sim demos:
+Uses the project's demo checkpoint (checkpoints/demo, trained on its own scripted sim demos:
 scripts/train_demo_checkpoint.sh). What is checked is the runtime, not the policy's skill.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from atomvla_ros import topics
 from atomvla_ros.conversions import stamp_to_sec
 
 REPO = Path(__file__).resolve().parents[2]
-CKPT = REPO / "checkpoints" / "demo_tiny"
+CKPT = REPO / "checkpoints" / "demo"
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
