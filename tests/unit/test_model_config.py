@@ -39,7 +39,7 @@ def test_registry_returns_independent_copies():
     a = get_policy_config("tiny")
     a.backbone.vlm_config["text_config"]["hidden_size"] = 1
     assert get_policy_config("tiny").backbone.hidden_size == 64
-    with pytest.raises(ValueError, match="unknown policy config 'nope'; known: qwen3vl-4b, tiny"):
+    with pytest.raises(ValueError, match="unknown policy config 'nope'; known: demo, qwen3vl-4b, tiny"):
         get_policy_config("nope")
 
 
@@ -59,3 +59,16 @@ def test_dict_round_trip_and_dotted_replace():
 def test_bad_configs_are_rejected_with_the_reason(change, message):
     with pytest.raises(ValueError, match=message):
         get_policy_config("tiny").replace(**change)
+
+
+def test_demo_config_matches_the_experiment_driver_settings():
+    # The demo checkpoint's config must equal what the runs that chose it trained: head view at
+    # 96x160 (16:9 kept), 64-wide vision tower, 128x3 DiT head, chunk 10.
+    c = get_policy_config("demo")
+    assert c.backbone.cameras == ("head",) and c.backbone.image_size == (96, 160)
+    assert c.backbone.vlm_config["vision_config"]["hidden_size"] == 64
+    assert (c.head.width, c.head.depth, c.head.chunk_size) == (128, 3, 10)
+    assert c.backbone.tokens_per_image == 60
+    # the registry hands out copies: editing one never changes the next
+    c.backbone.vlm_config["vision_config"]["hidden_size"] = 1
+    assert get_policy_config("demo").backbone.vlm_config["vision_config"]["hidden_size"] == 64

@@ -2,7 +2,7 @@
 
 Public names (imported lazily, so `import atomvla_core.model` stays cheap):
   AtomVLAPolicy, PolicyContext                 model.policy
-  PolicyConfig, get_policy_config, POLICY_CONFIGS ("tiny", "qwen3vl-4b")   model.config
+  PolicyConfig, get_policy_config, POLICY_CONFIGS ("tiny", "demo", "qwen3vl-4b")   model.config
   load_policy, save_policy, CheckpointError, PickleRefusedError             model.checkpoint
   EulerSampler, SampleResult, Sampler, VelocityFn                           model.flow
   Normalizer                                                                model.normalization

@@ -1,4 +1,4 @@
-"""Policy configurations: frozen dataclasses and a named registry ("tiny", "qwen3vl-4b").
+"""Policy configurations: frozen dataclasses and a named registry ("tiny", "demo", "qwen3vl-4b").
 
 A PolicyConfig is everything needed to rebuild the network (it is written to a checkpoint's
 config.json); where the pretrained Qwen3-VL weights live is a run-time choice (`weights_dir`),
@@ -198,6 +198,22 @@ def _tiny() -> PolicyConfig:
     )
 
 
+def _demo() -> PolicyConfig:
+    """The committed demo checkpoint's configuration (checkpoints/demo): the tiny Qwen3-VL with a
+    64-wide vision tower, on the head camera only at 96x160 (16:9 kept, so the 4 cm cube spans ~5 px;
+    at "tiny"'s 64x64 squash it was ~2 px and the policy never found it), and a 128-wide, 3-block
+    DiT head. Head camera only: on 2 CPU cores three 96x160 views cost 2x the training time, and
+    the head view shows the cube, the bowl and the gripper over the whole task."""
+    vlm = tiny_vlm_config()
+    vlm["vision_config"].update(hidden_size=64, intermediate_size=128)
+    return PolicyConfig(
+        name="demo",
+        backbone=BackboneConfig(vlm_config=vlm, image_size=(96, 160), cameras=("head",)),
+        head=ActionHeadConfig(width=128, depth=3, num_heads=4, chunk_size=10, time_embed_dim=64),
+        flow=FlowConfig(num_steps=10),
+    )
+
+
 def _qwen3vl_4b() -> PolicyConfig:
     return PolicyConfig(
         name="qwen3vl-4b",
@@ -207,7 +223,7 @@ def _qwen3vl_4b() -> PolicyConfig:
     )
 
 
-POLICY_CONFIGS: dict[str, Callable[[], PolicyConfig]] = {"tiny": _tiny, "qwen3vl-4b": _qwen3vl_4b}
+POLICY_CONFIGS: dict[str, Callable[[], PolicyConfig]] = {"tiny": _tiny, "demo": _demo, "qwen3vl-4b": _qwen3vl_4b}
 
 
 def get_policy_config(name: str) -> PolicyConfig:

@@ -17,9 +17,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from PIL import Image
 
 from atomvla_core.model.config import ASSETS, QWEN_SPECIAL_TOKENS, TINY_VOCAB_SIZE, BackboneConfig
+from atomvla_core.model.image_resize import resize_to_model
 from atomvla_core.model.prompt import IMAGE_PAD, PAD, VISION_END, VISION_START, build_prompt
 
 TOKENIZER_DIR = "tokenizer"
@@ -149,7 +149,7 @@ class PolicyProcessor:
         h, w = self.config.image_size
         if image.shape[:2] == (h, w):
             return image
-        return np.asarray(Image.fromarray(image).resize((w, h), Image.BICUBIC))
+        return resize_to_model(image, w, h)
 
     def __call__(
         self,

@@ -2,7 +2,7 @@
 
 libjpeg-turbo (simplejpeg) can decode at 1/2, 1/4 or 1/8 scale for almost the cost of the smaller
 image; we ask for the smallest scale whose sides are both still >= the target size, then resize
-the rest of the way with Pillow (bilinear). A 1280x720 frame for a 224x224 model input thus
+the rest of the way with the policy's own resize (model/image_resize.py: the same filter as training). A 1280x720 frame for a 224x224 model input thus
 decodes at 640x360 (both sides >= 224) and is resized from there. Anything that is not a
 decodable JPEG raises ImageDecodeError with the reason.
 """
@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import simplejpeg
-from PIL import Image
+
+from atomvla_core.model.image_resize import resize_to_model
 
 
 class ImageDecodeError(ValueError):
@@ -31,5 +32,5 @@ def decode_jpeg_resized(data: bytes, width: int, height: int) -> np.ndarray:
     except (ValueError, RuntimeError) as e:  # simplejpeg raises ValueError on corrupt data
         raise ImageDecodeError(f"corrupt JPEG: {e}") from e
     if img.shape[0] != height or img.shape[1] != width:
-        img = np.asarray(Image.fromarray(img).resize((width, height), Image.BILINEAR, reducing_gap=2.0))
+        img = resize_to_model(img, width, height)
     return np.ascontiguousarray(img)

@@ -11,16 +11,16 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from atomvla_core.data.episode import Episode
+from atomvla_core.model.image_resize import resize_to_model
 
 
 def _resize_frames(frames: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     h, w = hw
     if frames.shape[1:3] == (h, w):
         return frames
-    return np.stack([np.asarray(Image.fromarray(f).resize((w, h), Image.BICUBIC)) for f in frames])
+    return np.stack([resize_to_model(f, w, h) for f in frames])
 
 
 def load_dataset_episodes(path: str | Path, cameras: Sequence[str], image_size: tuple[int, int] | None = None,
