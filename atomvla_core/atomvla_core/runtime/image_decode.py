@@ -1,10 +1,11 @@
-"""JPEG -> RGB at the model resolution, fast.
+"""JPEG -> RGB at the model resolution, exactly as training resized it.
 
-libjpeg-turbo (simplejpeg) can decode at 1/2, 1/4 or 1/8 scale for almost the cost of the smaller
-image; we ask for the smallest scale whose sides are both still >= the target size, then resize
-the rest of the way with the policy's own resize (model/image_resize.py: the same filter as training). A 1280x720 frame for a 224x224 model input thus
-decodes at 640x360 (both sides >= 224) and is resized from there. Anything that is not a
-decodable JPEG raises ImageDecodeError with the reason.
+The frame is decoded at full size and resized with the policy's own resize
+(model/image_resize.py), the pixels training and in-process inference produce for the same frame.
+libjpeg-turbo's DCT-domain scaled decode (M/8 scales) would be faster but is a different filter:
+on a 320x180 frame for a 160x96 input it decoded at 200x113 and 0.4 % of the pixels then differed
+from training's, at the cube's edges. Anything that is not a decodable JPEG raises
+ImageDecodeError with the reason.
 """
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ def decode_jpeg_resized(data: bytes, width: int, height: int) -> np.ndarray:
     if len(buf) < 4 or buf[:2] != b"\xff\xd8":
         raise ImageDecodeError(f"not a JPEG (starts with {buf[:4].hex() or 'nothing'}, {len(buf)} bytes)")
     try:
-        src_h, src_w, _, _ = simplejpeg.decode_jpeg_header(buf)
-        img = simplejpeg.decode_jpeg(buf, colorspace="RGB", min_width=min(width, src_w), min_height=min(height, src_h))
+        simplejpeg.decode_jpeg_header(buf)  # cheap validity check before the full decode
+        img = simplejpeg.decode_jpeg(buf, colorspace="RGB")
     except (ValueError, RuntimeError) as e:  # simplejpeg raises ValueError on corrupt data
         raise ImageDecodeError(f"corrupt JPEG: {e}") from e
     if img.shape[0] != height or img.shape[1] != width:
