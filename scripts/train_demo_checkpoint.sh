@@ -1,20 +1,30 @@
 #!/usr/bin/env bash
-# Rebuild checkpoints/demo from scratch, the way it was made: scripted-expert demos in the
-# MuJoCo sim -> LeRobot v3 dataset (ground-truth subtasks from the expert) -> SFT of the tiny
-# config. About 2-6 min collect, 30 s export, 6-12 min train on 2 CPU cores. Env: EPISODES, STEPS, WORK.
+# Rebuild checkpoints/demo from scratch, the way it was made: scripted-expert demos in the MuJoCo
+# sim (training seeds 0..EPISODES-1, all < 1000: seeds >= 1000 are held out for evaluation) ->
+# LeRobot v3 dataset (ground-truth subtasks from the expert) -> SFT of the "demo" config
+# (head view 96x160) on 2 CPU processes (torchrun + DDP over gloo: the global batch and the noise
+# of every step do not depend on the process count, so 1 process gives the same run, twice as slowly).
+# On 2 CPU cores: ~10 min collect (2 processes), ~6 min export, ~40-50 min train.
+# Env: EPISODES (200), STEPS (6000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
-EPISODES=${EPISODES:-20}
-STEPS=${STEPS:-4000}
+EPISODES=${EPISODES:-200}
+STEPS=${STEPS:-6000}
+NPROC=${NPROC:-2}
 WORK=${WORK:-runs/demo_data}
-export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # tiny model: one thread is fastest on a small CPU
-.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$EPISODES" --seed 0 --out "$WORK/demos" --overwrite
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
+if [ "$EPISODES" -gt 1000 ]; then echo "EPISODES=$EPISODES would collect on held-out seeds >= 1000" >&2; exit 2; fi
+half=$(( EPISODES / 2 ))
+# two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 --out "$WORK/demos" --overwrite &
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( EPISODES - half )) --seed "$half" --out "$WORK/demos" --overwrite
+wait
 .venv/bin/atomvla dataset export "$WORK/demos" --out "$WORK/dataset" --overwrite
-.venv/bin/atomvla train sft --config tiny --dataset "$WORK/dataset" --steps "$STEPS" --batch-size 8 \
-  --out "$WORK/checkpoint" --overwrite
-rm -rf checkpoints/demo && mkdir -p checkpoints
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset" --steps "$STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 \
+  --log-every 50 --save-every 1000 --out "$WORK/checkpoint" --overwrite
+rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-mkdir checkpoints/demo
 cp -r "$WORK/checkpoint"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
-echo "[train_demo_checkpoint] wrote checkpoints/demo"
+echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"

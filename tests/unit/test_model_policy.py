@@ -106,6 +106,22 @@ def test_predict_chunk_in_robot_units_and_reproducible(policy):
     assert not np.allclose(a, policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=7, num_steps=4))
 
 
+def test_noise_scale_shrinks_the_spread_of_chunks_and_zero_is_deterministic(policy):
+    def spread(scale):
+        chunks = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, noise_scale=scale)
+                           for s in range(6)])
+        return float(chunks.std(axis=0).mean()), chunks
+
+    s1, c1 = spread(1.0)
+    s_half, _ = spread(0.5)
+    s0, c0 = spread(0.0)
+    assert s1 > s_half > 0.0
+    assert s0 < 1e-12  # a^(0) = 0: the same chunk whatever the seed
+    np.testing.assert_array_equal(c0[0], c0[-1])
+    # scale 1 (the default) draws exactly the chunks of the unscaled sampler
+    np.testing.assert_array_equal(c1[0], policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0))
+
+
 def test_batched_prediction_matches_single(policy):
     imgs = [_images(0), _images(1)]
     states = np.stack([home_position(), home_position() + 0.1])

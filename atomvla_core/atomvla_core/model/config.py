@@ -95,10 +95,16 @@ class ActionHeadConfig:
 @dataclass(frozen=True)
 class FlowConfig:
     num_steps: int = 10  # K Euler steps at inference
+    # Std of the initial noise a^(0) at inference (predict_chunk): 1 samples the learned
+    # distribution; < 1 draws chunks nearer its mode, so consecutive chunks of one observation
+    # stream agree more (less jitter after blending). Training and GRPO always use N(0, I).
+    noise_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.num_steps < 1:
             raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
+        if not 0.0 <= self.noise_scale <= 1.0:
+            raise ValueError(f"noise_scale must be in [0, 1], got {self.noise_scale}")
 
 
 @dataclass(frozen=True)

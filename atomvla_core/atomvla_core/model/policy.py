@@ -159,24 +159,29 @@ class AtomVLAPolicy(nn.Module):
     @torch.inference_mode()
     def predict_chunks(self, images: Sequence[Mapping[str, np.ndarray]], states: np.ndarray,
                        instructions: Sequence[str], subtasks: Sequence[str] | None = None, *,
-                       num_steps: int | None = None, seed: int | None = None) -> np.ndarray:
-        """(B, N, 14) chunks in robot units (arm rad, gripper 0..100) for a batch of observations."""
+                       num_steps: int | None = None, seed: int | None = None,
+                       noise_scale: float | None = None) -> np.ndarray:
+        """(B, N, 14) chunks in robot units (arm rad, gripper 0..100) for a batch of observations.
+        noise_scale: std of the initial noise (default: the config's flow.noise_scale)."""
         was_training = self.training
         self.eval()
         try:
             subtasks = list(subtasks) if subtasks is not None else [""] * len(images)
             ctx = self.encode_observations(images, states, instructions, subtasks)
             gen = torch.Generator().manual_seed(seed) if seed is not None else None
-            out = self.sample(ctx, num_steps=num_steps, generator=gen)
+            scale = self.config.flow.noise_scale if noise_scale is None else noise_scale
+            noise = scale * torch.randn((len(ctx), self.chunk_size, self.config.head.action_dim), generator=gen)
+            out = self.sample(ctx, num_steps=num_steps, noise=noise, generator=gen)
             return self.normalizer.unnormalize_action(out.actions.double().cpu().numpy())
         finally:
             self.train(was_training)
 
     def predict_chunk(self, images: Mapping[str, np.ndarray], state: np.ndarray, instruction: str,
-                      subtask: str = "", *, num_steps: int | None = None, seed: int | None = None) -> np.ndarray:
+                      subtask: str = "", *, num_steps: int | None = None, seed: int | None = None,
+                      noise_scale: float | None = None) -> np.ndarray:
         """One observation -> (N, 14) chunk in robot units."""
         return self.predict_chunks([images], np.asarray(state)[None], [instruction], [subtask],
-                                   num_steps=num_steps, seed=seed)[0]
+                                   num_steps=num_steps, seed=seed, noise_scale=noise_scale)[0]
 
     def save(self, path: str | Path, **kwargs) -> Path:
         from atomvla_core.model.checkpoint import save_policy
