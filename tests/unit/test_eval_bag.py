@@ -181,7 +181,17 @@ def _write_sidecar(bag: Path, frames: int, split: int) -> None:
     sidecar_path(bag).write_text(json.dumps(doc))
 
 
-def test_subtask_timeline_annotated_vs_monitor(tmp_path):
+def test_subtask_timeline_annotated_vs_monitor(tmp_path, monkeypatch):
+    from atomvla_core.data import synthetic
+
+    smooth = synthetic.joint_trajectory
+
+    def grasping(t):  # the right gripper closes onto an object (stops at 40) and holds, as on a real pick
+        q = smooth(t)
+        q[:, 13] = np.clip(100.0 - 100.0 * (np.asarray(t) - 0.8), 40.0, 100.0)
+        return q
+
+    monkeypatch.setattr(synthetic, "joint_trajectory", grasping)
     ep = write_synthetic_episode(tmp_path / "ep.mcap", duration_s=3.0, image_size=(32, 24))
     probe = evaluate_bag(ep.path, RampPolicy(), BagEvalConfig(fps=FPS, subtask_source="none"))
     T = probe.frames

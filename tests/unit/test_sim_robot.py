@@ -144,13 +144,14 @@ def test_success_follows_the_cube_pose():
     bowl = obs.object_poses["bowl"]
     assert bowl[2] == pytest.approx(sim.layout.workspace.table.height + sim.layout.platforms[0].height + 0.008, abs=2e-3)
     sim.set_object_pose("red_cube", bowl[:3] + [0.0, 0.0, 0.03])  # dropped into the raised bowl
-    for _ in range(30):
+    assert sim.in_target() and not sim.is_success()  # inside at once; success needs the 0.5 s rest
+    for _ in range(30):  # 0.6 s
         obs = sim.step(sim.targets, render=False)
-    assert obs.success
+    assert obs.success and obs.in_target
     sim.set_object_pose("red_cube", bowl[:3] + [0.0, 0.0, 0.20])  # 20 cm above: not in it
-    assert not sim.is_success()
+    assert not sim.in_target() and not sim.is_success()
     sim.set_object_pose("red_cube", bowl[:3] + [0.12, 0.0, 0.03])  # beside the bowl
-    assert not sim.is_success()
+    assert not sim.in_target() and not sim.is_success()
     with pytest.raises(KeyError, match="no free object"):
         sim.set_object_pose("table", bowl[:3])
 

@@ -62,13 +62,50 @@ def test_short_close_blip_does_not_advance() -> None:
 
 
 def test_empty_grasp_policy() -> None:
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0)
+    # default: a gripper closed on nothing is a missed grasp, the subtask stays "Pick up"
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None))
+    st = Script(tr).run(3.0, 1.0, 0.0)
+    assert st.index == 0 and st.advances == 0
+    cfg = ProgressConfig(pick_requires_object=False)  # opt in: an empty close advances too
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
     st = Script(tr).run(1.0, 1.0, 0.0)
     assert st.index == 1 and "no object detected" in st.last_advance_reason
-    cfg = ProgressConfig(pick_requires_object=True, subtask_timeout_s=None)
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
-    st = Script(tr).run(3.0, 1.0, 0.0)
-    assert st.index == 0
+
+
+def _close_ramp(tr: SubtaskProgressTracker, stop_at: float, rate: float = 100.0, seconds: float = 3.0, dt: float = DT):
+    """Gripper closing from 100 at `rate` units/s until it stops at `stop_at`; returns the first advance time."""
+    t, g = 0.0, 100.0
+    while t < seconds:
+        t += dt
+        g = max(stop_at, g - rate * dt)
+        st = tr.update(t, grippers=(100.0, g), joint_velocities=_vel(0.0))
+        if st.index == 1:
+            return t
+    return None
+
+
+@pytest.mark.parametrize("dt", [0.002, 0.01, 0.02, 0.1])
+def test_grasp_fires_only_once_the_gripper_stops_on_an_object(dt) -> None:
+    cfg = ProgressConfig()
+    # an empty close sweeps through 40..80 on its way to ~0: the old rule called that "object in hand"
+    assert _close_ramp(SubtaskProgressTracker(PICK_PLACE, 0.0, cfg), stop_at=0.05, dt=dt) is None
+    # on the 4 cm cube the sim's gripper stops at ~39.4 (0.606 s into the close at 100 units/s)
+    t = _close_ramp(SubtaskProgressTracker(PICK_PLACE, 0.0, cfg), stop_at=39.4, dt=dt)
+    t_stop = (100 - 39.4) / 100.0
+    assert t is not None and t_stop + cfg.grasp_hold_s - 0.05 <= t <= t_stop + cfg.grasp_hold_s + dt + 1e-9
+    # a slow creep (5 units/s) is not "stopped" either
+    assert _close_ramp(SubtaskProgressTracker(PICK_PLACE, 0.0, cfg), stop_at=0.0, rate=5.0, seconds=15.0, dt=dt) is None
+
+
+def test_a_gripper_stopped_while_opening_is_no_grasp() -> None:
+    """Closed on nothing, then opened into an obstacle (the sim's fingers stop at 71-79 against the bowl)."""
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None))
+    s = Script(tr)
+    s.run(1.0, 0.0, 0.0)  # empty close: no advance by default
+    st = s.run(3.0, 76.0, 0.0)  # opened to 76 and stuck there: still "closed" by the hysteresis
+    assert st.index == 0 and st.advances == 0
+    st = s.run(1.0, 40.0, 0.0)  # closing again onto something: that is a grasp
+    assert st.index == 1 and "object in hand" in st.last_advance_reason
 
 
 def test_place_needs_a_transport_when_motion_is_reported() -> None:

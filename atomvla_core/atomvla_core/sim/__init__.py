@@ -13,11 +13,13 @@ from .perturbations import PERTURBATIONS, Perturbation, get_perturbation
 from .rendering import CameraConfig, RenderConfig, SceneRenderer
 from .scene import CAMERA_NAMES, SceneIndex, build_scene_spec, compile_scene
 from .sim_robot import Observation, SimConfig, SimRobot, default_torso_position
+from .success import SuccessConfig, SuccessMonitor
 from .tasks import TASKS, Task, get_task, make_layout
 
 __all__ = [
     "CAMERA_NAMES", "PERTURBATIONS", "TASKS", "CameraConfig", "ObjectSpec", "Observation", "Perturbation",
-    "Platform", "Region", "RenderConfig", "SceneIndex", "SceneRenderer", "SimConfig", "SimRobot", "TableConfig",
+    "Platform", "Region", "RenderConfig", "SceneIndex", "SceneRenderer", "SimConfig", "SimRobot", "SuccessConfig",
+    "SuccessMonitor", "TableConfig",
     "Task", "TaskLayout", "Workspace", "build_scene_spec", "compile_scene", "default_torso_position",
     "get_perturbation", "get_task", "make_layout",
 ]

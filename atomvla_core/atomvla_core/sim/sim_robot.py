@@ -9,6 +9,11 @@ joint tracker, the position servos follow the target with the target itself slew
 velocity limits (joint_limits.yaml, `tracker_velocity_scale`), so a far target is approached at a
 bounded speed rather than in one jump. The torso is held at its default pose.
 A reset with the same (task, seed, perturbation) is bit-for-bit reproducible.
+
+Success (Observation.success, is_success()) is dwelled: at 100 Hz of sim time the sim feeds a SuccessMonitor
+(sim/success.py) with the task's instantaneous predicate (Task.is_success: in the target, no robot
+contact; also Observation.in_target / in_target()), the object's speed and the task arm's measured
+gripper, so only an object left at rest in the target, released, for SimConfig.success.dwell_s counts.
 """
 from __future__ import annotations
 
@@ -35,6 +40,7 @@ from atomvla_core.robot.spec import FINGER_STROKE_M, GRIPPER_OPEN
 from .layout import TaskLayout
 from .rendering import RenderConfig, SceneRenderer
 from .scene import SceneIndex, build_scene_spec, compile_scene
+from .success import SuccessConfig, SuccessMonitor
 from .tasks import Task, get_task, make_layout
 
 
@@ -54,12 +60,16 @@ class SimConfig:
     torso_position: tuple[float, float, float] | None = None  # None: default_torso_position()
     tracker_velocity_scale: float = 1.0  # x joint_limits max_velocity; 0 = no slew limit
     settle_steps: int = 100  # physics steps at reset so objects come to rest before t = 0
+    success: SuccessConfig = field(default_factory=SuccessConfig)  # dwell, rest speed, released gripper
+    success_check_every: int = 5  # physics steps between success samples (100 Hz: a 0.5 s dwell = 50 samples)
 
     def __post_init__(self) -> None:
         if not (0 < self.timestep <= 0.01):
             raise ValueError(f"timestep {self.timestep} s: use 0 < timestep <= 0.01")
         if self.control_decimation < 1:
             raise ValueError(f"control_decimation must be >= 1, got {self.control_decimation}")
+        if self.success_check_every < 1:
+            raise ValueError(f"success_check_every must be >= 1 physics step, got {self.success_check_every}")
         if self.tracker_velocity_scale < 0:
             raise ValueError("tracker_velocity_scale must be >= 0 (0 disables the slew limit)")
 
@@ -72,9 +82,10 @@ class Observation:
     torso_position: np.ndarray  # (3,) torso_joint1..3
     images: dict[str, np.ndarray]  # head / wrist_left / wrist_right -> (H, W, 3) uint8, if rendered
     object_poses: dict[str, np.ndarray]  # name -> (7,) [x y z qw qx qy qz], world = base_link
-    success: bool
+    success: bool  # dwelled: at rest in the target, released, for SimConfig.success.dwell_s
     instruction: str
     task: str
+    in_target: bool = False  # instantaneous Task.is_success (in the target, no robot contact)
 
 
 class SimRobot:
@@ -91,6 +102,7 @@ class SimRobot:
         self._target = np.zeros(ACTION_DIM)
         self._ctrl = np.zeros(ACTION_DIM)
         self._steps = 0
+        self._success = SuccessMonitor(self.config.success)
 
     # ---- episode
     def reset(self, task: str = "cube_to_bowl", seed: int = 0, perturbation: str = "none", render: bool = True) -> Observation:
@@ -119,6 +131,8 @@ class SimRobot:
             mujoco.mj_step(m, d)
         d.time = 0.0
         self._steps = 0
+        self._success.reset()
+        self._update_success()
         return self.observe(render=render)
 
     def _set_fingers(self, q14: np.ndarray) -> None:
@@ -160,13 +174,16 @@ class SimRobot:
         self._require_reset()
         m, d, act = self.model, self.data, self.index.actuators14
         max_step = self._vmax * m.opt.timestep
-        for _ in range(n_steps):
+        every = self.config.success_check_every
+        for i in range(1, n_steps + 1):
             if self.config.tracker_velocity_scale > 0:
                 self._ctrl += np.clip(self._target - self._ctrl, -max_step, max_step)
             else:
                 self._ctrl[:] = self._target
             d.ctrl[act] = self._ctrl
             mujoco.mj_step(m, d)
+            if (self._steps + i) % every == 0:  # on the physics clock, whatever the callers' chunking
+                self._update_success()
         self._steps += n_steps
 
     def step(self, q14_targets: np.ndarray, render: bool = True) -> Observation:
@@ -217,7 +234,30 @@ class SimRobot:
         return self.index.object_poses(self.data)
 
     def is_success(self) -> bool:
+        """Dwelled success (see the module docstring): the episode outcome."""
+        return self._success.success
+
+    def in_target(self) -> bool:
+        """The task's instantaneous predicate now (in the target, no robot contact; not dwelled)."""
         return bool(self.task.is_success(self.model, self.data, self.index))
+
+    @property
+    def success_monitor(self) -> SuccessMonitor:
+        return self._success
+
+    def _update_success(self) -> None:
+        m, d, ix, task, mon = self.model, self.data, self.index, self.task, self._success
+        t = float(d.time)
+        if not task.in_target(m, d, ix):
+            mon.update(t, False, float("nan"), float("nan"), True)
+            return
+        obj = task.moved_object
+        v = ix.object_dof[obj]
+        speed = float(np.linalg.norm(d.qvel[v : v + 3]))  # free joint: world-frame linear velocity first
+        g = min(max(float(d.qpos[ix.finger_qpos[self.layout.arm]]) / FINGER_STROKE_M * GRIPPER_OPEN, 0.0), GRIPPER_OPEN)
+        # the contact scan is the costly part: only needed when everything else holds
+        touching = ix.robot_touches(d, ix.body[obj]) if mon.condition(True, speed, g, False) else True
+        mon.update(t, True, speed, g, touching)
 
     def qpos(self) -> np.ndarray:
         """A copy of the full physics qpos (what a renderer needs)."""
@@ -234,6 +274,8 @@ class SimRobot:
             self.data.qpos[a + 3 : a + 7] = np.asarray(quat) / np.linalg.norm(quat)
         self.data.qvel[v : v + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
+        self._success.reset()  # a teleport is not a rest: success is earned again from here
+        self._update_success()
 
     def render(self, cameras: list[str] | None = None) -> dict[str, np.ndarray]:
         """Camera images now (renderer made lazily, in the calling thread)."""
@@ -254,6 +296,7 @@ class SimRobot:
             success=self.is_success(),
             instruction=self.layout.instruction,
             task=self.layout.task,
+            in_target=self.in_target(),
         )
 
     def close(self) -> None:

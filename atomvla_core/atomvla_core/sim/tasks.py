@@ -24,7 +24,7 @@ ArmChoice = Literal["auto", "left", "right"]
 
 @dataclass(frozen=True)
 class Task:
-    """Base of every task. Subclasses implement `sample` and `is_success`."""
+    """Base of every task. Subclasses implement `sample` and `in_target`."""
 
     name: str
     instruction: str
@@ -37,8 +37,14 @@ class Task:
     def sample(self, rng: np.random.Generator, seed: int) -> TaskLayout:
         raise NotImplementedError
 
-    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
+    def in_target(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
+        """Geometry only: the moved object is where the task wants it (ignores contacts, motion)."""
         raise NotImplementedError
+
+    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
+        """The instantaneous predicate: in the target and no robot geom touching the moved object.
+        The episode outcome is dwelled on top of it (sim/success.py, SimRobot.is_success)."""
+        return self.in_target(model, data, index) and not index.robot_touches(data, index.body[self.moved_object])
 
 
 RED_CUBE = ObjectSpec(
@@ -56,9 +62,10 @@ class CubeToBowl(Task):
     """Put the red cube into the bowl. The arm is the side the cube is on (or fixed by `arm`);
     the bowl is placed within reach of the same arm.
 
-    Success: the cube's centre is inside the bowl (horizontally within the inner radius less a
-    margin, vertically between the bottom and the rim, in the bowl's frame), the bowl is upright,
-    and no robot geom touches the cube, so a cube still held in or above the bowl does not count.
+    In target: the cube's centre is inside the bowl (horizontally within the inner radius less a
+    margin, vertically between the bottom and the rim, in the bowl's frame) and the bowl is upright.
+    `is_success` adds that no robot geom touches the cube; SimRobot's success further needs the
+    cube at rest there, released, for SuccessConfig.dwell_s (sim/success.py).
     """
 
     moved_object: str = "red_cube"
@@ -85,7 +92,7 @@ class CubeToBowl(Task):
             objects=(cube, bowl), workspace=self.workspace,
         )
 
-    def is_success(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
+    def in_target(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
         cube_b = index.body[self.moved_object]
         bowl_b = index.body[self.target_object]
         inner_r, wall_h, _ = index.layout.object(self.target_object).size
@@ -95,9 +102,7 @@ class CubeToBowl(Task):
         p = rot.T @ (data.xpos[cube_b] - data.xpos[bowl_b])
         if math.hypot(p[0], p[1]) > inner_r - self.inside_margin:
             return False
-        if not (0.0 < p[2] < wall_h):
-            return False
-        return not index.robot_touches(data, cube_b)
+        return bool(0.0 < p[2] < wall_h)
 
 
 _INSTRUCTION = "put the red cube into the bowl"

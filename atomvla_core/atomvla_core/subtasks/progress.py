@@ -2,9 +2,10 @@
 
 Time is injected: call update(now, grippers=..., ee_speed=... | joint_velocities=...) at any rate.
 Advance rules per subtask verb:
-    Pick up   : a gripper closes during the subtask and stays closed for grasp_hold_s; an object in
-                hand stops it above empty_closed_below (not fully closed). A fully closed (empty)
-                gripper also counts unless pick_requires_object.
+    Pick up   : a gripper closes during the subtask, then stops (stays within grasp_still_band) for
+                grasp_hold_s at a value between empty_closed_below and gripper_closed_below: the
+                fingers are blocked by an object (GraspDetector). One that closes fully (empty)
+                does not count unless pick_requires_object is False; one still closing does not.
     Place     : the gripper that picked opens and stays open for release_hold_s, after the arm
                 moved during the subtask (the transport); without motion signals only the opening.
     Move arm to, Push, Open, Close : the arm moved, then settled (speed below the settle level)
@@ -26,12 +27,19 @@ from atomvla_core.subtasks.vocabulary import PICK, PLACE, VERBS
 
 @dataclass(frozen=True)
 class ProgressConfig:
+    # Grasp thresholds, measured in the sim (benchmarks/grasp_detection.py: 10 expert + 10 aimed-off
+    # episodes, 100 Hz feedback). The gripper closes at ~100 units/s. On the 4 cm cube it stops at
+    # 39.3-40.7 (drift <= 0.6 units in the first 0.4 s, <= 0.9 over the hold); one off-centre grasp on
+    # the cube's edge stopped at 55-58. Closed on air or beside the cube it reads 0.00-0.07. Fingers
+    # opened inside the bowl after the release stop at 71-79 against its wall (no grasp: not closing).
+    # The old rule (below 85 for 0.5 s) fired on an empty close still passing ~35-45 on its way to 0.
     gripper_closed_below: float = 85.0  # measured 0..100: closing/closed below (an object may stop it early)
     gripper_open_above: float = 92.0  # open again above (hysteresis against noise)
-    empty_closed_below: float = 5.0  # fully closed on nothing below this
-    grasp_hold_s: float = 0.5
+    empty_closed_below: float = 5.0  # fully closed on nothing below this (pads meet at 0)
+    grasp_still_band: float = 2.0  # units: "stopped" = stays within this of where it stopped (~1 mm per finger)
+    grasp_hold_s: float = 0.5  # stopped this long on an object = in hand
     release_hold_s: float = 0.3
-    pick_requires_object: bool = False
+    pick_requires_object: bool = True  # an empty close is a missed grasp: stay on "Pick up"
     ee_move_speed: float = 0.05  # m/s: the end effector is moving above this ...
     ee_settle_speed: float = 0.02  # ... and settled below this
     joint_move_speed: float = 0.2  # rad/s (2-norm over one arm's 6 joints), used without ee_speed
@@ -43,6 +51,10 @@ class ProgressConfig:
     def __post_init__(self) -> None:
         if not self.gripper_closed_below < self.gripper_open_above:
             raise ValueError("gripper_closed_below must be below gripper_open_above (hysteresis)")
+        if not 0.0 <= self.empty_closed_below < self.gripper_closed_below:
+            raise ValueError("empty_closed_below must be in 0..gripper_closed_below (an object stops the gripper between them)")
+        if not self.grasp_still_band > 0:
+            raise ValueError(f"grasp_still_band={self.grasp_still_band}: use > 0 gripper units")
         if self.on_timeout not in ("advance", "flag"):
             raise ValueError(f"on_timeout {self.on_timeout!r}: use 'advance' or 'flag'")
 
@@ -70,6 +82,59 @@ class ProgressStatus:
             "last_advance_reason": self.last_advance_reason,
             "advances": str(self.advances),
         }
+
+
+class GraspDetector:
+    """One gripper's grasp state from its measured position alone (0..100), at any update rate.
+
+    closed   hysteresis: below gripper_closed_below, open again above gripper_open_above.
+    stopped  the position stayed within grasp_still_band of the value it stopped at; measured
+             against that anchor, not sample to sample, so a slow creep at any rate breaks it too.
+    grasp(now) -> ("object" | "empty" | "", held_s): closed, stopped for >= grasp_hold_s after a
+             closing motion, at or above empty_closed_below ("object": the fingers are blocked) or
+             below it ("empty"). A gripper stopped while OPENING is no grasp: in the sim, fingers
+             opened inside the bowl after a release stop at 71-79 against its wall.
+    """
+
+    def __init__(self, config: ProgressConfig) -> None:
+        self.config = config
+        self.closed = False
+        self.restart()
+
+    def restart(self) -> None:
+        """Forget the timers (a clock jump); the hysteresis state is physical and kept."""
+        self.closed_since: float | None = None
+        self._anchor: float | None = None
+        self._still_since: float | None = None
+        self._closing = False  # the last move beyond the band was towards closed
+        self.value = float("nan")
+
+    def update(self, now: float, g: float) -> None:
+        cfg = self.config
+        if g is None or not np.isfinite(g):
+            return
+        was = self.closed
+        self.closed = g < cfg.gripper_closed_below if not was else g <= cfg.gripper_open_above
+        if self.closed and not was:
+            self.closed_since = now
+        elif not self.closed:
+            self.closed_since = None
+        if self._anchor is None or abs(g - self._anchor) > cfg.grasp_still_band:
+            # with no history, assume it came from open (as the hysteresis does)
+            self._closing = g < (self._anchor if self._anchor is not None else cfg.gripper_open_above)
+            self._anchor, self._still_since = g, now
+        self.value = float(g)
+
+    def grasp(self, now: float) -> tuple[str, float]:
+        cfg = self.config
+        if not self.closed or not self._closing or self.closed_since is None or self._still_since is None:
+            return "", 0.0
+        held = now - max(self.closed_since, self._still_since)
+        if held < cfg.grasp_hold_s - 1e-9:
+            return "", held
+        if self.value < cfg.empty_closed_below:
+            return "empty", held
+        return ("object", held) if self.value < cfg.gripper_closed_below else ("", held)
 
 
 @dataclass
@@ -101,7 +166,7 @@ class SubtaskProgressTracker:
         self.plan = plan
         self.history: list[tuple[float, int, str]] = []  # (time, index advanced from, reason)
         self._active_side: str | None = None
-        self._closed_state = {s: False for s in SIDES}  # survives advances: the gripper is physical
+        self._grasp = {s: GraspDetector(self.config) for s in SIDES}  # survives advances: the gripper is physical
         self._start(0, now, "plan set")
         self._done = False
 
@@ -125,6 +190,8 @@ class SubtaskProgressTracker:
         or per side) or joint_velocities rad/s (14-D policy order or 12-D arms only)."""
         if now < self._last_now:  # clock went back (sim reset): restart the timers, keep the index
             self._start(self.index, now, self._last_reason)
+            for det in self._grasp.values():
+                det.restart()
         self._last_now = now
         if self._done:
             return self.status(now)
@@ -134,9 +201,10 @@ class SubtaskProgressTracker:
             for side, g in zip(SIDES, grippers):
                 if g is None or not np.isfinite(g):
                     continue
-                was = self._closed_state[side]
-                closed = g < cfg.gripper_closed_below if not was else g <= cfg.gripper_open_above
-                self._closed_state[side] = closed
+                det = self._grasp[side]
+                was = det.closed
+                det.update(now, g)
+                closed = det.closed
                 if closed and not was:
                     sig.closed_since[side] = now
                     sig.was_closed[side] = True
@@ -231,17 +299,17 @@ class SubtaskProgressTracker:
     def _rule(self, now: float, grippers: Sequence[float] | None) -> str | None:
         cfg, sig, verb = self.config, self._sig, _verb(self.current)
         if verb == PICK:
-            for k, side in enumerate(SIDES):
-                since = sig.closed_since.get(side)
-                if since is None or now - since < cfg.grasp_hold_s or grippers is None:
+            for side in SIDES:
+                if sig.closed_since.get(side) is None:  # must close during this subtask
                     continue
-                g = float(grippers[k])
-                if g >= cfg.empty_closed_below:
+                det = self._grasp[side]
+                kind, held = det.grasp(now)
+                if kind == "object":
                     self._active_side = side
-                    return f"{side} gripper closed and held {now - since:.2f} s at {g:.0f} (object in hand)"
-                if not cfg.pick_requires_object:
+                    return f"{side} gripper closed and held {held:.2f} s at {det.value:.0f} (object in hand)"
+                if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
-                    return f"{side} gripper fully closed for {now - since:.2f} s (no object detected)"
+                    return f"{side} gripper fully closed for {held:.2f} s (no object detected)"
             return None
         if verb == PLACE:
             sides = [self._active_side] if self._active_side else list(SIDES)
