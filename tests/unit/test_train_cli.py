@@ -80,3 +80,29 @@ def test_model_info_for_the_4b_config():
     line = [ln for ln in r.output.splitlines() if ln.strip().startswith("backbone ")][0]
     assert line.split()[1] == "4,437,815,808"
     assert "weights_bf16" in r.output
+
+
+def test_train_sft_records_the_datasets_seeds_in_the_checkpoint(tmp_path):
+    """dataset provenance -> config.json training_data, which `eval sim` checks its seeds against."""
+    import json
+
+    from atomvla_core.data.lerobot import write_dataset
+    from atomvla_core.train.synthetic import synthetic_episodes
+
+    eps = synthetic_episodes(3, length=8)
+    for ep, seed in zip(eps, (12, 3, None)):  # two sim layouts and one teleop recording (no seed)
+        ep.meta["provenance"] = {"source": "teleop" if seed is None else "scripted_expert",
+                                 "task": None if seed is None else "cube_to_bowl", "seed": seed,
+                                 "perturbation": None if seed is None else "none"}
+    write_dataset(tmp_path / "ds", eps)
+    r = _run("train", "sft", "--dataset", str(tmp_path / "ds"), "--steps", "1", "--batch-size", "2",
+             "--repeats", "1", "--out", str(tmp_path / "ck"), "--device", "cpu", "--no-progress")
+    assert r.exit_code == 0, r.output
+    td = json.loads((tmp_path / "ck/config.json").read_text())["training_data"]
+    assert td["seeds"] == [3, 12] and td["task"] == "cube_to_bowl" and td["perturbations"] == ["none"]
+    assert td["episodes"] == 3 and td["unseeded_episodes"] == 1
+    r = _run("train", "sft", "--synthetic", "--episodes", "2", "--episode-length", "8", "--steps", "1", "--batch-size", "2",
+             "--repeats", "1", "--out", str(tmp_path / "syn"), "--device", "cpu", "--no-progress")
+    assert r.exit_code == 0, r.output
+    td = json.loads((tmp_path / "syn/config.json").read_text())["training_data"]
+    assert td == {"episodes": 2, "sources": ["synthetic"]}  # no layouts: nothing for eval sim to refuse

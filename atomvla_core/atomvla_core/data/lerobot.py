@@ -8,7 +8,10 @@ Layout (as LeRobot v3 writes it; several episodes per file, files rotated by siz
     meta/episodes/chunk-000/file-000.parquet         one row per episode: length, tasks, data and
                                                      video file indexes, videos/<key>/from_timestamp
                                                      and to_timestamp, stats/<feature>/<stat>,
-                                                     plus success, source and the subtask list
+                                                     plus success, source, the subtask list and
+                                                     the provenance atomvla/{source,task,seed,
+                                                     perturbation} (data/provenance.py; seed null
+                                                     for teleop recordings)
     data/chunk-000/file-000.parquet                  one row per frame: observation.state, action,
                                                      timestamp, frame_index, episode_index, index,
                                                      task_index, subtask_index (-1 = not annotated)
@@ -39,6 +42,7 @@ from atomvla_core.robot import JOINT_NAMES
 from atomvla_core.subtasks.schema import Subtask
 
 from .episode import Episode
+from .provenance import PROVENANCE_COLUMNS, episode_provenance, provenance_from_row
 
 CODEBASE_VERSION = "v3.0"
 CHUNK_FILE_PATTERN = "chunk-{chunk_index:03d}/file-{file_index:03d}"
@@ -219,6 +223,7 @@ class _EpisodeIn:
     frames: Iterable[dict[str, np.ndarray]]
     source: str
     report: dict
+    provenance: dict | None = None  # data/provenance.py: task, seed, perturbation (None: unknown)
 
 
 class LeRobotDatasetWriter:
@@ -356,6 +361,8 @@ class LeRobotDatasetWriter:
         row["source"] = ep.source
         row["subtasks"] = [{"instruction": s.instruction, "start_frame": int(s.start_frame), "end_frame": int(s.end_frame)} for s in ep.subtasks]
         row["extraction_report"] = json.dumps(ep.report)
+        for k, col in PROVENANCE_COLUMNS.items():  # flat nullable columns: readable by any parquet tool
+            row[col] = (ep.provenance or {}).get(k)
         self.episode_rows.append(row)
         self.total_frames += T
 
@@ -402,11 +409,13 @@ class LeRobotDatasetWriter:
             return _EpisodeIn(
                 episode.instruction, np.asarray(episode.timestamps), episode.state, episode.action, list(episode.subtasks),
                 episode.success, frames, str(episode.meta.get("source", "")), episode.meta.get("extraction_report", {}),
+                episode.meta.get("provenance"),
             )
         # extract.EpisodePlan (duck-typed to keep this module free of the MCAP side)
         return _EpisodeIn(
             episode.instruction, episode.timestamps, episode.state, episode.action, list(episode.subtasks),
             episode.success, episode.iter_frame_sets(), str(episode.path), episode.report.to_dict(),
+            episode_provenance(episode.metadata.source, episode.metadata.extra),
         )
 
     # ---- finish
@@ -591,7 +600,8 @@ class LeRobotEpisodes(Sequence):
             images=images,
             subtasks=subtasks,
             success=row.get("success"),
-            meta={"episode_index": row["episode_index"], "dataset": str(self.root), "source": row.get("source", "")},
+            meta={"episode_index": row["episode_index"], "dataset": str(self.root), "source": row.get("source", ""),
+                  "provenance": provenance_from_row(row)},
         )
 
     def _subtasks(self, row: dict, per_frame: np.ndarray | None) -> list[Subtask]:

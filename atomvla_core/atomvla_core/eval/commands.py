@@ -106,7 +106,60 @@ def eval_bag_command(files: Sequence[Path], checkpoint: Path, out: Path, *, devi
     return 1 if result.failures else 0
 
 
-def eval_sim_command(checkpoint: Path, out: Path, *, task: str, episodes: int, perturbations: Sequence[str],
+SIM_POLICIES = ("checkpoint", "oracle", "privileged")
+
+
+def default_checkpoint() -> Path:
+    """The project's demo checkpoint (checkpoints/demo in the repository): what `eval sim` and
+    `run sim` evaluate when no --checkpoint is given."""
+    return Path(__file__).resolve().parents[3] / "checkpoints" / "demo"
+
+
+def sim_policy(kind: str, checkpoint: Path | None, cfg, *, allow_train_seeds: bool = False, oracle_chunk_size: int = 10,
+               device: str = "cpu", threads: int = 0) -> tuple[object, str, list[str]]:
+    """(policy, label for the report, warnings) of `eval sim --policy KIND`; the training-seed check
+    (eval/train_seeds.py) runs before any weights load."""
+    from .train_seeds import check_eval_seeds
+
+    if kind not in SIM_POLICIES:
+        raise EvalInputError(f"--policy {kind!r}: use one of {' | '.join(SIM_POLICIES)}")
+    if kind == "oracle":
+        if checkpoint is not None:
+            raise EvalInputError("--policy oracle replays the scripted expert and takes no --checkpoint; drop it")
+        from .oracle import OraclePolicy
+
+        return OraclePolicy(chunk_size=oracle_chunk_size, policy_rate_hz=cfg.policy_rate_hz), "oracle", []
+    if checkpoint is None and kind == "checkpoint":
+        checkpoint = default_checkpoint()
+    if checkpoint is None:
+        raise EvalInputError(f"--policy {kind} needs --checkpoint DIR")
+    from atomvla_core.model.checkpoint import CheckpointError, read_training_data
+
+    try:
+        training = read_training_data(checkpoint)
+    except CheckpointError as e:
+        raise EvalInputError(f"--checkpoint: {e}") from None
+    seeds = range(cfg.seed, cfg.seed + cfg.episodes)
+    warnings = check_eval_seeds(training, seeds, allow_train_seeds=allow_train_seeds, checkpoint=str(checkpoint))
+    if kind == "checkpoint":
+        return load_checkpoint(checkpoint, device, threads), str(checkpoint), warnings
+    import torch
+
+    from .privileged import PrivilegedPolicy
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    try:
+        policy = PrivilegedPolicy.load(checkpoint)
+    except CheckpointError as e:
+        raise EvalInputError(f"--checkpoint: {e}") from None
+    if abs(policy.rate_hz - cfg.policy_rate_hz) > 1e-9:
+        warnings.append(f"{checkpoint} was trained on {policy.rate_hz:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}")
+    return policy, f"privileged:{checkpoint}", warnings
+
+
+def eval_sim_command(checkpoint: Path | None, out: Path, *, task: str, episodes: int, perturbations: Sequence[str],
+                     policy: str = "checkpoint", allow_train_seeds: bool = False, oracle_chunk_size: int = 10,
                      device: str = "cpu", threads: int = 0, overwrite: bool = False, progress: bool = True, **config) -> int:
     import os
 
@@ -117,11 +170,15 @@ def eval_sim_command(checkpoint: Path, out: Path, *, task: str, episodes: int, p
     from .sim_eval import SimEvalConfig, evaluate_in_sim
 
     cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
-    _prepare_out(Path(out), overwrite)
-    policy = load_checkpoint(checkpoint, device, threads)
-    result = evaluate_in_sim(policy, cfg, progress=progress, checkpoint=str(checkpoint))
-    index = write_sim_report(result, out)
+    pol, label, warnings = sim_policy(policy, checkpoint, cfg, allow_train_seeds=allow_train_seeds,
+                                      oracle_chunk_size=oracle_chunk_size, device=device, threads=threads)
     con = Console()
+    for w in warnings:
+        con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
+    _prepare_out(Path(out), overwrite)
+    result = evaluate_in_sim(pol, cfg, progress=progress, checkpoint=label)
+    result.warnings.extend(warnings)
+    index = write_sim_report(result, out)
     for r in result.per_perturbation():
         con.print(f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
                   f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)")

@@ -249,6 +249,7 @@ def write_sim_report(result, out: str | Path) -> Path:
     if rej:
         parts.append("<div class='warn'>The streamer rejected chunks: " + _e(", ".join(f"{k} ×{v}" for k, v in sorted(rej.items())))
                      + ". Rejected chunks are not executed (the robot keeps the previous plan or holds).</div>")
+    parts.extend(f"<div class='warn'>{_e(w)}</div>" for w in doc.get("warnings", []))  # e.g. trained-on seeds
     parts.append("<h2>Success rate per perturbation</h2>")
     parts.append(_img("plots/success.png", "success rates"))
     parts.append(_table(["perturbation", "episodes", "successes", "rate", "95 % Wilson interval", "mean time to success"], [

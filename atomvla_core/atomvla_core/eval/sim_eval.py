@@ -13,6 +13,12 @@ would do on the robot) or a fixed value (reproducible runs). While an inference 
 the sim keeps running on the previous chunk, as the real robot does. An episode ends at the first
 step the task's success predicate holds, at `max_duration_s`, or when the streamer latches
 (tracking fault). Episode i uses seed `seed + i` under every perturbation (paired comparison).
+
+Optional policy hooks (checkpoint policies have none; the ChunkPredictor protocol is unchanged):
+  reset_episode(sim, layout)  called right after each SimRobot.reset (the oracle plans here),
+  observe(sim)                called before every predict_chunk, with the sim at the observation
+                              time (ground-truth policies read object poses and sim time here),
+  needs_images = False        nothing is rendered for the policy (no cameras, no GL context).
 """
 from __future__ import annotations
 
@@ -120,6 +126,7 @@ class SimEvalResult:
     config: SimEvalConfig
     episodes: list[SimEpisodeResult]
     checkpoint: str = ""
+    warnings: list[str] = field(default_factory=list)  # e.g. eval seeds the policy trained on (--allow-train-seeds)
 
     def per_perturbation(self) -> list[dict]:
         rows = []
@@ -141,6 +148,7 @@ class SimEvalResult:
             "format": METRICS_FORMAT,
             "checkpoint": self.checkpoint,
             "config": cfg,
+            "warnings": list(self.warnings),
             "per_perturbation": self.per_perturbation(),
             "overall": {
                 "episodes": n, "successes": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n)),
@@ -167,14 +175,17 @@ class SimEvaluator:
         from atomvla_core.sim.scene import CAMERA_NAMES as SIM_CAMERAS
 
         self.policy, self.config, self.clock = policy, config, clock
-        self.cameras = policy_cameras(policy)
+        # ground-truth policies see no images: rendering them would only cost time
+        self.cameras = policy_cameras(policy) if getattr(policy, "needs_images", True) else ()
+        self._reset_hook = getattr(policy, "reset_episode", None)
+        self._observe_hook = getattr(policy, "observe", None)
         unknown = [c for c in self.cameras if c not in SIM_CAMERAS]
         if unknown:
             raise EvalInputError(f"the policy looks at camera(s) {unknown} the sim does not have (sim cameras: {list(SIM_CAMERAS)})")
         self.horizon = getattr(policy, "chunk_size", None)
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise EvalInputError("the policy does not say its chunk size (policy.chunk_size)")
-        render = RenderConfig() if config.camera_size is None else RenderConfig(
+        render = RenderConfig() if config.camera_size is None or not self.cameras else RenderConfig(
             cameras={c: CameraConfig(*config.camera_size) for c in self.cameras})
         base = SimConfig()
         decimation = config.control_period_s / base.timestep
@@ -186,11 +197,16 @@ class SimEvaluator:
     def close(self) -> None:
         self.sim.close()
 
+    def _images(self) -> dict[str, np.ndarray]:
+        return self.sim.render(list(self.cameras)) if self.cameras else {}
+
     def _predict(self, images, q, instruction, subtask, seed) -> tuple[np.ndarray, float]:
         kw: dict = {"seed": seed}
         if self.config.num_steps is not None:
             kw["num_steps"] = self.config.num_steps
         t0 = self.clock()
+        if self._observe_hook is not None:
+            self._observe_hook(self.sim)
         chunk = self.policy.predict_chunk(images, q, instruction, subtask, **kw)
         return np.asarray(chunk, dtype=float), self.clock() - t0
 
@@ -210,8 +226,12 @@ class SimEvaluator:
         instruction = obs.instruction
         q = obs.joint_position
         notes: list[str] = []
+        if self._reset_hook is not None:
+            note = self._reset_hook(sim, sim.layout)
+            if note:  # e.g. the oracle's planning failure
+                notes.append(str(note))
         if not self._warm:
-            self._predict(sim.render(list(self.cameras)), q, instruction, "", 0)
+            self._predict(self._images(), q, instruction, "", 0)
             self._warm = True
         streamer = ChunkStreamer(q, 0.0, StreamerConfig(control_period=cp))
         sched = InferenceScheduler(SchedulerConfig(horizon=self.horizon, dt=dt, min_steps_between=min(cfg.min_steps_between, self.horizon),
@@ -253,7 +273,7 @@ class SimEvaluator:
                 deliver(now)
             if pending is None and sched.should_start(now):
                 subtask = tracker.current if tracker is not None else ""
-                chunk, lat = self._predict(sim.render(list(self.cameras)), q, instruction, subtask, int(rng.integers(2**31)))
+                chunk, lat = self._predict(self._images(), q, instruction, subtask, int(rng.integers(2**31)))
                 latencies.append(lat)
                 delay = lat if cfg.inference_delay_s is None else cfg.inference_delay_s
                 sched.started(now)

@@ -118,6 +118,22 @@ def read_checkpoint_config(path: str | Path) -> tuple[PolicyConfig, dict]:
         raise CheckpointError(f"{cfg_path}: {e}") from e
 
 
+def read_training_data(path: str | Path) -> dict | None:
+    """config.json's "training_data" (task, seeds, perturbations, episodes: data/provenance.py) of
+    any AtomVLA checkpoint directory; None when it records none (checkpoints saved before it did)."""
+    cfg_path = Path(path) / CONFIG_FILE
+    if not cfg_path.is_file():
+        raise CheckpointError(f"{path}: no {CONFIG_FILE}; not an AtomVLA checkpoint")
+    try:
+        meta = json.loads(cfg_path.read_text())
+    except (OSError, ValueError) as e:
+        raise CheckpointError(f"{cfg_path}: unreadable ({e})") from None
+    data = meta.get("training_data") if isinstance(meta, dict) else None
+    if data is not None and not isinstance(data, dict):
+        raise CheckpointError(f"{cfg_path}: training_data must be an object, got {type(data).__name__}")
+    return data
+
+
 def save_policy(policy, path: str | Path, *, include_backbone: bool = True, dtype: torch.dtype | None = None,
                 extra: Callable[[Path], None] | None = None, metadata: dict | None = None) -> Path:
     """Write `policy` to directory `path` (replaced atomically: a crash leaves the old one intact).

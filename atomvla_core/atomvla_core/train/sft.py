@@ -55,6 +55,11 @@ class SFTConfig:
     seed: int = 0
     num_workers: int = 0  # DataLoader workers (processing runs in them)
     gradient_checkpointing: bool = False  # recompute backbone activations in backward (less memory, ~30% slower)
+    # Std of Gaussian noise added to the normalised proprioceptive state s_t of every training
+    # sample (0: off). Smooth demos make a_{t:t+N} predictable from s_t alone, so a policy can learn
+    # to continue its own motion and ignore the images ("copycat"): fine open-loop on expert states,
+    # drifting in closed loop. Noise on s_t makes the images the reliable cue for where to go.
+    state_noise: float = 0.0
     device: str = "auto"
     progress: bool = True
 
@@ -67,6 +72,8 @@ class SFTConfig:
             raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
         if self.lr <= 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.state_noise < 0:
+            raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
 
 
 @dataclass
@@ -148,6 +155,7 @@ def train_sft(
     *,
     resume: bool = False,
     overwrite: bool = False,
+    provenance: dict | None = None,
 ) -> SFTResult:
     """Train (or resume, from `out`) and write the checkpoint to `out`. Run under torchrun for DDP."""
     out = Path(out)
@@ -158,7 +166,7 @@ def train_sft(
         raise FileExistsError(f"--out {out} exists and is not a policy checkpoint; choose a new or empty directory")
     info = init_distributed(cfg.device)
     try:
-        return _train(policy_config, episodes, out, cfg, resume, info)
+        return _train(policy_config, episodes, out, cfg, resume, info, provenance)
     finally:
         if info.distributed:
             import torch.distributed as dist
@@ -167,7 +175,7 @@ def train_sft(
 
 
 def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, cfg: SFTConfig, resume: bool,
-           info: DistInfo) -> SFTResult:
+           info: DistInfo, provenance: dict | None = None) -> SFTResult:
     from tqdm import tqdm
 
     device = info.device
@@ -223,7 +231,7 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
                 shutil.copyfile(live, tmp / METRICS_FILE)
 
         save_policy(policy, out, include_backbone=include_backbone, extra=extra,
-                    metadata={"trained_steps": step_done})
+                    metadata={"trained_steps": step_done, **({"training_data": provenance} if provenance else {})})
         if live != metrics_path:
             live.unlink(missing_ok=True)
             metrics.path = metrics_path
@@ -241,8 +249,13 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
             g["lr"] = lr
         noise, tau = step_noise(cfg.seed, step, batches.global_batch, cfg.diffusion_repeats, head.chunk_size,
                                 head.action_dim, info)
+        state = batch.state
+        if cfg.state_noise > 0:  # seeded per step like the flow noise: resumable and world-size independent
+            g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step + 7_919)
+            jitter = torch.randn((batches.global_batch, state.shape[1]), generator=g)[info.rank::info.world_size]
+            state = state + cfg.state_noise * jitter.to(device)
         with autocast:
-            loss = model(batch.inputs, batch.state, batch.actions, noise, tau)
+            loss = model(batch.inputs, state, batch.actions, noise, tau)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
         optimizer.step()

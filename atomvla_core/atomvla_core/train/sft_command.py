@@ -7,6 +7,15 @@ from atomvla_core.model.config import get_policy_config
 from atomvla_core.train.sft import SFTConfig, SFTResult, train_sft
 
 
+def training_data(episodes, dataset: Path | None) -> dict:
+    """config.json's "training_data": task, layout seeds, perturbations (eval sim checks overlap)."""
+    from atomvla_core.data.provenance import summarize_training_data
+
+    if dataset is None:  # generated toy episodes: no sim layouts to overlap with
+        return {"episodes": len(episodes), "sources": ["synthetic"]}
+    return {**summarize_training_data(e.meta.get("provenance") for e in episodes), "dataset": str(Path(dataset).resolve())}
+
+
 def sft_command(
     config: str,
     out: Path,
@@ -58,7 +67,8 @@ def sft_command(
         from atomvla_core.train.datasets import load_dataset_episodes
 
         episodes = load_dataset_episodes(dataset, cams, image_size=hw, progress=cfg.progress)
-    result = train_sft(policy_config, episodes, out, cfg, resume=resume, overwrite=overwrite)
+    result = train_sft(policy_config, episodes, out, cfg, resume=resume, overwrite=overwrite,
+                       provenance=training_data(episodes, dataset))
     if not result.losses:
         return result, f"sft: {out} is already at step {result.end_step}; nothing trained"
     frames = sum(len(e) for e in episodes)

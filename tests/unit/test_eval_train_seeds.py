@@ -1,0 +1,87 @@
+"""`eval sim` refuses to evaluate on layout seeds the checkpoint trained on (unless
+--allow-train-seeds) and warns about seeds below the held-out range."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from atomvla_core.eval.errors import EvalInputError
+from atomvla_core.eval.train_seeds import check_eval_seeds, format_seeds
+
+TRAINED = {"task": "cube_to_bowl", "seeds": list(range(0, 20)) + [1005], "perturbations": ["none"], "episodes": 21}
+
+
+def test_format_seeds_collapses_runs():
+    assert format_seeds([7, 0, 1, 2, 5, 8]) == "0-2, 5, 7-8"
+
+
+def test_overlap_is_refused_naming_the_seeds_and_the_flag():
+    with pytest.raises(EvalInputError) as e:
+        check_eval_seeds(TRAINED, range(1000, 1010), checkpoint="ck")
+    msg = str(e.value)
+    assert "1005" in msg and "1000-1009" in msg and "--allow-train-seeds" in msg and "ck" in msg
+    assert "1004" not in msg.split("(")[1]  # only the overlapping seed is listed as trained on
+
+
+def test_allowed_overlap_and_low_seeds_are_warnings():
+    w = check_eval_seeds(TRAINED, range(18, 22), allow_train_seeds=True)
+    assert any("below 1000" in x for x in w) and any("18-19" in x and "--allow-train-seeds" in x for x in w)
+    assert check_eval_seeds(TRAINED, range(1010, 1030)) == []  # held out and untouched: silent
+
+
+def test_teleop_only_or_unrecorded_training_data_cannot_refuse():
+    assert check_eval_seeds({"episodes": 3, "sources": ["teleop"]}, range(1000, 1003)) == []
+    w = check_eval_seeds(None, range(1000, 1003))
+    assert len(w) == 1 and "records no training data" in w[0]
+
+
+@pytest.fixture(scope="module")
+def seeded_checkpoint(tmp_path_factory):
+    import torch
+
+    from atomvla_core.model.checkpoint import save_policy
+    from atomvla_core.model.config import get_policy_config
+    from atomvla_core.model.policy import AtomVLAPolicy
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny"
+    save_policy(AtomVLAPolicy.build(get_policy_config("tiny")), path, metadata={"training_data": TRAINED})
+    return path
+
+
+def test_eval_sim_cli_refuses_then_allows_with_the_flag(tmp_path, seeded_checkpoint):
+    import torch
+
+    from atomvla_core.cli import UserError, app
+
+    base = ["eval", "sim", "--checkpoint", str(seeded_checkpoint), "--episodes", "1", "--max-duration", "0.2",
+            "--camera-size", "32x24", "--inference-delay", "0.05", "--threads", "1"]
+    with pytest.raises(UserError, match=r"19.*--allow-train-seeds"):
+        CliRunner().invoke(app, [*base, "--seed", "19", "--out", str(tmp_path / "a")], catch_exceptions=False)
+    assert not (tmp_path / "a").exists()  # refused before anything was written
+    n = torch.get_num_threads()
+    try:
+        r = CliRunner().invoke(app, [*base, "--seed", "19", "--allow-train-seeds", "--out", str(tmp_path / "b")])
+    finally:
+        torch.set_num_threads(n)
+    assert r.exit_code == 0, r.output
+    assert "--allow-train-seeds" in r.output
+    doc = json.loads((tmp_path / "b/metrics.json").read_text())
+    assert any("19" in w and "evaluating anyway" in w for w in doc["warnings"])
+
+
+def test_eval_sim_policy_options_are_checked():
+    from atomvla_core.eval.commands import sim_policy
+    from atomvla_core.eval.sim_eval import SimEvalConfig
+
+    cfg = SimEvalConfig(seed=1000, episodes=2)
+    with pytest.raises(EvalInputError, match="--policy 'vla'"):
+        sim_policy("vla", None, cfg)
+    with pytest.raises(EvalInputError, match="needs --checkpoint"):
+        sim_policy("checkpoint", None, cfg)
+    with pytest.raises(EvalInputError, match="takes no --checkpoint"):
+        sim_policy("oracle", "x", cfg)
+    pol, label, warnings = sim_policy("oracle", None, cfg, oracle_chunk_size=4)
+    assert label == "oracle" and pol.chunk_size == 4 and warnings == []
