@@ -2,8 +2,10 @@
 # `make demo`: one episode of the full stack in simulation — MuJoCo shim + camera + policy +
 # subtask monitor + streamer + recorder — loopback-only, in this run's own ROS_DOMAIN_ID, with the
 # project's demo checkpoint (trained on its own scripted sim demos: scripts/train_demo_checkpoint.sh).
-# Prints task success, the subtask sequence, chunk latency, control-loop statistics and the MCAP path.
-# Extra arguments go to `atomvla run sim`, e.g.  bash scripts/demo.sh --seed 3 --perturbation height
+# Prints task success, the subtask sequence, chunk latency, control-loop statistics, the MCAP path and
+# the head camera's contact sheet PNG + mp4 written next to it. The layout is held-out seed 1000
+# (run sim's default; seeds < 1000 trained the checkpoint).
+# Extra arguments go to `atomvla run sim`, e.g.  bash scripts/demo.sh --seed 1003 --perturbation height
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh

@@ -8,7 +8,7 @@ export PYTHONUNBUFFERED=1
 # Usage: loopback_only CMD ARGS...
 loopback_only() {
   if [ "$(id -u)" -eq 0 ] && [ -z "${ATOMVLA_NO_NETNS:-}" ] && unshare -n true 2>/dev/null; then
-    unshare -n sh -c 'ip link set lo up && exec "$@"' sh "$@"
+    ATOMVLA_IN_NETNS=1 unshare -n sh -c 'ip link set lo up && exec "$@"' sh "$@"
   else
     "$@"
   fi

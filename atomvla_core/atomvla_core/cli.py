@@ -46,16 +46,19 @@ def version() -> None:
 # ---- commands of each area are added below this line (one block per area) ----
 
 # ---- runtime: the full stack in simulation (atomvla_ros.launcher) ----
-DEMO_CHECKPOINT = Path(__file__).resolve().parents[2] / "checkpoints" / "demo"
+from atomvla_core.eval.commands import default_checkpoint  # noqa: E402 (cheap: no torch)
+
+DEMO_CHECKPOINT = default_checkpoint()
 
 
 @run_app.command("sim")
 def run_sim_cmd(
     checkpoint: Path = typer.Option(DEMO_CHECKPOINT, help="Policy checkpoint directory (default: the project's demo checkpoint, trained on its own scripted sim demos)."),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
-    seed: int = typer.Option(0, help="Seed of the task layout."),
+    seed: int = typer.Option(1000, help="Seed of the task layout (>= 1000: held out from training)."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all"),
     duration: float = typer.Option(60.0, help="Wall-clock limit in seconds; the run also ends shortly after task success."),
+    episodes: int = typer.Option(1, help="More than 1: that many episodes (seeds SEED..) through `atomvla eval ros` (graph started once, reset between; no recording); the report goes to --record DIR."),
     record: Path | None = typer.Option(None, help="Record the episode (vendor topics + instruction) to an MCAP in this directory."),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second."),
@@ -68,6 +71,12 @@ def run_sim_cmd(
 
     if not checkpoint.is_dir():
         raise UserError(f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')")
+    if episodes > 1:
+        if record is None:
+            raise UserError("--episodes > 1 runs `atomvla eval ros`: give --record DIR for its report (metrics.json, index.html)")
+        eval_ros_cmd(episodes=episodes, seed=seed, out=record, checkpoint=checkpoint, task=task, perturbation=[perturbation],
+                     max_duration=30.0, camera_size="320x180", real_time_factor=real_time_factor, device=device, log_dir=log_dir,
+                     overwrite=False)
     try:
         from atomvla_ros.launcher import SimRunConfig, run_sim
     except ImportError as e:
@@ -314,7 +323,7 @@ def train_grpo_cmd(
 # ---- model + SFT: the policy (atomvla_core.model, atomvla_core.train.sft) ----
 @model_app.command("info")
 def model_info_cmd(
-    config: Optional[str] = typer.Option(None, help="Registered policy config: tiny | qwen3vl-4b."),
+    config: Optional[str] = typer.Option(None, help="Registered policy config: tiny | demo | qwen3vl-4b."),
     checkpoint: Optional[Path] = typer.Option(None, help="Policy checkpoint directory."),
 ) -> None:
     """Parameter counts per module and memory figures (the model is built on the meta device)."""
@@ -330,7 +339,7 @@ def model_info_cmd(
 
 @train_app.command("sft")
 def train_sft_cmd(
-    config: str = typer.Option("tiny", help="Policy config: tiny | qwen3vl-4b."),
+    config: str = typer.Option("tiny", help="Policy config: tiny (toy widths, 3 views at 64x64) | demo (the demo checkpoint's: head view 96x160) | qwen3vl-4b."),
     dataset: Optional[Path] = typer.Option(None, help="LeRobot v3 dataset directory (atomvla dataset export)."),
     synthetic: bool = typer.Option(False, help="Train on generated episodes (a pick-and-place toy task)."),
     steps: int = typer.Option(..., min=1, help="Total optimizer steps (with --resume: continue up to this)."),
@@ -417,7 +426,10 @@ def eval_bag_cmd(
 
 @eval_app.command("sim")
 def eval_sim_cmd(
-    checkpoint: Path = typer.Option(..., "--checkpoint", help="Policy checkpoint directory."),
+    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Policy checkpoint directory (--policy checkpoint or privileged; default for checkpoint: the project's demo checkpoint, checkpoints/demo)."),
+    policy: str = typer.Option("checkpoint", help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py)."),
+    allow_train_seeds: bool = typer.Option(False, help="Evaluate even on layout seeds the checkpoint records as training data."),
+    oracle_chunk_size: int = typer.Option(10, min=1, help="--policy oracle: steps per chunk."),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
     episodes: int = typer.Option(10, help="Episodes per perturbation (seeds SEED..SEED+N-1, the same under every perturbation)."),
     perturbation: list[str] = typer.Option(["none"], "--perturbation", help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several."),
@@ -426,7 +438,7 @@ def eval_sim_cmd(
     seed: int = typer.Option(0, help="Seed of the first episode."),
     policy_rate: float = typer.Option(15.0, help="Policy rate (Hz): chunk step i is t_obs + i / rate."),
     inference_delay: str = typer.Option("measured", help="'measured' (each inference's wall time passes in sim time) or a fixed delay in seconds."),
-    camera_size: Optional[str] = typer.Option(None, help="WIDTHxHEIGHT rendered for every camera (default 640x360)."),
+    camera_size: Optional[str] = typer.Option("320x180", help="WIDTHxHEIGHT rendered for every camera (default 320x180: what `sim collect` records the demos at and the ROS shim renders)."),
     num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
     plan_file: Optional[Path] = typer.Option(None, help="Subtask plan file for the monitor (default: the instruction templates)."),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
@@ -444,11 +456,67 @@ def eval_sim_cmd(
     try:
         code = eval_sim_command(
             checkpoint, out, task=task, episodes=episodes, perturbations=[p.strip() for e in perturbation for p in e.split(",") if p.strip()],
+            policy=policy, allow_train_seeds=allow_train_seeds, oracle_chunk_size=oracle_chunk_size,
             device=device, threads=threads, overwrite=overwrite, max_duration_s=max_duration, seed=seed, policy_rate_hz=policy_rate,
             inference_delay_s=parse_delay(inference_delay), camera_size=parse_camera_size(camera_size), num_steps=num_steps,
             plan_file=str(plan_file) if plan_file else None,
         )
     except EvalInputError as e:
+        raise UserError(str(e)) from None
+    raise typer.Exit(code)
+
+
+def _reexec_loopback_only() -> None:
+    """As root, re-run this very command in a loopback-only network namespace (once)."""
+    import sys
+
+    from atomvla_core.runtime.netns import reexec_loopback_only
+
+    reexec_loopback_only([sys.executable, "-m", "atomvla_core.cli", *sys.argv[1:]])
+
+
+@eval_app.command("ros")
+def eval_ros_cmd(
+    episodes: int = typer.Option(..., "--episodes", help="Episodes per perturbation (seeds SEED..SEED+N-1)."),
+    seed: int = typer.Option(1000, help="Seed of the first episode (>= 1000: held-out layouts)."),
+    out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png, logs/."),
+    checkpoint: Path = typer.Option(DEMO_CHECKPOINT, help="Policy checkpoint directory (default: the project's demo checkpoint)."),
+    task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
+    perturbation: list[str] = typer.Option(["none"], "--perturbation", help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several."),
+    max_duration: float = typer.Option(30.0, help="Longest episode in sim seconds (ends earlier on success or a latched streamer)."),
+    camera_size: str = typer.Option("320x180", help="WIDTHxHEIGHT the shim renders every camera at (the policy sees its own size anyway)."),
+    real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second of the shim."),
+    device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
+    log_dir: Optional[Path] = typer.Option(None, help="Node logs (default: OUT/logs)."),
+    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+) -> None:
+    """Closed loop over the real ROS graph (shim, camera, policy, subtask monitor, streamer over
+    DDS), started once and reset between episodes; same metrics.json/index.html as `eval sim`
+    ("runner": "ros"). Loopback-only, in ROS_DOMAIN_ID; as root in its own network namespace."""
+    import os
+
+    from atomvla_core.eval.commands import parse_camera_size
+    from atomvla_core.eval.errors import EvalInputError
+
+    if not checkpoint.is_dir():
+        raise UserError(f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')")
+    try:
+        size = parse_camera_size(camera_size)
+    except EvalInputError as e:
+        raise UserError(str(e)) from None
+    _reexec_loopback_only()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        from atomvla_ros.eval_ros import GraphError, eval_ros_command
+    except ImportError as e:
+        raise UserError(f"`atomvla eval ros` needs rclpy and atomvla_ros (the project's .venv has them): {e}") from e
+    try:
+        code = eval_ros_command(
+            checkpoint, out, overwrite=overwrite, device=device, log_dir=log_dir, task=task, episodes=episodes, seed=seed,
+            perturbations=tuple(p.strip() for e in perturbation for p in e.split(",") if p.strip()),
+            max_duration_s=max_duration, real_time_factor=real_time_factor, camera_size=size)
+    except (EvalInputError, GraphError) as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)
 

@@ -8,11 +8,14 @@ the supervisor (atomvla_core.runtime.supervisor) stops the whole group when one 
 Ctrl-C. This process also runs a small observer node: it publishes the task's instruction (from
 /sim/task_info) on /atomvla/instruction, starts/stops the recorder, and collects what the summary
 prints (task success, subtask sequence, chunk latency, control-loop statistics, the MCAP path).
+With --record, the head camera's contact sheet PNG (and an mp4 when PyAV is installed) is written
+next to the MCAP from the recording (atomvla_core.data.episode_video).
 """
 from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -72,7 +75,9 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
         ("streamer_node", {}),
     ]
     if cfg.record:
-        nodes.append(("recorder_node", {"out_dir": cfg.record, "source": "atomvla run sim"}))
+        # + the subtask, so the contact sheet can label each frame with it
+        nodes.append(("recorder_node", {"out_dir": cfg.record, "source": "atomvla run sim",
+                                        "extra_topics": ["/atomvla/subtask=std_msgs/msg/String"]}))
     specs = []
     for name, params in nodes:
         params = {**params, **cfg.extra_params.get(name, {})}
@@ -89,6 +94,7 @@ class RunSummary:
     subtasks: list[tuple[float, str]] = field(default_factory=list)
     diagnostics: dict[str, dict[str, str]] = field(default_factory=dict)  # status name -> key/values
     recording: str | None = None
+    media: dict[str, str] = field(default_factory=dict)  # contact_sheet / video -> path, or media_error
     exit_codes: dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
 
@@ -103,10 +109,21 @@ class RunSummary:
             if keep:
                 out.append(f"{name}: " + ", ".join(f"{k}={v}" for k, v in sorted(keep.items())))
         out.append(f"recorded MCAP: {self.recording or 'not recorded (use --record DIR)'}")
+        for k, v in self.media.items():
+            out.append(f"{k.replace('_', ' ')}: {v}")
         bad = {n: c for n, c in self.exit_codes.items() if c not in (0, None)}
         if bad:
             out.append(f"node exit codes: {bad}")
         return out
+
+
+def _episode_media(mcap: str) -> dict[str, str]:
+    from atomvla_core.data.episode_video import EpisodeVideoError, write_episode_media
+
+    try:
+        return {k: str(v) for k, v in write_episode_media(mcap).items()}
+    except (EpisodeVideoError, OSError, ValueError) as e:  # the run itself went fine: say what is missing
+        return {"media_error": f"no contact sheet/video: {e}"}
 
 
 def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
@@ -195,6 +212,9 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
         if recorder:
             msg = call(recorder["stop_success" if summary.success else "stop_failure"])
             summary.recording = msg
+            found = re.search(r"(\S+\.mcap)", msg)
+            if found and Path(found.group(1)).is_file():
+                summary.media = _episode_media(found.group(1))
     finally:
         summary.exit_codes = sup.shutdown()
         summary.wall_s = time.monotonic() - t0

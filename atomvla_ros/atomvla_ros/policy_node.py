@@ -8,6 +8,10 @@ next inference comes from atomvla_core.runtime.inference_scheduler (measured lat
 chunk lands before the current one runs out). Stale frames are not used. A model error is
 logged and counted, and the node keeps running: with no new chunk, the streamer's watchdog
 brings the robot to a hold.
+
+Service ~/reset (std_srvs/Trigger): a new episode (`atomvla eval ros`). The chunk of an inference
+in flight is dropped, frames/state/instruction/subtask are forgotten (frames stamped before the
+reset are ignored), and the node waits for the next instruction on /atomvla/instruction.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import Image, JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from atomvla_core.robot import SIDES, arm_slice, gripper_index
@@ -69,6 +74,7 @@ class PolicyNode(Node):
         self.last_wait = ""
         self._last_obs_stamp: float | None = None
         self._chunk_age: list[float] = []
+        self._episode = 0  # bumped by ~/reset: an inference started before it publishes nothing
 
         self.chunk_pub = self.create_publisher(JointTrajectory, topics.ACTION_CHUNK, topics.RELIABLE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
@@ -79,6 +85,7 @@ class PolicyNode(Node):
             self.create_subscription(JointState, topics.feedback_gripper(side), lambda m, s=side: self._on_gripper(s, m), topics.VENDOR_QOS)
         self.create_subscription(String, topics.INSTRUCTION, self._on_instruction, topics.LATCHED_QOS)
         self.create_subscription(String, topics.SUBTASK, self._on_subtask, topics.LATCHED_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
         # The scheduler tick gets its own group so message callbacks never delay it.
         self.create_timer(float(p["scheduler_period_s"]), self._tick, callback_group=MutuallyExclusiveCallbackGroup())
         self.create_timer(float(p["diagnostics_period_s"]), self._diagnostics)
@@ -136,6 +143,19 @@ class PolicyNode(Node):
         with self._lock:
             self.obs.subtask = msg.data
 
+    def _on_reset(self, _req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        with self._lock:
+            self._episode += 1
+            in_flight = self.sched.busy
+            self.sched.reset()
+            self.obs.clear(not_before=self._now())
+            self._state[:] = np.nan  # both arms and grippers must report again
+            self._last_obs_stamp = None
+            self.last_wait = ""
+        resp.success = True
+        resp.message = f"episode {self._episode}: buffers cleared" + (", in-flight chunk dropped" if in_flight else "")
+        return resp
+
     # ---- inference
     def _tick(self) -> None:
         now = self._now()
@@ -149,12 +169,17 @@ class PolicyNode(Node):
             self.last_wait = ""
             self._last_obs_stamp = obs.stamp
             self.sched.started(now)
-        self._worker.submit(self._infer, obs)
+            episode = self._episode
+        self._worker.submit(self._infer, obs, episode)
 
-    def _infer(self, obs: Observation) -> None:
+    def _infer(self, obs: Observation, episode: int) -> None:
         stamp: float | None = None
         try:
             chunk = self.policy.predict_chunk(obs.images, obs.state, obs.instruction, obs.subtask, num_steps=self.num_steps)
+            with self._lock:
+                if episode != self._episode:  # reset while computing: the chunk belongs to the previous episode
+                    self.counts["chunks_dropped_by_reset"] += 1
+                    return
             self.chunk_pub.publish(chunk_to_msg(chunk, obs.stamp, self.dt))
             stamp = obs.stamp
             self.counts["chunks"] += 1

@@ -12,8 +12,11 @@ Vendor interface (names, types, QoS from atomvla_ros.topics):
 Ground truth:
   /sim/object_poses  geometry_msgs/PoseArray (frame base_link; order = "objects" in task_info)
   /sim/task_success  std_msgs/Bool
-  /sim/task_info     std_msgs/String, JSON (task, seed, perturbation, arm, instruction, layout), latched
+  /sim/task_info     std_msgs/String, JSON (episode, task, seed, perturbation, arm, instruction, layout), latched
+  /sim/episode_state std_msgs/String, JSON {episode, sim_time, success} at the ground-truth rate
   /sim/reset         std_srvs/Trigger: new episode from the current task/seed/perturbation params
+                     (set them first with the parameter service); answers JSON incl. "episode"
+"episode" counts resets (1 at start-up), so consumers can drop messages of an earlier episode.
 Malformed commands are refused (last good target held), counted on /diagnostics, and warned
 about at most once per warn_throttle_s per topic and reason.
 
@@ -101,6 +104,7 @@ class SimRobotNode(Node):
         self._pub_poses = self.create_publisher(PoseArray, topics.SIM_OBJECT_POSES, topics.RELIABLE_QOS)
         self._pub_success = self.create_publisher(Bool, topics.SIM_TASK_SUCCESS, topics.RELIABLE_QOS)
         self._pub_info = self.create_publisher(String, topics.SIM_TASK_INFO, topics.LATCHED_QOS)
+        self._pub_state = self.create_publisher(String, topics.SIM_EPISODE_STATE, topics.RELIABLE_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         for s in SIDES:
             self.create_subscription(JointState, topics.command_arm(s), lambda m, s=s: self._on_arm(s, m), q)
@@ -210,7 +214,8 @@ class SimRobotNode(Node):
             return response
         lay = self.sim.layout
         response.success = True
-        response.message = json.dumps({"task": lay.task, "seed": lay.seed, "perturbation": lay.perturbation, "instruction": lay.instruction})
+        response.message = json.dumps({"episode": self._generation, "task": lay.task, "seed": lay.seed,
+                                       "perturbation": lay.perturbation, "instruction": lay.instruction})
         return response
 
     # ---- physics thread
@@ -229,7 +234,7 @@ class SimRobotNode(Node):
         self._pacer.start(time.monotonic(), self.sim.physics_steps)
         lay = self.sim.layout
         info = {
-            "task": lay.task, "seed": lay.seed, "perturbation": lay.perturbation, "arm": lay.arm,
+            "episode": self._generation, "task": lay.task, "seed": lay.seed, "perturbation": lay.perturbation, "arm": lay.arm,
             "instruction": lay.instruction, "objects": list(lay.object_names), "layout": lay.to_dict(),
             "timestep": self.sim.config.timestep, "real_time_factor": self._pacer.rtf,
             "cameras": {c: {"width": cfg.width, "height": cfg.height, "rate_hz": self._cam_rate[c]} for c, cfg in self._render_cfg.cameras.items()},
@@ -305,6 +310,8 @@ class SimRobotNode(Node):
         self._pub_poses.publish(msg)
         self._last_success = self.sim.is_success()
         self._pub_success.publish(Bool(data=self._last_success))
+        self._pub_state.publish(String(data=json.dumps(
+            {"episode": self._generation, "sim_time": round(self.sim.time, 4), "success": self._last_success})))
 
     def _request_render(self, cameras: list[str]) -> None:
         # one snapshot for every camera due now: frames of one tick share a stamp (camera_node syncs on it)

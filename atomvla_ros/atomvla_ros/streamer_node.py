@@ -11,9 +11,15 @@ the measured pose, and nothing is published until then.
 Executor: single-threaded (atomvla_ros.node_main explains why: this rclpy's MultiThreadedExecutor
 starves a 100 Hz timer under the vendor feedback rate). Callbacks are microseconds long, so the
 control timer keeps its period; the lock guards the streamer should a caller add threads.
+
+Service ~/enable (std_srvs/SetBool), for episode resets (`atomvla eval ros`): false stops
+publishing commands at once and answers with the final status of the episode's streamer (JSON);
+true starts a fresh streamer (new plan, counters, latches) from feedback of both arms and grippers
+stamped after the call (same clock as this node), i.e. from the new pose, never the previous episode's.
 """
 from __future__ import annotations
 
+import json
 import threading
 import time
 from collections import Counter
@@ -24,7 +30,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
-from std_srvs.srv import Trigger
+from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from atomvla_core.control import (
@@ -39,7 +45,7 @@ from atomvla_core.control import (
 from atomvla_core.robot import SIDES, arm_slice, gripper_index, load_joint_limits
 
 from . import topics
-from .conversions import diagnostic_status, joint_state, msg_to_chunk, sec_to_stamp
+from .conversions import diagnostic_status, joint_state, msg_to_chunk, sec_to_stamp, stamp_to_sec
 from .node_main import run_node
 from .params import declare_defaults
 
@@ -97,6 +103,9 @@ class StreamerNode(Node):
         self._counts: Counter[str] = Counter()  # node-level: chunks_before_start, bad_feedback, ...
         self._last_warn: dict[str, float] = {}
         self._timing = CycleTiming()
+        self._enabled = True
+        self._activation = 1  # counts ~/enable true calls; on /diagnostics so stale status can be told apart
+        self._fb_not_before = float("-inf")  # header stamp: feedback sent before ~/enable true may show the old pose
 
         io = MutuallyExclusiveCallbackGroup()
         control = MutuallyExclusiveCallbackGroup()
@@ -113,6 +122,7 @@ class StreamerNode(Node):
         self.create_subscription(Bool, topics.ESTOP, self._on_estop, topics.ESTOP_QOS, callback_group=io)
         self._reset_service = str(p["reset_service"])
         self.create_service(Trigger, self._reset_service, self._on_reset, callback_group=io)
+        self.create_service(SetBool, "~/enable", self._on_enable, callback_group=io)
         self.create_timer(self._config.control_period, self._on_cycle, callback_group=control)
         self.create_timer(float(p["diagnostics_period_s"]), self._publish_diagnostics, callback_group=io)
         self.get_logger().info(
@@ -137,6 +147,8 @@ class StreamerNode(Node):
         if q.size < 6 or not np.all(np.isfinite(q[:6])):
             self._counts["bad_feedback"] += 1
             return self._warn("bad_feedback", f"ignoring arm feedback of {side}: need 6 finite positions, got {q.tolist()}")
+        if stamp_to_sec(msg.header.stamp) < self._fb_not_before:
+            return
         with self._lock:
             self._fb[arm_slice(side)] = q[:6]
             self._fb_time[f"arm_{side}"] = time.monotonic()
@@ -146,6 +158,8 @@ class StreamerNode(Node):
         if g.size < 1 or not np.isfinite(g[0]):
             self._counts["bad_feedback"] += 1
             return self._warn("bad_feedback", f"ignoring gripper feedback of {side}: need 1 finite position, got {g.tolist()}")
+        if stamp_to_sec(msg.header.stamp) < self._fb_not_before:
+            return
         with self._lock:
             self._fb[gripper_index(side)] = g[0]
             self._fb_time[f"gripper_{side}"] = time.monotonic()
@@ -161,7 +175,9 @@ class StreamerNode(Node):
         with self._lock:
             s = self._streamer
             rejected: Exception | None = None
-            if s is None:
+            if not self._enabled:
+                self._counts["chunks_while_disabled"] += 1
+            elif s is None:
                 self._counts["chunks_before_start"] += 1
             else:
                 try:
@@ -171,6 +187,8 @@ class StreamerNode(Node):
                 except Exception as e:  # a bug, not bad input: count it, keep the current plan
                     self._counts["internal_errors"] += 1
                     rejected, n = e, self._counts["internal_errors"]
+        if not self._enabled:
+            return
         if s is None:
             self._warn("before_start", "action chunk before feedback of both arms and grippers: ignored")
         elif rejected is not None:
@@ -202,6 +220,23 @@ class StreamerNode(Node):
             self.get_logger().warning(f"reset: {text}")
         return response
 
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        with self._lock:
+            st = self._streamer.status().as_dict() if self._streamer is not None else None
+            if request.data:
+                self._activation += 1
+                self._streamer, self._pending_estop = None, False
+                self._fb_time.clear()  # only feedback from now on may seed the new streamer
+                self._fb_not_before = self._now()
+                self._counts.clear()
+                self._timing = CycleTiming()
+            self._enabled = bool(request.data)
+            activation = self._activation
+        response.success = True
+        response.message = json.dumps({"enabled": bool(request.data), "activation": activation, "status": st})
+        self.get_logger().info(f"output {'enabled (fresh streamer)' if request.data else 'disabled'}")
+        return response
+
     # ---- control cycle (own group)
     def _feedback(self, t: float) -> tuple[np.ndarray | None, bool]:
         """(latest 14-D feedback or None if incomplete, is it fresh)."""
@@ -214,6 +249,8 @@ class StreamerNode(Node):
         t0 = time.monotonic()
         now = self._now()
         with self._lock:
+            if not self._enabled:
+                return
             fb, fresh = self._feedback(t0)
             if self._streamer is None:
                 if fb is None:
@@ -255,6 +292,8 @@ class StreamerNode(Node):
                 text += f"; {sum(st.rejections.values())} chunks rejected"
         values.update({k: round(v, 3) for k, v in self._timing.summary().items()})
         values["cycles"] = self._timing.cycles
+        values["activation"] = self._activation
+        values["enabled"] = self._enabled
         values["control_rate_hz"] = round(1 / self._config.control_period, 3)
         for k in ("chunks_before_start", "unreadable_chunks", "bad_feedback", "stale_feedback_cycles", "internal_errors", "cycle_errors"):
             values[k] = counts.get(k, 0)

@@ -125,8 +125,8 @@ class SubtaskMonitorNode(Node):
                 return
         self._publish(st.instruction)
 
-    def _publish(self, subtask: str) -> None:
-        if subtask != self.published:
+    def _publish(self, subtask: str, force: bool = False) -> None:
+        if force or subtask != self.published:
             self.subtask_pub.publish(String(data=subtask))
             self.get_logger().info(f"subtask: {subtask!r}")
             self.published = subtask
@@ -138,8 +138,8 @@ class SubtaskMonitorNode(Node):
                 self.tracker.reset(self._now())
                 st = self.tracker.status(self._now())
         resp.success, resp.message = (True, f"reset to {st.instruction!r}") if ok else (False, "no plan yet")
-        if ok:
-            self._publish(st.instruction)
+        if ok:  # always republish: a policy reset for a new episode forgot the subtask
+            self._publish(st.instruction, force=True)
         return resp
 
     def _srv_advance(self, _req, resp):

@@ -59,6 +59,9 @@ DIAGNOSTICS = "/diagnostics"
 SIM_OBJECT_POSES = "/sim/object_poses"
 SIM_TASK_SUCCESS = "/sim/task_success"
 SIM_TASK_INFO = "/sim/task_info"
+# JSON {"episode", "sim_time", "success"} at the ground-truth rate: the episode tag lets an
+# evaluator ignore messages of the previous episode still in transit after a reset.
+SIM_EPISODE_STATE = "/sim/episode_state"
 
 # Frames and chunks: reliable, shallow queue (a late chunk is worthless, a lost one costs a cycle).
 RELIABLE_QOS = QoSProfile(

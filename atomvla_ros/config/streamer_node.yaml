@@ -13,6 +13,9 @@
 #               /diagnostics                               state, rejections by reason, cycle timing
 #   service     reset_service (std_srvs/Trigger)           releases an e-stop or tracking fault once
 #                                                          the command has stopped; then holds
+#               ~/enable (std_srvs/SetBool)                false: publish nothing (answers the final status,
+#                                                          JSON); true: fresh streamer from new feedback
+#                                                          (episode resets, `atomvla eval ros`)
 streamer_node:
   ros__parameters:
     # Control loop: one command per cycle on every vendor command topic.

@@ -114,3 +114,22 @@ def test_an_older_set_completing_late_does_not_replace_a_newer_one():
     b.add_image("wrist_left", 1.0, img)  # completes the 1.0 set after the 2.0 one
     b.set_state(np.zeros(14), now=2.0)
     assert b.snapshot(2.1).stamp == 2.0
+
+
+def test_clear_forgets_the_episode_and_ignores_frames_rendered_before_the_reset():
+    b = ObservationBuffer(("head",))
+    img = np.zeros((2, 2, 3), np.uint8)
+    b.instruction, b.subtask = "x", "pick"
+    b.add_image("head", 1.0, img)
+    b.set_state(np.zeros(14), now=1.0)
+    assert isinstance(b.snapshot(1.05), Observation)
+    b.clear(not_before=2.0)
+    assert "instruction" in b.snapshot(2.1) and b.subtask == ""
+    b.instruction = "x"
+    b.add_image("head", 1.9, img + 1)  # in transit from the previous episode: dropped
+    assert "complete" in b.snapshot(2.1)
+    b.add_image("head", 2.05, img + 2)
+    assert "feedback" in b.snapshot(2.1)  # the old state went too
+    b.set_state(np.ones(14), now=2.1)
+    obs = b.snapshot(2.1)
+    assert obs.stamp == 2.05 and obs.images["head"][0, 0, 0] == 2

@@ -76,3 +76,16 @@ def test_failed_inference_does_not_advance_the_chunk():
 def test_config_rejects_nonsense():
     with pytest.raises(ValueError, match="min_steps_between"):
         SchedulerConfig(horizon=4, min_steps_between=5)
+
+
+def test_reset_starts_a_new_timeline_but_keeps_latency_and_the_inference_in_flight():
+    s = InferenceScheduler(SchedulerConfig(horizon=10, dt=0.1, min_steps_between=3))
+    s.started(0.0)
+    s.finished(0.2, 0.0)
+    assert not s.should_start(0.25)  # the chunk still covers the present
+    s.started(0.5)
+    s.reset()
+    assert s.busy and not s.should_start(0.51)  # one worker: wait for the one in flight
+    s.finished(0.7, None)  # its chunk was dropped (previous episode)
+    assert s.should_start(0.71)  # no timeline, no min-steps wait: start at once
+    assert s.latency_estimate() == pytest.approx(0.2)

@@ -72,6 +72,13 @@ class InferenceScheduler:
             return float("-inf")
         return self._chunk_end - self.latency_estimate() - self.config.margin
 
+    def reset(self) -> None:
+        """A new episode: forget the chunk timeline (start the next inference at once). The latency
+        measurements stay (same model, same machine), and so does an inference in flight: its
+        finished() call is still expected, so the worker is never given two at a time."""
+        self._last_start = None
+        self._chunk_end = None
+
     # -- decisions
     def should_start(self, now: float) -> bool:
         if self.busy:

@@ -40,10 +40,23 @@ class ObservationBuffer:
         self._state_time = float("-inf")
         self.instruction = ""
         self.subtask = ""
+        self._not_before = float("-inf")
+
+    def clear(self, not_before: float) -> None:
+        """Forget everything (a new episode): frames, state, instruction, subtask. Frames stamped
+        before `not_before` are ignored from now on: sets rendered before the reset may still be
+        in transit and would show the policy the previous episode's scene."""
+        self._sets.clear()
+        self._complete = None
+        self._state, self._state_time = None, float("-inf")
+        self.instruction = self.subtask = ""
+        self._not_before = float(not_before)
 
     def add_image(self, camera: str, stamp: float, image: np.ndarray) -> None:
         if camera not in self.cameras:
             raise KeyError(f"unknown camera {camera!r}; expected one of {self.cameras}")
+        if stamp < self._not_before:
+            return
         s = self._sets.setdefault(stamp, {})
         s[camera] = image
         if len(s) == len(self.cameras) and (self._complete is None or stamp > self._complete[0]):
