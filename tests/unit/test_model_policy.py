@@ -39,6 +39,33 @@ def test_head_starts_at_zero_velocity():
     assert v.shape == (2, 6, 14) and torch.count_nonzero(v) == 0
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 1000), st.integers(1, 12))
+def test_context_positions_let_the_head_tell_where_a_token_is(seed, n_pos):
+    cfg = dict(width=32, depth=2, num_heads=4, chunk_size=6, time_embed_dim=16)
+    torch.manual_seed(seed)
+    plain = DiTActionHead(ActionHeadConfig(**cfg), context_dim=24)
+    for p in plain.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    posed = DiTActionHead(ActionHeadConfig(**cfg, context_positions=n_pos), context_dim=24)
+    missing, unexpected = posed.load_state_dict(plain.state_dict(), strict=False)
+    assert missing == ["context_position"] and not unexpected
+    x, tau, s = torch.randn(1, 6, 14), torch.tensor([0.4]), torch.randn(1, 14)
+    feats, mask = torch.randn(1, 7, 24), torch.ones(1, 7, dtype=torch.bool)
+    swapped = feats[:, [1, 0, 2, 3, 4, 5, 6]]  # the same tokens, the first two trading places
+    with torch.no_grad():
+        # zero-initialised: a warm start computes exactly the old function, which cannot tell order
+        base = posed(x, tau, s, posed.project_context(feats), mask)
+        torch.testing.assert_close(base, plain(x, tau, s, plain.project_context(feats), mask))
+        torch.testing.assert_close(base, posed(x, tau, s, posed.project_context(swapped), mask))
+        torch.nn.init.normal_(posed.context_position, std=1.0)
+        moved = posed(x, tau, s, posed.project_context(feats), mask)
+        assert not torch.allclose(moved, posed(x, tau, s, posed.project_context(swapped), mask))
+        # more tokens than positions: the rest pass through unchanged, nothing fails
+        long = torch.randn(1, n_pos + 5, 24)
+        assert posed.project_context(long).shape == (1, n_pos + 5, 32)
+
+
 def test_head_conditions_on_tau_state_and_context_but_not_on_masked_tokens():
     head = _head()
     x, tau, s = torch.randn(1, 6, 14), torch.tensor([0.3]), torch.randn(1, 14)

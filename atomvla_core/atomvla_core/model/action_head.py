@@ -84,6 +84,9 @@ class DiTActionHead(nn.Module):
         self.state_mlp = nn.Sequential(nn.Linear(config.state_dim, w), nn.SiLU(), nn.Linear(w, w))
         self.context_norm = nn.LayerNorm(context_dim)
         self.context_proj = nn.Linear(context_dim, w)
+        # zero-initialised: a head warm-started from one without them computes the same function
+        self.context_position = (nn.Parameter(torch.zeros(1, config.context_positions, w))
+                                 if config.context_positions else None)
         self.blocks = nn.ModuleList(DiTBlock(w, config.num_heads, config.mlp_ratio) for _ in range(config.depth))
         self.final_norm = nn.LayerNorm(w, elementwise_affine=False, eps=1e-6)
         self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(w, 2 * w))
@@ -94,7 +97,11 @@ class DiTActionHead(nn.Module):
 
     def project_context(self, features: torch.Tensor) -> torch.Tensor:
         """H_t (B, L, D_vlm) -> the keys/values width of the head; cacheable per observation."""
-        return self.context_proj(self.context_norm(features))
+        ctx = self.context_proj(self.context_norm(features))
+        if self.context_position is not None:
+            n = min(ctx.shape[1], self.context_position.shape[1])
+            ctx = torch.cat([ctx[:, :n] + self.context_position[:, :n].to(ctx.dtype), ctx[:, n:]], dim=1)
+        return ctx
 
     def forward(
         self,

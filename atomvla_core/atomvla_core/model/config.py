@@ -84,12 +84,19 @@ class ActionHeadConfig:
     action_dim: int = ACTION_DIM
     state_dim: int = ACTION_DIM
     time_embed_dim: int = 256  # sinusoidal features of tau before the MLP
+    # Learned embeddings added to the first `context_positions` context tokens (0: none). The
+    # prompt puts the images first, so token i is always the same image patch: the head can tell
+    # *where* a token is, which the backbone's features carry only weakly in a small model trained
+    # from scratch (M-RoPE shapes attention scores, not the values the head reads).
+    context_positions: int = 0
 
     def __post_init__(self) -> None:
         if self.width % self.num_heads:
             raise ValueError(f"width {self.width} must be divisible by num_heads {self.num_heads}")
         if self.chunk_size < 1 or self.action_dim < 1 or self.depth < 1:
             raise ValueError("chunk_size, action_dim and depth must be >= 1")
+        if self.context_positions < 0:
+            raise ValueError(f"context_positions must be >= 0, got {self.context_positions}")
 
 
 @dataclass(frozen=True)
