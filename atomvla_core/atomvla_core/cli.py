@@ -354,6 +354,7 @@ def train_sft_cmd(
     train_backbone: Optional[bool] = typer.Option(None, "--train-backbone/--freeze-backbone", help="Default: the config's (trainable)."),
     input_mode: Optional[str] = typer.Option(None, help="image_only | instruction | instruction_subtask (default)."),
     chunk_size: Optional[int] = typer.Option(None, min=1, help="Action horizon N (default: the config's, 10)."),
+    context_positions: Optional[int] = typer.Option(None, min=0, help="Learned position embeddings on the first N context tokens of the head (default: the config's; 0: none)."),
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on CUDA, off on CPU) | bf16 | off."),
     device: str = typer.Option("auto", help="auto | cpu | cuda (under torchrun each rank takes its LOCAL_RANK GPU)."),
     save_every: int = typer.Option(0, min=0, help="Checkpoint every N steps (0: at the end only)."),
@@ -361,6 +362,9 @@ def train_sft_cmd(
     seed: int = typer.Option(0, help="Seed of init, data order and noise."),
     workers: int = typer.Option(0, min=0, help="DataLoader worker processes."),
     gradient_checkpointing: bool = typer.Option(False, help="Recompute backbone activations in backward (less memory)."),
+    state_noise: float = typer.Option(0.0, min=0.0, help="Std of noise on the normalised proprioceptive state in training (against copying one's own motion)."),
+    init: Optional[Path] = typer.Option(None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."),
+    stop_after: int = typer.Option(0, min=0, help="Stop and save after this many steps; the lr schedule stays that of --steps (0: run to --steps)."),
     episodes: int = typer.Option(8, min=1, help="With --synthetic: how many episodes."),
     episode_length: int = typer.Option(20, min=8, help="With --synthetic: frames per episode."),
     resume: bool = typer.Option(False, help="Continue the run saved in --out (weights, optimizer, step, RNG)."),
@@ -377,10 +381,11 @@ def train_sft_cmd(
         _, summary = sft_command(
             config, out, steps, dataset=dataset, synthetic=synthetic, synthetic_episodes=episodes,
             synthetic_length=episode_length, weights=weights, train_backbone=train_backbone, input_mode=input_mode,
-            chunk_size=chunk_size, resume=resume, overwrite=overwrite, batch_size=batch_size, lr=lr, lr_schedule=schedule,
+            chunk_size=chunk_size, context_positions=context_positions, resume=resume, overwrite=overwrite, batch_size=batch_size, lr=lr, lr_schedule=schedule,
             warmup_steps=warmup, diffusion_repeats=repeats, grad_clip=grad_clip, mixed_precision=mixed_precision,
             device=device, save_every=save_every, log_every=log_every, seed=seed, num_workers=workers,
-            gradient_checkpointing=gradient_checkpointing, progress=progress,
+            gradient_checkpointing=gradient_checkpointing, progress=progress, state_noise=state_noise,
+            init_from=str(init) if init else None, stop_after=stop_after,
         )
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError, CheckpointError) as e:
         raise UserError(str(e)) from None

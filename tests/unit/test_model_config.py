@@ -67,7 +67,8 @@ def test_demo_config_matches_the_experiment_driver_settings():
     c = get_policy_config("demo")
     assert c.backbone.cameras == ("head",) and c.backbone.image_size == (96, 160)
     assert c.backbone.vlm_config["vision_config"]["hidden_size"] == 64
-    assert (c.head.width, c.head.depth, c.head.chunk_size) == (128, 3, 10)
+    assert (c.head.width, c.head.depth, c.head.chunk_size, c.head.context_positions) == (128, 3, 10, 128)
+    assert c.head.context_positions >= 5 + c.backbone.tokens_per_image  # every image token has a position
     assert c.backbone.tokens_per_image == 60
     # the registry hands out copies: editing one never changes the next
     c.backbone.vlm_config["vision_config"]["hidden_size"] = 1

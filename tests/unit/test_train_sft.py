@@ -1,6 +1,7 @@
 """SFT: the tiny config memorises a small synthetic set; resume continues the exact loss curve."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -132,3 +133,34 @@ def test_bf16_autocast_step_runs_on_cpu(tmp_path):
     res = train_sft(get_policy_config("tiny"), synthetic_episodes(1, length=8), tmp_path / "bf",
                     _quick(1, mixed_precision="bf16"))
     assert len(res.losses) == 1 and np.isfinite(res.losses[0])
+
+
+def test_stop_after_keeps_the_schedule_of_steps_and_resumes_it_exactly(tmp_path):
+    episodes = synthetic_episodes(2, length=8)
+    cfg = get_policy_config("tiny")
+    cos = dict(lr_schedule="cosine")
+    straight = train_sft(cfg, episodes, tmp_path / "a", _quick(6, **cos))
+    part = train_sft(cfg, episodes, tmp_path / "b", _quick(6, stop_after=4, **cos))
+    assert (part.start_step, part.end_step) == (0, 4) and len(part.losses) == 4
+    rest = train_sft(cfg, episodes, tmp_path / "b", _quick(6, **cos), resume=True)
+    np.testing.assert_allclose(part.losses + rest.losses, straight.losses, rtol=1e-5, atol=1e-6)
+
+
+def test_warm_start_copies_weights_and_allows_only_new_zero_initialised_parameters(tmp_path):
+    episodes = synthetic_episodes(2, length=8)
+    old = get_policy_config("tiny")
+    train_sft(old, episodes, tmp_path / "old", _quick(2))
+    new = old.replace(**{"head.context_positions": 40})
+    # zero steps of change would be ideal; one step at a tiny lr shows the copy happened
+    res = train_sft(new, episodes, tmp_path / "new", dataclasses.replace(_quick(1, init_from=str(tmp_path / "old")), lr=1e-9))
+    assert len(res.losses) == 1
+    wo, wn = load_file(tmp_path / "old" / "model.safetensors"), load_file(tmp_path / "new" / "model.safetensors")
+    assert "head.context_position" in wn and "head.context_position" not in wo
+    for k in wo:
+        torch.testing.assert_close(wn[k], wo[k], rtol=1e-4, atol=1e-6, msg=k)
+    # a checkpoint of another shape is refused with the names that do not fit
+    wide = old.replace(**{"head.width": 32, "head.num_heads": 4})
+    with pytest.raises(ValueError, match="does not fit this config"):
+        train_sft(wide, episodes, tmp_path / "w", _quick(1, init_from=str(tmp_path / "old")))
+    with pytest.raises(FileNotFoundError, match="no model.safetensors"):
+        train_sft(old, episodes, tmp_path / "x", _quick(1, init_from=str(tmp_path / "nothing")))

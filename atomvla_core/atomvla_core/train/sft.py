@@ -60,6 +60,13 @@ class SFTConfig:
     # to continue its own motion and ignore the images ("copycat"): fine open-loop on expert states,
     # drifting in closed loop. Noise on s_t makes the images the reliable cue for where to go.
     state_noise: float = 0.0
+    # Warm start (a new run, not --resume): copy every weight of this checkpoint whose name and
+    # shape match; only parameters the old model lacks and that start at zero (e.g. the head's
+    # context positions) may be missing. The normaliser is refitted on this run's data.
+    init_from: str | None = None
+    # Stop (and save) once this many steps are done, without changing the lr schedule, which
+    # stays that of `steps` (0: run to `steps`). A later --resume continues the same schedule.
+    stop_after: int = 0
     device: str = "auto"
     progress: bool = True
 
@@ -72,6 +79,8 @@ class SFTConfig:
             raise ValueError(f"lr_schedule must be constant or cosine, got {self.lr_schedule!r}")
         if self.lr <= 0:
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.stop_after < 0:
+            raise ValueError(f"stop_after must be >= 0, got {self.stop_after}")
         if self.state_noise < 0:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
 
@@ -194,6 +203,8 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
         normalizer = Normalizer.fit(*dataset.states_and_actions(), kind=policy_config.normalization)
         with torch.device(device):
             policy = AtomVLAPolicy.build(policy_config, normalizer=normalizer)
+        if cfg.init_from:
+            _warm_start(policy, cfg.init_from)
         policy.train()
     if cfg.gradient_checkpointing and bb.trainable:
         policy.backbone.vlm.activation_checkpointing_enable({"use_reentrant": False})
@@ -242,7 +253,8 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
                dynamic_ncols=True)
     t_last = time.perf_counter()
     step = start
-    for step, batch in zip(range(start, cfg.steps), loader):
+    end = min(cfg.steps, cfg.stop_after) if cfg.stop_after else cfg.steps
+    for step, batch in zip(range(start, end), loader):
         batch = batch.to(device)
         lr = learning_rate(cfg, step)
         for g in optimizer.param_groups:
@@ -276,7 +288,28 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
             save(step + 1)
             barrier(info)
     bar.close()
-    save(cfg.steps)
+    save(end)
     barrier(info)
-    return SFTResult(out, start, cfg.steps, losses)
+    return SFTResult(out, start, end, losses)
+
+
+def _warm_start(policy: AtomVLAPolicy, checkpoint: str | Path) -> None:
+    from safetensors.torch import load_file
+
+    from atomvla_core.model.checkpoint import WEIGHTS_FILE
+
+    path = Path(checkpoint) / WEIGHTS_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"--init {checkpoint}: no {WEIGHTS_FILE} (expected a policy checkpoint directory)")
+    own = policy.state_dict()
+    weights = load_file(str(path))
+    bad = [k for k, v in weights.items() if k in own and own[k].shape != v.shape]
+    unknown = [k for k in weights if k not in own]
+    missing = [k for k in own if k not in weights]
+    nonzero = [k for k in missing if torch.count_nonzero(own[k])]
+    if bad or unknown or nonzero:
+        raise ValueError(f"--init {checkpoint} does not fit this config: shape mismatch {bad[:5]}, unknown {unknown[:5]}, "
+                         f"missing non-zero-initialised {nonzero[:5]}")
+    policy.load_state_dict(weights, strict=False)
+    log.info("warm start from %s (%d tensors; new, zero-initialised: %s)", checkpoint, len(weights), missing)
 

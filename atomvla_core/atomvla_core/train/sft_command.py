@@ -29,6 +29,7 @@ def sft_command(
     train_backbone: bool | None = None,
     input_mode: str | None = None,
     chunk_size: int | None = None,
+    context_positions: int | None = None,
     resume: bool = False,
     overwrite: bool = False,
     **sft_options,
@@ -47,6 +48,8 @@ def sft_command(
         changes["backbone.input_mode"] = input_mode
     if chunk_size is not None:
         changes["head.chunk_size"] = chunk_size
+    if context_positions is not None:
+        changes["head.context_positions"] = context_positions
     if changes:
         policy_config = policy_config.replace(**changes)
     if resume and changes:
