@@ -363,6 +363,7 @@ def train_sft_cmd(
     workers: int = typer.Option(0, min=0, help="DataLoader worker processes."),
     gradient_checkpointing: bool = typer.Option(False, help="Recompute backbone activations in backward (less memory)."),
     state_noise: float = typer.Option(0.0, min=0.0, help="Std of noise on the normalised proprioceptive state in training (against copying one's own motion)."),
+    state_dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Probability that a training sample's state is zeroed (the head must read the pose from the images)."),
     init: Optional[Path] = typer.Option(None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."),
     stop_after: int = typer.Option(0, min=0, help="Stop and save after this many steps; the lr schedule stays that of --steps (0: run to --steps)."),
     episodes: int = typer.Option(8, min=1, help="With --synthetic: how many episodes."),
@@ -384,7 +385,7 @@ def train_sft_cmd(
             chunk_size=chunk_size, context_positions=context_positions, resume=resume, overwrite=overwrite, batch_size=batch_size, lr=lr, lr_schedule=schedule,
             warmup_steps=warmup, diffusion_repeats=repeats, grad_clip=grad_clip, mixed_precision=mixed_precision,
             device=device, save_every=save_every, log_every=log_every, seed=seed, num_workers=workers,
-            gradient_checkpointing=gradient_checkpointing, progress=progress, state_noise=state_noise,
+            gradient_checkpointing=gradient_checkpointing, progress=progress, state_noise=state_noise, state_dropout=state_dropout,
             init_from=str(init) if init else None, stop_after=stop_after,
         )
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError, CheckpointError) as e:

@@ -164,3 +164,18 @@ def test_warm_start_copies_weights_and_allows_only_new_zero_initialised_paramete
         train_sft(wide, episodes, tmp_path / "w", _quick(1, init_from=str(tmp_path / "old")))
     with pytest.raises(FileNotFoundError, match="no model.safetensors"):
         train_sft(old, episodes, tmp_path / "x", _quick(1, init_from=str(tmp_path / "nothing")))
+
+
+def test_state_noise_and_dropout_change_training_and_are_validated(tmp_path):
+    episodes = synthetic_episodes(2, length=8)
+    cfg = get_policy_config("tiny")
+    clean = train_sft(cfg, episodes, tmp_path / "a", _quick(3))
+    noisy = train_sft(cfg, episodes, tmp_path / "b", _quick(3, state_noise=0.5, state_dropout=0.5))
+    again = train_sft(cfg, episodes, tmp_path / "c", _quick(3, state_noise=0.5, state_dropout=0.5))
+    assert clean.losses[0] == noisy.losses[0]  # the zero-initialised head ignores its inputs at step 0
+    assert clean.losses[1:] != noisy.losses[1:]
+    np.testing.assert_allclose(noisy.losses, again.losses, rtol=1e-6)  # seeded: reproducible
+    with pytest.raises(ValueError, match="state_dropout"):
+        SFTConfig(steps=1, state_dropout=1.0)
+    with pytest.raises(ValueError, match="state_noise"):
+        SFTConfig(steps=1, state_noise=-0.1)

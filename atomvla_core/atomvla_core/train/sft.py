@@ -60,6 +60,9 @@ class SFTConfig:
     # to continue its own motion and ignore the images ("copycat"): fine open-loop on expert states,
     # drifting in closed loop. Noise on s_t makes the images the reliable cue for where to go.
     state_noise: float = 0.0
+    # Probability that a training sample's state is replaced by zeros (the dataset mean once
+    # normalised), so the head must read the arm's pose and the goal from the images alone.
+    state_dropout: float = 0.0
     # Warm start (a new run, not --resume): copy every weight of this checkpoint whose name and
     # shape match; only parameters the old model lacks and that start at zero (e.g. the head's
     # context positions) may be missing. The normaliser is refitted on this run's data.
@@ -83,6 +86,8 @@ class SFTConfig:
             raise ValueError(f"stop_after must be >= 0, got {self.stop_after}")
         if self.state_noise < 0:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
+        if not 0.0 <= self.state_dropout < 1.0:
+            raise ValueError(f"state_dropout must be in [0, 1), got {self.state_dropout}")
 
 
 @dataclass
@@ -262,10 +267,11 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
         noise, tau = step_noise(cfg.seed, step, batches.global_batch, cfg.diffusion_repeats, head.chunk_size,
                                 head.action_dim, info)
         state = batch.state
-        if cfg.state_noise > 0:  # seeded per step like the flow noise: resumable and world-size independent
+        if cfg.state_noise > 0 or cfg.state_dropout > 0:  # seeded per step like the flow noise: resumable, world-size independent
             g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step + 7_919)
             jitter = torch.randn((batches.global_batch, state.shape[1]), generator=g)[info.rank::info.world_size]
-            state = state + cfg.state_noise * jitter.to(device)
+            keep = (torch.rand(batches.global_batch, generator=g) >= cfg.state_dropout)[info.rank::info.world_size]
+            state = (state + cfg.state_noise * jitter.to(device)) * keep[:, None].to(device, state.dtype)
         with autocast:
             loss = model(batch.inputs, state, batch.actions, noise, tau)
         loss.backward()
