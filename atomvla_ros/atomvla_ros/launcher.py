@@ -44,12 +44,13 @@ class SimRunConfig:
     extra_params: dict[str, dict[str, object]] = field(default_factory=dict)  # node -> {param: value}
 
 
-def _checkpoint_image_size(checkpoint: str) -> tuple[int, int]:
+def _checkpoint_inputs(checkpoint: str) -> tuple[tuple[int, int], list[str]]:
+    """(H, W) and the cameras the checkpoint's policy reads."""
     from atomvla_core.model.checkpoint import read_checkpoint_config
 
     cfg, _ = read_checkpoint_config(checkpoint)
     h, w = cfg.backbone.image_size
-    return int(h), int(w)
+    return (int(h), int(w)), list(cfg.backbone.cameras)
 
 
 def _args(module: str, params: dict[str, object]) -> list[str]:
@@ -63,14 +64,17 @@ def _args(module: str, params: dict[str, object]) -> list[str]:
 
 
 def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
-    h, w = cfg.image_size or _checkpoint_image_size(cfg.checkpoint)
+    size, cameras = _checkpoint_inputs(cfg.checkpoint)
+    h, w = cfg.image_size or size
     nodes: list[tuple[str, dict[str, object]]] = [
         ("sim_robot_node", {"task": cfg.task, "seed": cfg.seed, "perturbation": cfg.perturbation,
                             "real_time_factor": cfg.real_time_factor,
                             **{f"cameras.{c}.{k}": v for c in ("head", "wrist_left", "wrist_right")
                                for k, v in zip(("width", "height"), cfg.sim_camera_size)}}),
-        ("camera_node", {"width": w, "height": h}),
-        ("policy_node", {"checkpoint": cfg.checkpoint, "device": cfg.device}),
+        # only the cameras the policy reads: a set is complete (and a chunk can start) without
+        # waiting for views the model ignores
+        ("camera_node", {"width": w, "height": h, "cameras": cameras}),
+        ("policy_node", {"checkpoint": cfg.checkpoint, "device": cfg.device, "cameras": cameras}),
         ("subtask_monitor_node", {}),
         ("streamer_node", {}),
     ]

@@ -65,11 +65,11 @@
             <geom class="r1lite_body" type="box" pos="-0.03 0 0.09" size="0.08 0.26 0.1" rgba="0.82 0.82 0.85 1"/>
             <geom class="r1lite_body" type="capsule" fromto="-0.03 0 0.19 -0.03 0 0.59" size="0.025" rgba="0.22 0.22 0.25 1"/>
             <geom class="r1lite_body" type="box" pos="0.02 0 0.632" size="0.03 0.09 0.03" rgba="0.22 0.22 0.25 1"/>
-            <body name="camera_head_left_link" pos="0.054947 0.03149 0.63214" quat="0.35330145353102294 -0.6124755067188019 0.612553837075856 -0.35331237352526856" gravcomp="1">
+            <body name="camera_head_left_link" pos="0.054947 0.03149 0.63214" quat="0.353301453531 -0.612475506719 0.612553837076 -0.353312373525" gravcomp="1">
               <site name="camera_head_left_link_site"/>
               <camera name="head_camera" quat="0 1 0 0" fovy="70.0"/>
             </body>
-            <body name="camera_head_right_link" pos="0.054943 -0.03351 0.63214" quat="0.35330145353102294 -0.6124755067188019 0.612553837075856 -0.35331237352526856" gravcomp="1">
+            <body name="camera_head_right_link" pos="0.054943 -0.03351 0.63214" quat="0.353301453531 -0.612475506719 0.612553837076 -0.353312373525" gravcomp="1">
             </body>
             <body name="left_arm_base_link" pos="0 0.335 0.12306" gravcomp="1">
               <inertial pos="0.0030333 -0.0006954 0.0298" mass="0.786" fullinertia="0.00020964 0.0001998 0.00023746 1.4043e-06 5.6869e-06 -3.6573e-06"/>
@@ -103,7 +103,7 @@
                             <geom class="r1lite_body" type="box" pos="-0.03 0 0" size="0.03 0.068 0.025" rgba="0.22 0.22 0.25 1"/>
                             <site name="left_gripper_link_site"/>
                             <site name="left_grasp_site" pos="0.045 0 0" rgba="0 1 0 1"/>
-                            <body name="left_D405_link" pos="-0.019206 0.009 0.074757" quat="0.29913302336115544 -0.6407164721873964 0.6407188256747344 -0.2991341221401215" gravcomp="1">
+                            <body name="left_D405_link" pos="-0.019206 0.009 0.074757" quat="0.299133023361 -0.640716472187 0.640718825675 -0.29913412214" gravcomp="1">
                               <inertial pos="0.0090471 0.0155187 -0.0081959" mass="0.0681" fullinertia="2.7808e-05 2.1895e-05 2.0771e-05 -4.06e-10 1.505e-08 -3.7327e-06"/>
                               <geom class="r1lite_body" type="box" pos="0 0 -0.0125" size="0.021 0.021 0.0115" rgba="0.08 0.08 0.08 1"/>
                               <site name="left_D405_link_site"/>
@@ -161,7 +161,7 @@
                             <geom class="r1lite_body" type="box" pos="-0.03 0 0" size="0.03 0.068 0.025" rgba="0.22 0.22 0.25 1"/>
                             <site name="right_gripper_link_site"/>
                             <site name="right_grasp_site" pos="0.045 0 0" rgba="0 1 0 1"/>
-                            <body name="right_D405_link" pos="-0.019206 0.009 0.074757" quat="0.29913302336115544 -0.6407164721873964 0.6407188256747344 -0.2991341221401215" gravcomp="1">
+                            <body name="right_D405_link" pos="-0.019206 0.009 0.074757" quat="0.299133023361 -0.640716472187 0.640718825675 -0.29913412214" gravcomp="1">
                               <inertial pos="0.0090471 0.0155187 -0.0081959" mass="0.0681" fullinertia="2.7808e-05 2.1895e-05 2.0771e-05 -4.06e-10 1.505e-08 -3.7327e-06"/>
                               <geom class="r1lite_body" type="box" pos="0 0 -0.0125" size="0.021 0.021 0.0115" rgba="0.08 0.08 0.08 1"/>
                               <site name="right_D405_link_site"/>

@@ -175,6 +175,12 @@ def fs(v) -> str:
     return " ".join(f(x) for x in v)
 
 
+def fq(q) -> str:
+    """A computed quaternion, rounded to 12 decimals: the last bits of the trigonometry differ
+    between CPUs (seen: two machines disagreed in the 16th digit), the files must not."""
+    return fs(np.round(np.asarray(q, dtype=float), 12))
+
+
 # ----------------------------------------------------------------------------- geometry
 # Primitive shapes per link, in the link frame. kind: capsule (a, b, radius), box (pos, half,
 # optional rpy), cylinder (a, b, radius). role: "body" collides with the world only; "pad"
@@ -348,7 +354,7 @@ def _mj_geom(s: Shape, link: str) -> str:
     cls = "r1lite_pad" if s.role == "pad" else "r1lite_body"
     name = f' name="{link}_{s.name}"' if s.name else ""
     if s.kind == "box":
-        q = "" if s.rpy == (0, 0, 0) else f' quat="{fs(matrix_to_quat(rpy_to_matrix(s.rpy)))}"'
+        q = "" if s.rpy == (0, 0, 0) else f' quat="{fq(matrix_to_quat(rpy_to_matrix(s.rpy)))}"'
         return f'<geom{name} class="{cls}" type="box" pos="{fs(s.pos)}"{q} size="{fs(s.half)}" rgba="{s.rgba}"/>'
     a, b = np.asarray(s.a, float), np.asarray(s.b, float)
     return f'<geom{name} class="{cls}" type="{s.kind}" fromto="{fs(a)} {fs(b)}" size="{f(s.radius)}" rgba="{s.rgba}"/>'
@@ -401,7 +407,7 @@ def write_mjcf(facts: Facts, torso: tuple[float, float, float]) -> str:
         if joint is not None:
             attrs += f' pos="{fs(joint.xyz)}"'
             if any(joint.rpy):
-                attrs += f' quat="{fs(matrix_to_quat(rpy_to_matrix(joint.rpy)))}"'
+                attrs += f' quat="{fq(matrix_to_quat(rpy_to_matrix(joint.rpy)))}"'
             moving_tree = not link.startswith(("steer", "wheel"))
             if moving_tree and link != "base_link":
                 attrs += ' gravcomp="1"'

@@ -80,7 +80,10 @@ def test_eval_sim_policy_options_are_checked():
     with pytest.raises(EvalInputError, match="--policy 'vla'"):
         sim_policy("vla", None, cfg)
     with pytest.raises(EvalInputError, match="needs --checkpoint"):
-        sim_policy("checkpoint", None, cfg)
+        sim_policy("privileged", None, cfg)
+    # --policy checkpoint without --checkpoint evaluates the project's demo checkpoint
+    _, label, _ = sim_policy("checkpoint", None, cfg)
+    assert label.endswith("checkpoints/demo")
     with pytest.raises(EvalInputError, match="takes no --checkpoint"):
         sim_policy("oracle", "x", cfg)
     pol, label, warnings = sim_policy("oracle", None, cfg, oracle_chunk_size=4)
