@@ -56,13 +56,21 @@ class Probe:
         return self.diag.get(node, {}).get(key, default)
 
 
+def _input_size(ckpt: Path) -> tuple[int, int]:
+    from atomvla_core.model.checkpoint import read_checkpoint_config
+
+    h, w = read_checkpoint_config(ckpt)[0].backbone.image_size
+    return int(h), int(w)
+
+
 def _stack(start_node, ckpt: Path, *, policy: dict | None = None, sim: dict | None = None, monitor: dict | None = None):
     procs = {
-        "sim_robot_node": start_node("sim_robot_node", **{"cameras.head.width": 160, "cameras.head.height": 90,
+        # the head at the demos' 320x180, resized by camera_node to the checkpoint's input size
+        "sim_robot_node": start_node("sim_robot_node", **{"cameras.head.width": 320, "cameras.head.height": 180,
                                                           "cameras.wrist_left.width": 160, "cameras.wrist_left.height": 90,
                                                           "cameras.wrist_right.width": 160, "cameras.wrist_right.height": 90,
                                                           **(sim or {})}),
-        "camera_node": start_node("camera_node", width=64, height=64),
+        "camera_node": start_node("camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0]),
         "policy_node": start_node("policy_node", checkpoint=str(ckpt), **(policy or {})),
         "subtask_monitor_node": start_node("subtask_monitor_node", **(monitor or {})),
         "streamer_node": start_node("streamer_node"),
@@ -140,7 +148,7 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
 def test_faults_leave_the_stack_up_and_the_robot_holding(ros_node, start_node, spin_until, demo_checkpoint, fault):
     policy, sim = {}, {}
     if fault == "model_error":
-        policy = {"cameras": "[head]"}  # the checkpoint needs three views: every inference raises
+        policy = {"cameras": "[wrist_left]"}  # the checkpoint reads the head view: every inference raises
     elif fault == "missing_cameras":
         sim = {"cameras.wrist_left.rate_hz": 0.0, "cameras.wrist_right.rate_hz": 0.0}
     else:
