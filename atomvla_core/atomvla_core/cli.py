@@ -494,6 +494,7 @@ def eval_ros_cmd(
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second of the shim."),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     log_dir: Optional[Path] = typer.Option(None, help="Node logs (default: OUT/logs)."),
+    allow_train_seeds: bool = typer.Option(False, help="Evaluate even on layout seeds the checkpoint records as training data."),
     overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
 ) -> None:
     """Closed loop over the real ROS graph (shim, camera, policy, subtask monitor, streamer over
@@ -508,7 +509,14 @@ def eval_ros_cmd(
         raise UserError(f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')")
     try:
         size = parse_camera_size(camera_size)
-    except EvalInputError as e:
+        # the same refusal as eval sim: never score a checkpoint on the layouts it trained on
+        from atomvla_core.eval.train_seeds import check_eval_seeds
+        from atomvla_core.model.checkpoint import read_training_data
+
+        for w in check_eval_seeds(read_training_data(checkpoint), range(seed, seed + episodes),
+                                  allow_train_seeds=allow_train_seeds, checkpoint=str(checkpoint)):
+            typer.echo(f"warning: {w}", err=True)
+    except (EvalInputError, ValueError) as e:
         raise UserError(str(e)) from None
     _reexec_loopback_only()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

@@ -88,3 +88,12 @@ def test_eval_sim_policy_options_are_checked():
         sim_policy("oracle", "x", cfg)
     pol, label, warnings = sim_policy("oracle", None, cfg, oracle_chunk_size=4)
     assert label == "oracle" and pol.chunk_size == 4 and warnings == []
+
+
+def test_eval_ros_cli_refuses_training_seeds_before_starting_any_node(tmp_path, seeded_checkpoint):
+    from atomvla_core.cli import UserError, app
+
+    with pytest.raises(UserError, match=r"19.*--allow-train-seeds"):
+        CliRunner().invoke(app, ["eval", "ros", "--checkpoint", str(seeded_checkpoint), "--episodes", "2", "--seed", "18",
+                                 "--out", str(tmp_path / "r")], catch_exceptions=False)
+    assert not (tmp_path / "r").exists()
