@@ -98,23 +98,18 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             if log is not None and s.get("episode") == st["episode"]:
                 log.on_state(float(s["sim_time"]), bool(s["success"]))
 
-        def on_feedback(idx, msg: JointState) -> None:
-            log = st["log"]
-            if log is None or not fresh(msg.header.stamp):
-                return
-            if len(msg.position) < idx.stop - idx.start:
-                return
-            fb[idx] = msg.position[: idx.stop - idx.start]
-            log.on_feedback(fb)
+        def _joint_slice(into: np.ndarray, record: str):
+            """A callback that copies one arm's/gripper's JointState into `into[idx]` and logs the whole vector."""
+            def on_msg(idx, msg: JointState) -> None:
+                log = st["log"]
+                if log is None or not fresh(msg.header.stamp) or len(msg.position) < idx.stop - idx.start:
+                    return
+                into[idx] = msg.position[: idx.stop - idx.start]
+                getattr(log, record)(into)
+            return on_msg
 
-        def on_command(idx, msg: JointState) -> None:
-            log = st["log"]
-            if log is None or not fresh(msg.header.stamp):
-                return
-            if len(msg.position) < idx.stop - idx.start:
-                return
-            cmd[idx] = msg.position[: idx.stop - idx.start]
-            log.on_command(cmd)
+        on_feedback = _joint_slice(fb, "on_feedback")
+        on_command = _joint_slice(cmd, "on_command")
 
         def on_chunk(msg: JointTrajectory) -> None:
             log = st["log"]

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy", reason="rclpy (ros-jazzy-rclpy) is part of requirements.txt")
-simplejpeg = pytest.importorskip("simplejpeg", reason="simplejpeg is part of requirements.txt")
+import rclpy  # noqa: E402 (a required package: failing to import must fail the suite)
+import simplejpeg  # noqa: E402 (a required package: failing to import must fail the suite)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseArray  # noqa: E402

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy", reason="rclpy (ros-jazzy-rclpy) is part of requirements.txt")
+import rclpy  # noqa: E402 (a required package: failing to import must fail the suite)
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.node import Node  # noqa: E402

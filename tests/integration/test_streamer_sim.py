@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-rclpy = pytest.importorskip("rclpy", reason="rclpy (ros-jazzy-rclpy) is part of requirements.txt")
-pytest.importorskip("mujoco", reason="mujoco is part of requirements.txt")
+import rclpy  # noqa: E402 (a required package: failing to import must fail the suite)
+import mujoco  # noqa: E402,F401 (required: must fail, not skip)
 
 from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402

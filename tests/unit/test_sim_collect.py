@@ -16,7 +16,7 @@ from atomvla_core.sim.collect import (
     CollectConfig,
     CollectSummary,
     EpisodeResult,
-    _pose_matrix,
+    pose_matrix,
     _steps_at,
     collect_demos,
     episode_name,
@@ -49,7 +49,7 @@ def test_pose_matrix_matches_mujoco_quaternion_convention() -> None:
         ref = np.zeros(9)
         mujoco.mju_quat2Mat(ref, q)
         pos = rng.uniform(-1, 1, 3)
-        T = _pose_matrix(np.concatenate([pos, 3.0 * q]))  # not normalised on purpose
+        T = pose_matrix(np.concatenate([pos, 3.0 * q]))  # not normalised on purpose
         np.testing.assert_allclose(T[:3, :3], ref.reshape(3, 3), atol=1e-12)
         np.testing.assert_allclose(T[:3, 3], pos)
         np.testing.assert_allclose(T[3], [0, 0, 0, 1])

@@ -17,20 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from atomvla_core.robot.spec import ACTION_DIM
-
-
-def pose_matrix(pose7: np.ndarray) -> np.ndarray:
-    """[x y z qw qx qy qz] (SimRobot.object_poses) -> 4x4 homogeneous transform."""
-    p = np.asarray(pose7, dtype=float)
-    w, x, y, z = p[3:7] / np.linalg.norm(p[3:7])
-    T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-    T[:3, 3] = p[:3]
-    return T
+from atomvla_core.sim.collect import pose_matrix  # the expert's pose convention; privileged.py imports it from here
 
 
 class OraclePolicy:

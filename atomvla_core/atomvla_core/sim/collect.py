@@ -187,8 +187,8 @@ def ground_truth_subtasks(plan_subtasks: tuple[Subtask, ...], num_frames: int, i
     return subs, problems
 
 
-def _pose_matrix(pose7: np.ndarray) -> np.ndarray:
-    """[x y z qw qx qy qz] -> 4x4."""
+def pose_matrix(pose7: np.ndarray) -> np.ndarray:
+    """[x y z qw qx qy qz] (SimRobot.object_poses) -> 4x4 homogeneous transform (what the expert plans on)."""
     w, x, y, z = (float(v) for v in pose7[3:7] / np.linalg.norm(pose7[3:7]))
     T = np.eye(4)
     T[:3, :3] = [
@@ -233,7 +233,7 @@ class DemoCollector:
         poses = sim.object_poses()
         reason = ""
         try:
-            plan = expert.plan(obs.joint_position, lay.arm, _pose_matrix(poses[obj.name]), _pose_matrix(poses[tgt.name]),
+            plan = expert.plan(obs.joint_position, lay.arm, pose_matrix(poses[obj.name]), pose_matrix(poses[tgt.name]),
                                torso=sim.torso_position())
             targets = np.asarray(plan.targets)
             n_plan = len(targets)

@@ -58,7 +58,7 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
     Raises atomvla_core.sim.expert.PlanningError if the (offset) plan is unreachable."""
     from atomvla_core.robot.kinematics import R1LiteKinematics
     from atomvla_core.sim import RenderConfig, SimConfig, SimRobot
-    from atomvla_core.sim.collect import _pose_matrix, _steps_at
+    from atomvla_core.sim.collect import _steps_at, pose_matrix
     from atomvla_core.sim.expert import ExpertConfig, PickPlaceExpert
 
     sim = sim or SimRobot(SimConfig(render=RenderConfig(cameras={})))
@@ -67,10 +67,10 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
     lay, t = sim.layout, sim.task
     side = lay.arm
     poses = sim.object_poses()
-    aim = _pose_matrix(poses[t.moved_object])
+    aim = pose_matrix(poses[t.moved_object])
     aim[:3, 3] += np.asarray(grasp_offset, dtype=float)
     ecfg = ExpertConfig()
-    plan = PickPlaceExpert(kin, ecfg).plan(obs.joint_position, side, aim, _pose_matrix(poses[t.target_object]),
+    plan = PickPlaceExpert(kin, ecfg).plan(obs.joint_position, side, aim, pose_matrix(poses[t.target_object]),
                                            torso=sim.torso_position())
     m, d, ix = sim.model, sim.data, sim.index
     obj = ix.body[t.moved_object]
