@@ -1,30 +1,37 @@
 #!/usr/bin/env bash
 # Rebuild checkpoints/demo from scratch, the way it was made: scripted-expert demos in the MuJoCo
-# sim (training seeds 0..EPISODES-1, all < 1000: seeds >= 1000 are held out for evaluation) ->
-# LeRobot v3 dataset (ground-truth subtasks from the expert) -> SFT of the "demo" config
-# (head view 96x160, context positions) for 5000 steps on 2 CPU processes (torchrun + DDP over
-# gloo; the global batch and every step's noise do not depend on the process count), with state
-# noise 0.2 and state dropout 0.3 on the proprioception (without them the policy copied its own
-# motion and ignored where the cube was: good open-loop, 0 % closed-loop).
-# On 2 CPU cores: ~10 min collect, ~6 min export, ~30 min train.
-# Env: EPISODES (200), NPROC (2), WORK (runs/demo_data).
+# sim (training seeds all < 1000: seeds >= 1000 are held out for evaluation) -> LeRobot v3 dataset
+# (head camera, ground-truth subtasks from the expert) -> SFT of the "demo" config (head view
+# 96x160 without patch merge, context positions) for STEPS steps on 2 CPU processes (torchrun + DDP
+# over gloo; the global batch and every step's noise do not depend on the process count), with
+# state noise 0.2 and state dropout 0.3 on the proprioception (without them the policy copied its
+# own motion and ignored where the cube was: good open-loop, 0 % closed-loop).
+# Demos: NONE unperturbed layouts (seeds 0..NONE-1) and POS layouts under the `position`
+# perturbation (seeds 500..500+POS-1), so the policy has seen the extended regions too.
+# On 2 CPU cores: ~35 min collect, ~8 min export, ~65 min train (8000 steps).
+# Env: NONE (275), POS (75), STEPS (8000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
-EPISODES=${EPISODES:-200}
+NONE=${NONE:-275}
+POS=${POS:-75}
+STEPS=${STEPS:-8000}
 NPROC=${NPROC:-2}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
-if [ "$EPISODES" -gt 1000 ]; then echo "EPISODES=$EPISODES would collect on held-out seeds >= 1000" >&2; exit 2; fi
-half=$(( EPISODES / 2 ))
+if [ "$NONE" -gt 500 ] || [ "$POS" -gt 500 ]; then echo "NONE and POS must be <= 500 (seeds >= 1000 are held out)" >&2; exit 2; fi
+half=$(( NONE / 2 ))
 # two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
 .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 --out "$WORK/demos" --overwrite &
-.venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( EPISODES - half )) --seed "$half" --out "$WORK/demos" --overwrite
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( NONE - half )) --seed "$half" --out "$WORK/demos"
+  if [ "$POS" -gt 0 ]; then
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$POS" --seed 500 --perturbation position --out "$WORK/demos"
+  fi; }
 wait
-.venv/bin/atomvla dataset export "$WORK/demos" --out "$WORK/dataset" --overwrite
+.venv/bin/atomvla dataset export "$WORK/demos" --cameras head --out "$WORK/dataset" --overwrite
 .venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
-  --dataset "$WORK/dataset" --steps 5000 --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 --lr 5e-4 \
-  --state-noise 0.2 --state-dropout 0.3 --log-every 50 --save-every 500 --out "$WORK/checkpoint" --overwrite
+  --dataset "$WORK/dataset" --steps "$STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 --lr 5e-4 \
+  --state-noise 0.2 --state-dropout 0.3 --log-every 50 --save-every 1000 --out "$WORK/checkpoint" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
 cp -r "$WORK/checkpoint"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/

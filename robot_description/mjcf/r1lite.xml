@@ -76,27 +76,27 @@
               <geom class="r1lite_body" type="cylinder" fromto="0 0 0 0 0 0.07" size="0.045" rgba="0.22 0.22 0.25 1"/>
               <body name="left_arm_link1" pos="0 0 0.08605" gravcomp="1">
                 <inertial pos="3.42e-07 -0.0019863 0.0468866" mass="0.839" fullinertia="0.00022415 0.00026981 0.00021873 -4.778e-10 8.434e-09 9.383e-09"/>
-                <joint name="left_arm_joint1" type="hinge" axis="0 0 1.0" range="-2.8623467075 2.8623467075" damping="50.0" armature="0.1"/>
+                <joint name="left_arm_joint1" type="hinge" axis="0 0 1.0" range="-2.8623467075 2.8623467075" damping="15.0" armature="0.1"/>
                 <geom class="r1lite_body" type="capsule" fromto="0 0 0.02 0 0 0.05" size="0.042" rgba="0.82 0.82 0.85 1"/>
                 <body name="left_arm_link2" pos="0 0.03075 0.04925" gravcomp="1">
                   <inertial pos="-0.1226752 -0.0295384 0.0036503" mass="1.09" fullinertia="0.00038824 0.0027464 0.0027801 -2.1764e-05 8.9143e-06 1.1975e-06"/>
-                  <joint name="left_arm_joint2" type="hinge" axis="0 1.0 0" range="0.0174532925 3.1241467075" damping="60.0" armature="0.1"/>
+                  <joint name="left_arm_joint2" type="hinge" axis="0 1.0 0" range="0.0174532925 3.1241467075" damping="25.0" armature="0.1"/>
                   <geom class="r1lite_body" type="capsule" fromto="-0.02 -0.03 0 -0.28 -0.03 0" size="0.038" rgba="0.82 0.82 0.85 1"/>
                   <body name="left_arm_link3" pos="-0.3 0.00025004 0" gravcomp="1">
                     <inertial pos="0.0566625 -0.0291316 0.0568019" mass="0.739" fullinertia="0.00025791 0.00067135 0.00055005 1.027e-05 -0.00013169 -8.0338e-06"/>
-                    <joint name="left_arm_joint3" type="hinge" axis="0 1.0 0" range="-3.2986467075 -0.0174532925" damping="45.0" armature="0.1"/>
+                    <joint name="left_arm_joint3" type="hinge" axis="0 1.0 0" range="-3.2986467075 -0.0174532925" damping="15.0" armature="0.1"/>
                     <geom class="r1lite_body" type="capsule" fromto="0.02 -0.03 0.005 0.17 -0.03 0.072" size="0.032" rgba="0.82 0.82 0.85 1"/>
                     <body name="left_arm_link4" pos="0.1747 0.00049739 0.075485" gravcomp="1">
                       <inertial pos="0.069984 -0.0287505 0.0541968" mass="0.419" fullinertia="6.6201e-05 6.7931e-05 6.6927e-05 -9.364e-09 -4.259e-09 7.777e-07"/>
-                      <joint name="left_arm_joint4" type="hinge" axis="0 1.0 0" range="-1.5533467075 1.5533467075" damping="9.0" armature="0.02"/>
+                      <joint name="left_arm_joint4" type="hinge" axis="0 1.0 0" range="-1.5533467075 1.5533467075" damping="4.0" armature="0.02"/>
                       <geom class="r1lite_body" type="capsule" fromto="0.01 -0.03 0 0.075 -0.03 0.04" size="0.028" rgba="0.22 0.22 0.25 1"/>
                       <body name="left_arm_link5" pos="0.08 -0.031498 0.0405" gravcomp="1">
                         <inertial pos="-0.0008032 -2.29e-07 -0.0402656" mass="0.054" fullinertia="5.8042e-05 5.764e-05 5.6856e-05 0 0 -3.56e-11"/>
-                        <joint name="left_arm_joint5" type="hinge" axis="0 0 1.0" range="-1.5533467075 1.5533467075" damping="7.0" armature="0.02"/>
+                        <joint name="left_arm_joint5" type="hinge" axis="0 0 1.0" range="-1.5533467075 1.5533467075" damping="4.0" armature="0.02"/>
                         <geom class="r1lite_body" type="capsule" fromto="0 0 -0.01 0 0 -0.04" size="0.026" rgba="0.22 0.22 0.25 1"/>
                         <body name="left_arm_link6" pos="0.022503 0 -0.0405" gravcomp="1">
                           <inertial pos="0.0070994 0 -3.83e-05" mass="0.031" fullinertia="3.4453e-06 1.8257e-06 1.8173e-06 0 -1.261e-09 0"/>
-                          <joint name="left_arm_joint6" type="hinge" axis="1.0 0 0" range="-2.8623467075 2.8623467075" damping="6.0" armature="0.02"/>
+                          <joint name="left_arm_joint6" type="hinge" axis="1.0 0 0" range="-2.8623467075 2.8623467075" damping="4.0" armature="0.02"/>
                           <geom class="r1lite_body" type="cylinder" fromto="0 0 0 0.022 0 0" size="0.03" rgba="0.22 0.22 0.25 1"/>
                           <body name="left_gripper_link" pos="0.08165 0 0" gravcomp="1">
                             <inertial pos="-0.0311072 1.18e-08 7.93e-08" mass="0.604" fullinertia="0.00017588 9.8638e-05 0.00016512 0 5.306e-10 -8.187e-08"/>
@@ -134,27 +134,27 @@
               <geom class="r1lite_body" type="cylinder" fromto="0 0 0 0 0 0.07" size="0.045" rgba="0.22 0.22 0.25 1"/>
               <body name="right_arm_link1" pos="0 0 0.08605" gravcomp="1">
                 <inertial pos="3.42e-07 -0.0019863 0.0468866" mass="0.839" fullinertia="0.00022415 0.00026981 0.00021873 -4.778e-10 8.434e-09 9.383e-09"/>
-                <joint name="right_arm_joint1" type="hinge" axis="0 0 1.0" range="-2.8623467075 2.8623467075" damping="50.0" armature="0.1"/>
+                <joint name="right_arm_joint1" type="hinge" axis="0 0 1.0" range="-2.8623467075 2.8623467075" damping="15.0" armature="0.1"/>
                 <geom class="r1lite_body" type="capsule" fromto="0 0 0.02 0 0 0.05" size="0.042" rgba="0.82 0.82 0.85 1"/>
                 <body name="right_arm_link2" pos="0 0.03075 0.04925" gravcomp="1">
                   <inertial pos="-0.1226752 -0.0295384 0.0036503" mass="1.09" fullinertia="0.00038824 0.0027464 0.0027801 -2.1764e-05 8.9143e-06 1.1975e-06"/>
-                  <joint name="right_arm_joint2" type="hinge" axis="0 1.0 0" range="0.0174532925 3.1241467075" damping="60.0" armature="0.1"/>
+                  <joint name="right_arm_joint2" type="hinge" axis="0 1.0 0" range="0.0174532925 3.1241467075" damping="25.0" armature="0.1"/>
                   <geom class="r1lite_body" type="capsule" fromto="-0.02 -0.03 0 -0.28 -0.03 0" size="0.038" rgba="0.82 0.82 0.85 1"/>
                   <body name="right_arm_link3" pos="-0.3 0.00025004 0" gravcomp="1">
                     <inertial pos="0.0566625 -0.0291316 0.0568019" mass="0.739" fullinertia="0.00025791 0.00067135 0.00055005 1.027e-05 -0.00013169 -8.0338e-06"/>
-                    <joint name="right_arm_joint3" type="hinge" axis="0 1.0 0" range="-3.2986467075 -0.0174532925" damping="45.0" armature="0.1"/>
+                    <joint name="right_arm_joint3" type="hinge" axis="0 1.0 0" range="-3.2986467075 -0.0174532925" damping="15.0" armature="0.1"/>
                     <geom class="r1lite_body" type="capsule" fromto="0.02 -0.03 0.005 0.17 -0.03 0.072" size="0.032" rgba="0.82 0.82 0.85 1"/>
                     <body name="right_arm_link4" pos="0.1747 0.00049739 0.075485" gravcomp="1">
                       <inertial pos="0.069984 -0.0287505 0.0541968" mass="0.419" fullinertia="6.6201e-05 6.7931e-05 6.6927e-05 -9.364e-09 -4.259e-09 7.777e-07"/>
-                      <joint name="right_arm_joint4" type="hinge" axis="0 1.0 0" range="-1.5533467075 1.5533467075" damping="9.0" armature="0.02"/>
+                      <joint name="right_arm_joint4" type="hinge" axis="0 1.0 0" range="-1.5533467075 1.5533467075" damping="4.0" armature="0.02"/>
                       <geom class="r1lite_body" type="capsule" fromto="0.01 -0.03 0 0.075 -0.03 0.04" size="0.028" rgba="0.22 0.22 0.25 1"/>
                       <body name="right_arm_link5" pos="0.08 -0.031498 0.0405" gravcomp="1">
                         <inertial pos="-0.0008032 -2.29e-07 -0.0402656" mass="0.054" fullinertia="5.8042e-05 5.764e-05 5.6856e-05 0 0 -3.56e-11"/>
-                        <joint name="right_arm_joint5" type="hinge" axis="0 0 1.0" range="-1.5533467075 1.5533467075" damping="7.0" armature="0.02"/>
+                        <joint name="right_arm_joint5" type="hinge" axis="0 0 1.0" range="-1.5533467075 1.5533467075" damping="4.0" armature="0.02"/>
                         <geom class="r1lite_body" type="capsule" fromto="0 0 -0.01 0 0 -0.04" size="0.026" rgba="0.22 0.22 0.25 1"/>
                         <body name="right_arm_link6" pos="0.022503 0 -0.0405" gravcomp="1">
                           <inertial pos="0.0070994 0 -3.83e-05" mass="0.031" fullinertia="3.4453e-06 1.8257e-06 1.8173e-06 0 -1.261e-09 0"/>
-                          <joint name="right_arm_joint6" type="hinge" axis="1.0 0 0" range="-2.8623467075 2.8623467075" damping="6.0" armature="0.02"/>
+                          <joint name="right_arm_joint6" type="hinge" axis="1.0 0 0" range="-2.8623467075 2.8623467075" damping="4.0" armature="0.02"/>
                           <geom class="r1lite_body" type="cylinder" fromto="0 0 0 0.022 0 0" size="0.03" rgba="0.22 0.22 0.25 1"/>
                           <body name="right_gripper_link" pos="0.08165 0 0" gravcomp="1">
                             <inertial pos="-0.0311072 1.18e-08 7.93e-08" mass="0.604" fullinertia="0.00017588 9.8638e-05 0.00016512 0 5.306e-10 -8.187e-08"/>
@@ -200,19 +200,19 @@
     <position name="torso_joint1" joint="torso_joint1" kp="5000.0" ctrlrange="-1.5533467075 0.4188797075" forcerange="-100.0 100.0"/>
     <position name="torso_joint2" joint="torso_joint2" kp="5000.0" ctrlrange="-2.6878087075 2.6878087075" forcerange="-100.0 100.0"/>
     <position name="torso_joint3" joint="torso_joint3" kp="5000.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-100.0 100.0"/>
-    <position name="left_arm_joint1" joint="left_arm_joint1" kp="2000.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-27.0 27.0"/>
-    <position name="left_arm_joint2" joint="left_arm_joint2" kp="2000.0" ctrlrange="0.0174532925 3.1241467075" forcerange="-50.0 50.0"/>
-    <position name="left_arm_joint3" joint="left_arm_joint3" kp="2000.0" ctrlrange="-3.2986467075 -0.0174532925" forcerange="-27.0 27.0"/>
-    <position name="left_arm_joint4" joint="left_arm_joint4" kp="400.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
-    <position name="left_arm_joint5" joint="left_arm_joint5" kp="400.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
-    <position name="left_arm_joint6" joint="left_arm_joint6" kp="400.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-14.0 14.0"/>
+    <position name="left_arm_joint1" joint="left_arm_joint1" kp="2000.0" kv="35.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-27.0 27.0"/>
+    <position name="left_arm_joint2" joint="left_arm_joint2" kp="2000.0" kv="35.0" ctrlrange="0.0174532925 3.1241467075" forcerange="-50.0 50.0"/>
+    <position name="left_arm_joint3" joint="left_arm_joint3" kp="2000.0" kv="30.0" ctrlrange="-3.2986467075 -0.0174532925" forcerange="-27.0 27.0"/>
+    <position name="left_arm_joint4" joint="left_arm_joint4" kp="400.0" kv="5.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
+    <position name="left_arm_joint5" joint="left_arm_joint5" kp="400.0" kv="3.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
+    <position name="left_arm_joint6" joint="left_arm_joint6" kp="400.0" kv="2.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-14.0 14.0"/>
     <position name="left_gripper" joint="left_gripper_finger_joint1" gear="2000.0" kp="0.00025" ctrlrange="0 100" forcerange="-0.015 0.015"/>
-    <position name="right_arm_joint1" joint="right_arm_joint1" kp="2000.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-27.0 27.0"/>
-    <position name="right_arm_joint2" joint="right_arm_joint2" kp="2000.0" ctrlrange="0.0174532925 3.1241467075" forcerange="-50.0 50.0"/>
-    <position name="right_arm_joint3" joint="right_arm_joint3" kp="2000.0" ctrlrange="-3.2986467075 -0.0174532925" forcerange="-27.0 27.0"/>
-    <position name="right_arm_joint4" joint="right_arm_joint4" kp="400.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
-    <position name="right_arm_joint5" joint="right_arm_joint5" kp="400.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
-    <position name="right_arm_joint6" joint="right_arm_joint6" kp="400.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-14.0 14.0"/>
+    <position name="right_arm_joint1" joint="right_arm_joint1" kp="2000.0" kv="35.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-27.0 27.0"/>
+    <position name="right_arm_joint2" joint="right_arm_joint2" kp="2000.0" kv="35.0" ctrlrange="0.0174532925 3.1241467075" forcerange="-50.0 50.0"/>
+    <position name="right_arm_joint3" joint="right_arm_joint3" kp="2000.0" kv="30.0" ctrlrange="-3.2986467075 -0.0174532925" forcerange="-27.0 27.0"/>
+    <position name="right_arm_joint4" joint="right_arm_joint4" kp="400.0" kv="5.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
+    <position name="right_arm_joint5" joint="right_arm_joint5" kp="400.0" kv="3.0" ctrlrange="-1.5533467075 1.5533467075" forcerange="-14.0 14.0"/>
+    <position name="right_arm_joint6" joint="right_arm_joint6" kp="400.0" kv="2.0" ctrlrange="-2.8623467075 2.8623467075" forcerange="-14.0 14.0"/>
     <position name="right_gripper" joint="right_gripper_finger_joint1" gear="2000.0" kp="0.00025" ctrlrange="0 100" forcerange="-0.015 0.015"/>
   </actuator>
   <keyframe>

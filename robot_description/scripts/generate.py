@@ -257,25 +257,32 @@ def shapes_for(link: str) -> list[Shape]:
 # ----------------------------------------------------------------------------- simulation
 # Joint tracker emulation. The vendor's arm controller tracks position targets stiffly and with
 # gravity compensation, so the MJCF uses position actuators (stiffness kp, force limit = the
-# facts file's effort), joint damping close to critical for the link + armature inertia, and
+# facts file's effort), damping close to critical for the link + armature inertia, and
 # gravcomp on every moving body above the chassis (a held object is not compensated).
+# Most of the arm damping sits in the servo (the position actuator's kv), not in the joint: the
+# force limit then bounds kp * error - kv * velocity, as a servo's current limit does, so a joint
+# at constant speed needs little force. As passive joint damping alone it had to be overcome by the
+# limited actuator: shoulder joints (27 N m, 50 N m s/rad) topped out at 0.54 rad/s, below the
+# 0.75 rad/s the expert plans, and lagged their command by up to 0.23 rad. The passive part
+# (effort / damping >= 1.2 x the velocity limit) keeps a saturated step from overshooting.
 @dataclass(frozen=True)
 class Drive:
     kp: float
-    damping: float
+    damping: float  # passive joint damping [N m s/rad]
     armature: float
+    kv: float = 0.0  # servo velocity gain [N m s/rad] (position actuator kv)
 
 
 # Damping ~ 2 sqrt(kp * I) with I the joint-space inertia (link + armature) measured at the home
 # keyframe (joint1 0.14-0.5, joint2 0.5, joint3 0.23, wrist 0.02-0.04 kg m^2): critically damped,
 # no overshoot. Armature stands in for the reflected rotor inertia of the geared motors.
 ARM_DRIVES = {
-    1: Drive(kp=2000.0, damping=50.0, armature=0.1),
-    2: Drive(kp=2000.0, damping=60.0, armature=0.1),
-    3: Drive(kp=2000.0, damping=45.0, armature=0.1),
-    4: Drive(kp=400.0, damping=9.0, armature=0.02),
-    5: Drive(kp=400.0, damping=7.0, armature=0.02),
-    6: Drive(kp=400.0, damping=6.0, armature=0.02),
+    1: Drive(kp=2000.0, damping=15.0, armature=0.1, kv=35.0),
+    2: Drive(kp=2000.0, damping=25.0, armature=0.1, kv=35.0),
+    3: Drive(kp=2000.0, damping=15.0, armature=0.1, kv=30.0),
+    4: Drive(kp=400.0, damping=4.0, armature=0.02, kv=5.0),
+    5: Drive(kp=400.0, damping=4.0, armature=0.02, kv=3.0),
+    6: Drive(kp=400.0, damping=4.0, armature=0.02, kv=2.0),
 }
 TORSO_DRIVE = Drive(kp=5000.0, damping=500.0, armature=1.0)
 # Gripper: ctrl in vendor units 0..100, actuator length = GEAR * finger travel [m] (0..100).
@@ -456,7 +463,7 @@ def write_mjcf(facts: Facts, torso: tuple[float, float, float]) -> str:
     for side in SIDES:
         for k in range(1, 7):
             j = by_name[f"{side}_arm_joint{k}"]
-            L.append(f'    <position name="{j.name}" joint="{j.name}" kp="{f(ARM_DRIVES[k].kp)}"'
+            L.append(f'    <position name="{j.name}" joint="{j.name}" kp="{f(ARM_DRIVES[k].kp)}" kv="{f(ARM_DRIVES[k].kv)}"'
                      f' ctrlrange="{f(j.lower)} {f(j.upper)}" forcerange="{f(-j.effort)} {f(j.effort)}"/>')
         fr = GRIPPER_FORCE_N / GRIPPER_GEAR
         L.append(f'    <position name="{side}_gripper" joint="{side}_gripper_finger_joint1" gear="{f(GRIPPER_GEAR)}"'

@@ -63,13 +63,13 @@ def test_bad_configs_are_rejected_with_the_reason(change, message):
 
 def test_demo_config_matches_the_experiment_driver_settings():
     # The demo checkpoint's config must equal what the runs that chose it trained: head view at
-    # 96x160 (16:9 kept), 64-wide vision tower, 128x3 DiT head, chunk 10.
+    # 96x160 (16:9 kept), 64-wide vision tower without patch merge, 128x3 DiT head, chunk 10.
     c = get_policy_config("demo")
     assert c.backbone.cameras == ("head",) and c.backbone.image_size == (96, 160)
     assert c.backbone.vlm_config["vision_config"]["hidden_size"] == 64
-    assert (c.head.width, c.head.depth, c.head.chunk_size, c.head.context_positions) == (128, 3, 10, 128)
+    assert (c.head.width, c.head.depth, c.head.chunk_size, c.head.context_positions) == (128, 3, 10, 256)
     assert c.head.context_positions >= 5 + c.backbone.tokens_per_image  # every image token has a position
-    assert c.backbone.tokens_per_image == 60
+    assert c.backbone.tokens_per_image == 240
     # the registry hands out copies: editing one never changes the next
     c.backbone.vlm_config["vision_config"]["hidden_size"] = 1
     assert get_policy_config("demo").backbone.vlm_config["vision_config"]["hidden_size"] == 64

@@ -155,3 +155,29 @@ def test_plans_succeed_over_the_workspace_without_sagging(expert) -> None:
             p = plan.phase(name)
             z = [expert.kin.pose(f"{side}_grasp", plan.targets[i])[2, 3] for i in range(max(p.start_frame - 1, 0), p.end_frame + 1)]
             assert min(z[0], z[-1]) - min(z) < 0.03, (k, name)
+
+
+def _heading(T: np.ndarray) -> float:
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+@pytest.mark.parametrize("side,xy", [("left", (0.52, 0.25)), ("right", (0.50, -0.22))])
+def test_grasp_heading_follows_the_cube_yaw_continuously(expert, side, xy) -> None:
+    # nominal_heading 0: of the cube's four symmetric grasps the one nearest heading 0 wins, so the
+    # heading (and the wrist joint) tracks the cube's yaw without jumps inside +-45 deg.
+    bowl = _T([0.45, 0.0, TABLE_TOP + 0.005])
+    q0 = home_position()
+    yaws = np.radians(np.linspace(-40, 40, 9))
+    headings, wrists = [], []
+    for yaw in yaws:
+        for turn in (0.0, np.pi / 2, np.pi):  # the same cube turned by its symmetry: the same grasp
+            plan = expert.plan(q0, side, _T([xy[0], xy[1], TABLE_TOP + CUBE_HALF], yaw + turn), bowl)
+            h = _heading(plan.grasp_pose)
+            assert abs((h - yaw + np.pi) % (2 * np.pi) - np.pi) < 1e-6
+        headings.append(h)
+        wrists.append(plan.targets[plan.grasp_frame, arm_slice(side)][5])
+    assert np.all(np.abs(np.diff(wrists)) < 0.25)  # 10 deg yaw steps: the wrist roll moves ~0.17 rad
+    # the old rule (nearest pre-grasp to the current pose) is still there when asked for
+    old = PickPlaceExpert(expert.kin, ExpertConfig(nominal_heading=None))
+    plan = old.plan(q0, side, _T([xy[0], xy[1], TABLE_TOP + CUBE_HALF], yaws[0]), bowl)
+    assert plan.targets.shape[1] == 14

@@ -81,6 +81,36 @@ def test_joint_targets_converge_without_oscillation() -> None:
     assert np.all(np.abs(at_half - target[arm]) <= 0.05 * np.abs(step) + 1e-3)
 
 
+@pytest.mark.parametrize("speed_fraction", [0.5, 1.0])
+def test_every_arm_joint_follows_a_ramp_at_its_velocity_limit(speed_fraction) -> None:
+    # Before the damping moved into the servo (kv), joint 1 (27 N m against 50 N m s/rad of
+    # passive damping) saturated at 0.54 rad/s and lagged a 0.75 rad/s ramp by up to 0.23 rad.
+    m, d = _world()
+    limits = load_joint_limits()
+    q0 = _arm_q(m, d)
+    arm_names = [n for n in JOINT_NAMES if "gripper" not in n]
+    v = np.array([speed_fraction * limits.max_velocity[JOINT_NAMES.index(n)] for n in arm_names])
+    duration = 0.4  # inside the position limits from home for every joint
+    target = np.array(q0)
+    lags, speeds = [], []
+    sign = np.where(q0 > 0, -1.0, 1.0)  # ramp away from the nearer position limit
+    for k in range(1, int(round(duration / m.opt.timestep)) + 1):
+        target = q0 + sign * v * min(k * m.opt.timestep, duration)
+        q14 = np.zeros(len(JOINT_NAMES))
+        q14[[JOINT_NAMES.index(n) for n in arm_names]] = target
+        for i, n in enumerate(JOINT_NAMES):
+            if "gripper" in n:
+                q14[i] = 100.0
+        _command(m, d, q14)
+        mujoco.mj_step(m, d)
+        lags.append(np.abs(target - _arm_q(m, d)))
+        speeds.append(np.abs([d.qvel[m.joint(n).dofadr[0]] for n in arm_names]))
+    lags, speeds = np.array(lags), np.array(speeds)
+    assert np.all(speeds[-1] >= 0.95 * v), (speeds[-1], v)  # every joint reached the ramp's speed
+    # lag ~ kv * v / kp after the start transient: well inside the streamer's 0.25 rad guard
+    assert lags.max() < 0.06, lags.max(axis=0)
+
+
 def _pick(m: mujoco.MjModel, d: mujoco.MjData, side: str, xy: tuple[float, float], close: bool) -> None:
     """Scripted top-down pick with Cartesian waypoints through the IK; lifts 12 cm."""
     kin = R1LiteKinematics()

@@ -53,7 +53,7 @@ def test_expert_grasp_is_detected_after_it_happens(rig, seed):
 
 @pytest.mark.parametrize("seed,offset,smooth", [
     (502, (0.0, 0.0, 0.10), True),  # closes in the air above the cube
-    (2, (0.04, 0.0, 0.0), True),  # beside it
+    (2, (0.0, 0.04, 0.0), True),  # beside it
     (3, (0.0, 0.05, 0.0), False),  # a finger lands on the cube, shoves it, then snaps shut
 ])
 def test_a_close_on_nothing_is_never_a_grasp(rig, seed, offset, smooth):

@@ -215,15 +215,19 @@ def _demo() -> PolicyConfig:
     """The committed demo checkpoint's configuration (checkpoints/demo): the tiny Qwen3-VL with a
     64-wide vision tower, on the head camera only at 96x160 (16:9 kept, so the 4 cm cube spans ~5 px;
     at "tiny"'s 64x64 squash it was ~2 px and the policy never found it), and a 128-wide, 3-block
-    DiT head with learned positions on its first 128 context tokens (the prompt's image tokens:
-    the head can tell where the cube's token is). Head camera only: on 2 CPU cores three 96x160 views cost 2x the training time, and
-    the head view shows the cube, the bowl and the gripper over the whole task."""
+    DiT head with learned positions on its first 256 context tokens (the prompt's image tokens:
+    the head can tell where the cube's token is). No 2x2 patch merge (spatial_merge_size 1): each
+    of the 12x20 image tokens is one 8x8 patch, so the cube dominates its token instead of filling a
+    tenth of a merged 16x16 one; with the merge the policy reached for the mean cube position
+    whatever the layout (10-14 cm off). Costs ~1.5x the training time per step on 2 CPU cores.
+    Head camera only: three 96x160 views cost 2x the training time, and the head view shows the
+    cube, the bowl and the gripper over the whole task."""
     vlm = tiny_vlm_config()
-    vlm["vision_config"].update(hidden_size=64, intermediate_size=128)
+    vlm["vision_config"].update(hidden_size=64, intermediate_size=128, spatial_merge_size=1)
     return PolicyConfig(
         name="demo",
         backbone=BackboneConfig(vlm_config=vlm, image_size=(96, 160), cameras=("head",)),
-        head=ActionHeadConfig(width=128, depth=3, num_heads=4, chunk_size=10, time_embed_dim=64, context_positions=128),
+        head=ActionHeadConfig(width=128, depth=3, num_heads=4, chunk_size=10, time_embed_dim=64, context_positions=256),
         flow=FlowConfig(num_steps=10),
     )
 

@@ -83,6 +83,11 @@ class ExpertConfig:
     pitches: tuple[float, ...] = (np.pi / 2, 1.35, 1.15)  # approach tilt candidates, down first
     yaw_offsets: tuple[float, ...] = (0.0, np.pi / 2, -np.pi / 2, np.pi)  # cube symmetry
     ik_restarts: int = 10  # random restarts per candidate grasp / place pose
+    # Grasp heading (base_link yaw of the gripper) preferred among the cube's four symmetric ones:
+    # the reachable candidate nearest to it wins, so the heading, and with it the wrist joints, is a
+    # continuous function of the cube's yaw (one jump, at nominal +- 45 deg) that a policy can learn.
+    # None: the candidate whose pre-grasp is nearest the current arm pose (jumps wherever two tie).
+    nominal_heading: float | None = 0.0
     object_name: str = "red cube"
     target_name: str = "bowl"
 
@@ -217,7 +222,8 @@ class PickPlaceExpert:
 
     # ------------------------------------------------------------------ grasp / place choice
     def _choose_grasp(self, q: np.ndarray, side: Side, obj: np.ndarray, torso) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pick the reachable grasp orientation whose pre-grasp is closest to the current arm pose."""
+        """Pick the reachable grasp orientation with the heading nearest cfg.nominal_heading (or, when
+        that is None, the one whose pre-grasp is closest to the current arm pose)."""
         cfg = self.cfg
         obj_yaw = float(np.arctan2(obj[1, 0], obj[0, 0]))
         best = None
@@ -243,7 +249,10 @@ class PickPlaceExpert:
                 r_l = self.kin.ik(side, lifted, r_pre.q, torso=torso, restarts=0)
                 if not (r_g.success and r_l.success):
                     continue
-                cost = float(np.abs(r_pre.q[sl] - q[sl]).max())
+                if cfg.nominal_heading is None:
+                    cost = float(np.abs(r_pre.q[sl] - q[sl]).max())
+                else:
+                    cost = abs((heading - cfg.nominal_heading + np.pi) % (2 * np.pi) - np.pi)
                 if best is None or cost < best[0]:
                     best = (cost, G, r_pre.q, r_g.q)
             if best is not None:
