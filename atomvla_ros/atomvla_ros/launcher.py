@@ -38,6 +38,9 @@ class SimRunConfig:
     # (W, H) the shim renders every camera at: the policy sees image_size anyway, and on a CPU
     # smaller renders keep the three cameras at their rate (complete, synchronisable sets)
     sim_camera_size: tuple[int, int] = (320, 180)
+    # Render the cameras the policy does not read? None: only when recording (the MCAP then has
+    # every view); otherwise they are switched off (rate 0), which frees the CPU for the policy.
+    render_unused_cameras: bool | None = None
     log_dir: str | None = None
     linger: float = 2.0
     quiet: bool = True  # children's output only to log_dir (when set), not the terminal
@@ -66,11 +69,14 @@ def _args(module: str, params: dict[str, object]) -> list[str]:
 def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
     size, cameras = _checkpoint_inputs(cfg.checkpoint)
     h, w = cfg.image_size or size
+    render_all = bool(cfg.record) if cfg.render_unused_cameras is None else cfg.render_unused_cameras
+    off = {f"cameras.{c}.rate_hz": 0.0 for c in ("head", "wrist_left", "wrist_right")
+           if c not in cameras and not render_all}
     nodes: list[tuple[str, dict[str, object]]] = [
         ("sim_robot_node", {"task": cfg.task, "seed": cfg.seed, "perturbation": cfg.perturbation,
                             "real_time_factor": cfg.real_time_factor,
                             **{f"cameras.{c}.{k}": v for c in ("head", "wrist_left", "wrist_right")
-                               for k, v in zip(("width", "height"), cfg.sim_camera_size)}}),
+                               for k, v in zip(("width", "height"), cfg.sim_camera_size)}, **off}),
         # only the cameras the policy reads: a set is complete (and a chunk can start) without
         # waiting for views the model ignores
         ("camera_node", {"width": w, "height": h, "cameras": cameras}),
