@@ -72,8 +72,9 @@ def test_holds_the_measured_position_until_a_chunk_arrives():
 
 
 def test_follows_a_chunk_to_its_last_target():
+    # coast = 0: the old end of a chunk, at rest on its last step (grippers always stop there).
     q0 = home_position()
-    sim = Sim(ChunkStreamer(q0, 0.0))
+    sim = Sim(ChunkStreamer(q0, 0.0, StreamerConfig(coast=0.0)))
     target_delta = delta_arm(0.2)
     target_delta[LEFT_GRIPPER] = -60.0
     sim.s.submit(ramp(q0, target_delta, stamp=0.0), 0.0)  # ends at 0.6 s
@@ -82,6 +83,27 @@ def test_follows_a_chunk_to_its_last_target():
     sim.run(0.75)
     assert sim.s.state == StreamerState.STOPPED_BY_WATCHDOG  # nothing new for 0.2 s: hold there
     np.testing.assert_allclose(sim.s.command, q0 + target_delta, atol=1e-6)
+    sim.assert_within_limits()
+
+
+def test_chunk_end_carries_the_motion_on_then_comes_to_rest():
+    # Default: past its last step the arm keeps the chunk's end velocity, fading to rest over
+    # `coast` s (v_end * coast / 2 further on); the gripper stops on its last step.
+    q0 = home_position()
+    sim = Sim(ChunkStreamer(q0, 0.0))
+    target_delta = delta_arm(0.2)
+    target_delta[LEFT_GRIPPER] = -60.0
+    sim.s.submit(ramp(q0, target_delta, stamp=0.0), 0.0)  # 0.2 rad over 0.6 s: 1/3 rad/s
+    sim.run(0.6)
+    assert np.all(sim.s.velocity[ARM] > 0.3)  # still at the chunk's speed on its last step
+    sim.run(0.9)
+    assert sim.s.state == StreamerState.STOPPED_BY_WATCHDOG
+    assert np.all(np.abs(sim.s.velocity) < 1e-9)
+    coast = sim.s.config.coast
+    expect = q0 + target_delta + delta_arm(0.2 / 0.6 * coast / 2)
+    expect[LEFT_GRIPPER] = q0[LEFT_GRIPPER] - 60.0
+    np.testing.assert_allclose(sim.s.command, expect, atol=2e-3)
+    assert sim.s.command[LEFT_GRIPPER] == pytest.approx(expect[LEFT_GRIPPER], abs=1e-6)
     sim.assert_within_limits()
 
 
@@ -147,7 +169,7 @@ def test_chunk_switch_mid_motion_is_continuous_in_velocity_and_acceleration():
 
 def test_watchdog_stops_mid_motion_holds_and_resumes_on_a_new_chunk():
     q0 = home_position()
-    cfg = StreamerConfig(chunk_timeout=0.1, safety=SafetyConfig(max_jump=2.0, max_step_velocity_factor=100))
+    cfg = StreamerConfig(chunk_timeout=0.1, coast=0.0, safety=SafetyConfig(max_jump=2.0, max_step_velocity_factor=100))
     sim = Sim(ChunkStreamer(q0, 0.0, cfg))
     far = delta_arm(1.0)
     sim.s.submit(ActionChunk.uniform((q0 + far)[None], 0.0, 1 / 15), 0.0)  # one far step: takes ~1 s
@@ -175,7 +197,7 @@ def test_watchdog_stops_mid_motion_holds_and_resumes_on_a_new_chunk():
 
 def test_estop_latches_holds_and_only_reset_releases():
     q0 = home_position()
-    sim = Sim(ChunkStreamer(q0, 0.0))
+    sim = Sim(ChunkStreamer(q0, 0.0, StreamerConfig(coast=0.0)))  # lands on the last step
     sim.s.submit(ramp(q0, delta_arm(0.6), 0.0), 0.0)
     sim.run(0.3)
     sim.s.estop(sim.now)
@@ -301,7 +323,7 @@ class _FailingPlanner:
 )
 def test_every_ruckig_failure_falls_back_to_a_limit_safe_stop(result):
     q0 = home_position()
-    sim = Sim(ChunkStreamer(q0, 0.0))
+    sim = Sim(ChunkStreamer(q0, 0.0, StreamerConfig(coast=0.0)))
     sim.s.submit(ramp(q0, delta_arm(0.6), 0.0, n=20), 0.0)
     sim.run(0.3)
     follower = sim.s._follower
@@ -311,7 +333,7 @@ def test_every_ruckig_failure_falls_back_to_a_limit_safe_stop(result):
     sim.run(0.5)
     assert np.all(np.abs(sim.s.velocity) < 1e-9)  # failed planning -> braked to a stop
     name = getattr(result, "name", "exception")
-    assert follower.counters[f"ruckig_{name}"] == 50 * len(follower._joints)
+    assert follower.counters[f"ruckig_{name}"] == 50 * len(follower._joints)  # every joint re-planned, every cycle
     for jt, otg in zip(follower._joints, real):
         jt.otg = otg
     sim.s.submit(ramp(sim.s.command, delta_arm(0.1), sim.now), sim.now)
@@ -340,7 +362,7 @@ def test_start_outside_the_margin_never_moves_further_out():
 
 def test_rejected_chunk_leaves_the_current_plan_running():
     q0 = home_position()
-    sim = Sim(ChunkStreamer(q0, 0.0))
+    sim = Sim(ChunkStreamer(q0, 0.0, StreamerConfig(coast=0.0)))
     good = ramp(q0, delta_arm(0.2), 0.0)
     sim.s.submit(good, 0.0)
     sim.run(0.2)

@@ -48,10 +48,10 @@ class ChunkReference:
     """A validated chunk as a piecewise-linear function of absolute time.
 
     Before the first step it is the first target, after the last one the last target (both at
-    rest); in between the linear interpolation and the segment's finite-difference velocity,
-    which the streamer hands to Ruckig as its target state. (A cubic Hermite through the steps,
-    with acceleration as feed-forward, tracked clean chunks no better and amplified the
-    step-to-step noise of real policy output, so the streamer keeps the straight segments.)
+    rest); in between the linear interpolation and the segment's finite-difference velocity.
+    The envelope checks chunks against it; the streamer follows reference.SmoothReference built
+    from it (a least-squares cubic for the arm, which unlike an interpolating spline does not
+    amplify the step-to-step noise of real policy output, and a coast past the last step).
     """
 
     def __init__(self, positions: np.ndarray, times: np.ndarray, stamp: float) -> None:
