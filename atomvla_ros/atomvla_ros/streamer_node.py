@@ -69,6 +69,8 @@ def streamer_config(p: dict) -> StreamerConfig:
     return StreamerConfig(
         control_period=1.0 / float(p["control_rate_hz"]),
         lookahead=float(p["lookahead"]),
+        coast=float(p["coast"]),
+        blend=float(p["blend"]),
         chunk_timeout=float(p["chunk_timeout"]),
         gripper_binarize_threshold=thr if thr >= 0 else None,
         safety=SafetyConfig(

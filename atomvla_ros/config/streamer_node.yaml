@@ -20,10 +20,14 @@ streamer_node:
   ros__parameters:
     # Control loop: one command per cycle on every vendor command topic.
     control_rate_hz: 100.0
-    # Ruckig aims at the chunk's state this far ahead of now (s), due at that time. Longer smooths
-    # more (chunks that disagree with each other) but cuts corners more (error ~ a * lookahead^2 / 8);
-    # below ~max_acceleration / max_jerk (0.1 s for these limits) the follower is underdamped.
+    # The arm follows a smooth reference through each chunk (a least-squares cubic with velocity
+    # and acceleration); Ruckig catches up to the reference's state this far ahead (s), due then.
     lookahead: 0.15
+    # A chunk's end is not a stop: past its last step the arm's end velocity fades to rest over
+    # coast (s; 0 = stop on the last step). A new chunk takes over from the previous reference
+    # through a C2 blend over blend (s; 0 = switch at once).
+    coast: 0.2
+    blend: 0.2
     # No valid chunk covering the present for this long (s, after the newest chunk's last step):
     # jerk-limited stop, then hold (stopped_by_watchdog) until the next chunk.
     chunk_timeout: 0.2
