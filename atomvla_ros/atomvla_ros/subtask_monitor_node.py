@@ -40,7 +40,8 @@ class SubtaskMonitorNode(Node):
         timeout = float(p["subtask_timeout_s"])
         self.progress_config = ProgressConfig(
             gripper_closed_below=float(p["gripper_closed_below"]), gripper_open_above=float(p["gripper_open_above"]),
-            grasp_hold_s=float(p["grasp_hold_s"]), release_hold_s=float(p["release_hold_s"]),
+            grasp_hold_s=float(p["grasp_hold_s"]), pick_lift_s=float(p["pick_lift_s"]),
+            release_hold_s=float(p["release_hold_s"]),
             joint_move_speed=float(p["joint_move_speed"]), joint_settle_speed=float(p["joint_settle_speed"]),
             settle_s=float(p["settle_s"]), subtask_timeout_s=timeout if timeout > 0 else None,
             on_timeout=str(p["on_timeout"]))

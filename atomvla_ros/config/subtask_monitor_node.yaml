@@ -13,6 +13,9 @@ subtask_monitor_node:
     gripper_closed_below: 85.0
     gripper_open_above: 92.0
     grasp_hold_s: 0.5
+    # "Pick up" ends this long after the grasp is detected (the lift; the demos' labels end it at
+    # the top of the lift). 0: at the grasp.
+    pick_lift_s: 2.0
     release_hold_s: 0.3
     joint_move_speed: 0.2
     joint_settle_speed: 0.05

@@ -13,7 +13,8 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, start_node, spin_until):
-    proc = start_node("subtask_monitor_node", grasp_hold_s=0.3, release_hold_s=0.2, subtask_timeout_s=0.0)
+    proc = start_node("subtask_monitor_node", grasp_hold_s=0.3, pick_lift_s=0.4, release_hold_s=0.2,
+                      subtask_timeout_s=0.0)
     got: list[str] = []
     ros_node.create_subscription(String, topics.SUBTASK, lambda m: got.append(m.data), topics.LATCHED_QOS)
     instr = ros_node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS)
@@ -35,7 +36,7 @@ def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, star
         spin_until(ros_node, once, seconds)
 
     feed(100.0, True, 0.5)
-    feed(30.0, False, 1.0)  # closed on an object, held
+    feed(30.0, True, 1.5)  # closed on an object, held while lifting (grasp_hold_s + pick_lift_s)
     assert got[-1] == "Place the red cube into the bowl", got
     feed(30.0, True, 0.5)  # transport
     feed(100.0, False, 0.8)  # release

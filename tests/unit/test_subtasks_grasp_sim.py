@@ -46,9 +46,11 @@ def test_expert_grasp_is_detected_after_it_happens(rig, seed):
     assert gt is not None and trace.success, "the expert should grasp, lift and place the cube"
     t_det, t_adv, reason = _feed(trace)
     assert t_det is not None and gt + CFG.grasp_hold_s - 0.05 <= t_det <= gt + 1.0, (gt, t_det)  # stops within the band ~20 ms before contact
-    assert t_adv == t_det and "object in hand" in reason
     lift = float(trace.time[np.argmax(trace.held & trace.lifted)])
     assert t_det < lift + 0.5, "detected around the lift, before the transport is under way"
+    # the tracker waits out the lift: its Pick -> Place switch lands where the demos' labels switch
+    assert t_adv == pytest.approx(t_det + CFG.pick_lift_s, abs=0.02) and "object in hand, lifted" in reason
+    assert abs(t_adv - trace.pick_end_time) < 0.25, (t_adv, trace.pick_end_time)
 
 
 @pytest.mark.parametrize("seed,offset,smooth", [

@@ -9,6 +9,9 @@ from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracke
 
 DT = 0.02  # 50 Hz feed
 PICK_PLACE = SubtaskPlan("put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template")
+# "Pick up" done at the grasp itself (no lift wait): the tests that time the grasp detector and
+# the Place rules use it; test_pick_waits_for_the_lift covers the default pick_lift_s.
+AT_GRASP = ProgressConfig(pick_lift_s=0.0)
 
 
 def _vel(right: float) -> np.ndarray:
@@ -34,7 +37,7 @@ class Script:
 
 
 def test_pick_then_place_advances_on_grasp_and_release() -> None:
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=AT_GRASP)
     s = Script(tr)
     s.run(1.0, 100, 0.8)  # approach
     st = s.run(0.3, 45, 0.0)  # closing on the cube, not yet held long enough
@@ -86,7 +89,7 @@ def _close_ramp(tr: SubtaskProgressTracker, stop_at: float, rate: float = 100.0,
 
 @pytest.mark.parametrize("dt", [0.002, 0.01, 0.02, 0.1])
 def test_grasp_fires_only_once_the_gripper_stops_on_an_object(dt) -> None:
-    cfg = ProgressConfig()
+    cfg = AT_GRASP
     # an empty close sweeps through 40..80 on its way to ~0: the old rule called that "object in hand"
     assert _close_ramp(SubtaskProgressTracker(PICK_PLACE, 0.0, cfg), stop_at=0.05, dt=dt) is None
     # on the 4 cm cube the sim's gripper stops at ~39.4 (0.606 s into the close at 100 units/s)
@@ -97,9 +100,37 @@ def test_grasp_fires_only_once_the_gripper_stops_on_an_object(dt) -> None:
     assert _close_ramp(SubtaskProgressTracker(PICK_PLACE, 0.0, cfg), stop_at=0.0, rate=5.0, seconds=15.0, dt=dt) is None
 
 
+def test_pick_waits_for_the_lift() -> None:
+    # default: "Pick up" ends pick_lift_s after the grasp is detected (the demos end it at the top
+    # of the lift); a drop during the lift keeps "Pick up" (the policy retries the pick)
+    cfg = ProgressConfig()
+    assert cfg.pick_lift_s == pytest.approx(2.0)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    s = Script(tr)
+    s.run(1.0, 100, 0.8)  # approach
+    s.run(cfg.grasp_hold_s + 0.1, 45, 0.0)  # grasped: the detector fires, the tracker waits
+    assert tr.index == 0 and tr._grasp["right"].grasp(s.t)[0] == "object"
+    st = s.run(cfg.pick_lift_s - 0.2, 45, 0.5)  # lifting
+    assert st.index == 0
+    st = s.run(0.2, 45, 0.5)
+    assert st.index == 1 and "object in hand, lifted" in st.last_advance_reason
+    adv = next(i for i, x in enumerate(s.log) if x.index == 1)
+    t_adv = 1.0 + (adv - int(round(1.0 / DT)) + 1) * DT
+    assert t_adv == pytest.approx(1.0 + cfg.grasp_hold_s + cfg.pick_lift_s, abs=2 * DT)
+    # dropped during the lift: no advance, and a later grasp + lift still completes the pick
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    s = Script(tr)
+    s.run(1.0, 100, 0.8)
+    s.run(cfg.grasp_hold_s + 1.0, 45, 0.5)
+    st = s.run(2.0, 100, 0.0)  # opened: the cube fell
+    assert st.index == 0
+    st = s.run(cfg.grasp_hold_s + cfg.pick_lift_s + 0.1, 45, 0.5)
+    assert st.index == 1
+
+
 def test_a_gripper_stopped_while_opening_is_no_grasp() -> None:
     """Closed on nothing, then opened into an obstacle (the sim's fingers stop at 71-79 against the bowl)."""
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None))
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None, pick_lift_s=0.0))
     s = Script(tr)
     s.run(1.0, 0.0, 0.0)  # empty close: no advance by default
     st = s.run(3.0, 76.0, 0.0)  # opened to 76 and stuck there: still "closed" by the hysteresis
@@ -109,7 +140,7 @@ def test_a_gripper_stopped_while_opening_is_no_grasp() -> None:
 
 
 def test_place_needs_a_transport_when_motion_is_reported() -> None:
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=AT_GRASP)
     s = Script(tr)
     s.run(0.6, 45, 0.0)
     assert tr.index == 1
@@ -122,7 +153,7 @@ def test_place_needs_a_transport_when_motion_is_reported() -> None:
 
 
 def test_place_without_motion_signals_needs_only_the_opening() -> None:
-    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=AT_GRASP)
     s = Script(tr)
     s.run(0.6, 45, None)
     st = s.run(0.5, 100, None)

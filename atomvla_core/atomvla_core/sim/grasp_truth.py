@@ -34,6 +34,7 @@ class GraspTrace:
     held: np.ndarray  # (T,) bool, both pads touch the object
     lifted: np.ndarray  # (T,) bool
     close_time: float  # when the expert's close phase starts (s)
+    pick_end_time: float  # end of the expert's lift = where the demos' labels switch Pick -> Place (s)
     success: bool  # the sim's (dwelled) task success at the end
 
     @property
@@ -106,7 +107,8 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
     return GraspTrace(
         seed=seed, side=side, grasp_offset=tuple(float(x) for x in grasp_offset), time=np.asarray(rows_t),
         gripper=np.asarray(rows_g, float), joint_velocity=np.asarray(rows_v), held=np.asarray(rows_h),
-        lifted=np.asarray(rows_l), close_time=plan.phase("close").start_frame * plan.dt, success=sim.is_success(),
+        lifted=np.asarray(rows_l), close_time=plan.phase("close").start_frame * plan.dt,
+        pick_end_time=(plan.phase("lift").end_frame + 1) * plan.dt, success=sim.is_success(),
     )
 
 

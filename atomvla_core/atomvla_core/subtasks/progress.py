@@ -40,6 +40,12 @@ class ProgressConfig:
     grasp_hold_s: float = 0.5  # stopped this long on an object = in hand
     release_hold_s: float = 0.3
     pick_requires_object: bool = True  # an empty close is a missed grasp: stay on "Pick up"
+    # "Pick up" is done once the object has been in hand this much longer than grasp_hold_s: the
+    # lift. The demos' labels end "Pick up" at the top of the expert's 15 cm lift, 2.0-2.15 s after
+    # this detector fires (seeds 0-5); switching at the grasp itself handed the policy "Place ..."
+    # with the cube still on the table, a state it had only seen just before the release, and it
+    # opened the gripper. 0: done at the grasp.
+    pick_lift_s: float = 2.0
     ee_move_speed: float = 0.05  # m/s: the end effector is moving above this ...
     ee_settle_speed: float = 0.02  # ... and settled below this
     joint_move_speed: float = 0.2  # rad/s (2-norm over one arm's 6 joints), used without ee_speed
@@ -53,6 +59,8 @@ class ProgressConfig:
             raise ValueError("gripper_closed_below must be below gripper_open_above (hysteresis)")
         if not 0.0 <= self.empty_closed_below < self.gripper_closed_below:
             raise ValueError("empty_closed_below must be in 0..gripper_closed_below (an object stops the gripper between them)")
+        if self.pick_lift_s < 0:
+            raise ValueError(f"pick_lift_s={self.pick_lift_s}: use >= 0 s")
         if not self.grasp_still_band > 0:
             raise ValueError(f"grasp_still_band={self.grasp_still_band}: use > 0 gripper units")
         if self.on_timeout not in ("advance", "flag"):
@@ -305,8 +313,10 @@ class SubtaskProgressTracker:
                 det = self._grasp[side]
                 kind, held = det.grasp(now)
                 if kind == "object":
+                    if held < cfg.grasp_hold_s + cfg.pick_lift_s - 1e-9:
+                        continue  # in hand, still lifting
                     self._active_side = side
-                    return f"{side} gripper closed and held {held:.2f} s at {det.value:.0f} (object in hand)"
+                    return f"{side} gripper closed and held {held:.2f} s at {det.value:.0f} (object in hand, lifted)"
                 if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
                     return f"{side} gripper fully closed for {held:.2f} s (no object detected)"
