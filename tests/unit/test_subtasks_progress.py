@@ -126,6 +126,17 @@ def test_pick_waits_for_the_lift() -> None:
     assert st.index == 0
     st = s.run(cfg.grasp_hold_s + cfg.pick_lift_s + 0.1, 45, 0.5)
     assert st.index == 1
+    # a reading that drifts while held (the object slips or is squeezed: 0.7 units per 0.5 s, past
+    # the 2-unit stillness band every ~1.5 s) still completes the pick once the grasp was detected
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    s = Script(tr)
+    s.run(1.0, 100, 0.8)
+    s.run(cfg.grasp_hold_s + 0.05, 54.0, 0.0)
+    g = 54.0
+    for _ in range(int(round((cfg.pick_lift_s + 0.1) / (3 * DT)))):
+        g -= 0.07 * (3 * DT) / 0.05
+        st = s.run(3 * DT, g, 0.5)
+    assert st.index == 1, st
 
 
 def test_a_gripper_stopped_while_opening_is_no_grasp() -> None:

@@ -153,6 +153,7 @@ class _Signals:
     closed_since: dict[str, float | None] = field(default_factory=dict)  # closed during this subtask since
     open_since: dict[str, float | None] = field(default_factory=dict)  # re-opened (after closed) since
     was_closed: dict[str, bool] = field(default_factory=dict)  # closed at some point in this subtask
+    in_hand_since: dict[str, float | None] = field(default_factory=dict)  # grasp detected, still closed on it
     moved: bool = False
     still_since: float | None = None
 
@@ -219,6 +220,7 @@ class SubtaskProgressTracker:
                     sig.open_since[side] = None
                 elif not closed and was:
                     sig.closed_since[side] = None
+                    sig.in_hand_since[side] = None
                     sig.open_since[side] = now if sig.was_closed.get(side) or self._transport_side(side) else None
         speed, move, settle = self._speed(ee_speed, joint_velocities)
         if speed is not None:
@@ -312,11 +314,19 @@ class SubtaskProgressTracker:
                     continue
                 det = self._grasp[side]
                 kind, held = det.grasp(now)
-                if kind == "object":
-                    if held < cfg.grasp_hold_s + cfg.pick_lift_s - 1e-9:
+                since = sig.in_hand_since.get(side)
+                if kind == "object" and since is None:
+                    since = sig.in_hand_since[side] = now - (held - cfg.grasp_hold_s)
+                elif since is not None and not (det.closed and det.value >= cfg.empty_closed_below):
+                    since = sig.in_hand_since[side] = None  # opened or closed on nothing: dropped
+                # once detected, the object stays in hand while the gripper stays closed on it: a
+                # slow drift of the reading (an object slipping or squeezed) is no reason to wait
+                if since is not None:
+                    if now - since < cfg.pick_lift_s - 1e-9:
                         continue  # in hand, still lifting
                     self._active_side = side
-                    return f"{side} gripper closed and held {held:.2f} s at {det.value:.0f} (object in hand, lifted)"
+                    return (f"{side} gripper closed and held {now - since + cfg.grasp_hold_s:.2f} s at "
+                            f"{det.value:.0f} (object in hand, lifted)")
                 if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
                     return f"{side} gripper fully closed for {held:.2f} s (no object detected)"
