@@ -1,16 +1,25 @@
 # make demo : set up (first time), then run the full stack in simulation
 # make test : set up (first time), then run the test suite
+# make lint : ruff check, ruff format --check, mypy (pyproject.toml); make format: rewrite the formatting
 # The venv is rebuilt only when one of SETUP_INPUTS changed (.venv/.stamp).
-SETUP_INPUTS := requirements.txt scripts/setup.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
+SETUP_INPUTS := requirements.txt requirements-dev.txt scripts/setup.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
 STAMP := .venv/.stamp
 
-.PHONY: setup test demo bench colcon clean
+.PHONY: setup test lint format demo bench colcon clean
 setup: $(STAMP)
 $(STAMP): $(SETUP_INPUTS)
 	bash scripts/setup.sh
 
 test: setup
 	bash scripts/run_tests.sh
+
+lint: setup
+	bash scripts/lint.sh
+
+# the formatter, then ruff's safe autofixes (unused imports, ...); what is left `make lint` reports
+format: setup
+	.venv/bin/ruff format .
+	.venv/bin/ruff check --fix-only .
 
 demo: setup
 	bash scripts/demo.sh
