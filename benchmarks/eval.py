@@ -76,12 +76,12 @@ def main() -> None:
         rows = []
         for name, p in (("ours.mcap (our writer)", ours), ("rosbags.mcap (rosbags writer)", theirs)):
             r = {
-                "rebuild": _rate(lambda: rebuild(p), n, a.repeats),
-                "timeline": _rate(lambda: plan_episode(p), n, a.repeats),
-                "read+decode": _rate(lambda: read_decode(p), n, a.repeats),
-                "read": _rate(lambda: read(p), n, a.repeats),
-                "rb read+deser": _rate(lambda: read_with_rosbags(p, deserialize=True), n, a.repeats),
-                "rb read": _rate(lambda: read_with_rosbags(p, deserialize=False), n, a.repeats),
+                "rebuild": _rate(lambda p=p: rebuild(p), n, a.repeats),
+                "timeline": _rate(lambda p=p: plan_episode(p), n, a.repeats),
+                "read+decode": _rate(lambda p=p: read_decode(p), n, a.repeats),
+                "read": _rate(lambda p=p: read(p), n, a.repeats),
+                "rb read+deser": _rate(lambda p=p: read_with_rosbags(p, deserialize=True), n, a.repeats),
+                "rb read": _rate(lambda p=p: read_with_rosbags(p, deserialize=False), n, a.repeats),
             }
             rows.append((name, r))
         print(f"observation rebuild yields {frames} frames at 15 Hz ({3 * frames} JPEG decodes)")

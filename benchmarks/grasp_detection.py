@@ -37,7 +37,7 @@ def _detector_series(trace, cfg):
 
     det = GraspDetector(cfg)
     out = []
-    for t, g in zip(trace.time, trace.task_gripper):
+    for t, g in zip(trace.time, trace.task_gripper, strict=True):
         det.update(float(t), float(g))
         out.append(det.grasp(float(t))[0] == "object")
     return np.asarray(out)
@@ -49,7 +49,7 @@ def _tracker_advance(trace, cfg):
 
     plan = SubtaskPlan("put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template")
     tr = SubtaskProgressTracker(plan, float(trace.time[0]), cfg)
-    for t, g, v in zip(trace.time, trace.gripper, trace.joint_velocity):
+    for t, g, v in zip(trace.time, trace.gripper, trace.joint_velocity, strict=True):
         st = tr.update(float(t), grippers=(float(g[0]), float(g[1])), joint_velocities=v)
         if st.index >= 1:
             return float(t), st.last_advance_reason

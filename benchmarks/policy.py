@@ -91,7 +91,7 @@ def bench_sft(policy, device: torch.device, dtype: torch.dtype, steps: int, batc
         noise = torch.randn((batch, repeats, cfg.head.chunk_size, cfg.head.action_dim), generator=g)
         tau = torch.rand((batch, repeats), generator=g)
 
-        def step():
+        def step(noise=noise, tau=tau):  # this iteration's draws, bound now (B023)
             with autocast:
                 loss = policy(batch_data.inputs, batch_data.state, batch_data.actions, noise, tau)
             loss.backward()

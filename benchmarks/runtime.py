@@ -76,7 +76,7 @@ def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10,
     print(f"2) starvation over {seconds:.0f} s of synthetic clock, 10-step chunks at 15 Hz, latencies drawn from"
           f" {len(lat)} measured inferences (p50 {np.median(lat) * 1e3:.1f} ms, max {lat.max() * 1e3:.1f} ms)")
     for scale in (1.0, 3.0):
-        draws = lambda: float(rng.choice(lat)) * scale  # noqa: E731
+        draws = lambda scale=scale: float(rng.choice(lat)) * scale  # noqa: E731
         # async: scheduler on a 5 ms tick, observation taken when an inference starts
         s = InferenceScheduler(SchedulerConfig(horizon=horizon, dt=dt, min_steps_between=1, margin=0.05))
         now, done_at, obs, uncovered = 0.0, None, None, 0.0

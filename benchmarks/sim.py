@@ -59,11 +59,11 @@ def bench_render(sim: SimRobot, frames: int, repeats: int) -> None:
             r = SceneRenderer(sim.model, RenderConfig(cameras=cams, **kw))
             for c in cams if variant != "msaa" else ("head",):
                 r.render(qpos, [c])  # warm-up (context, textures)
-                fps[(c, variant)] = _median_rate(lambda c=c: [r.render(qpos, [c]) for _ in range(n)], n, repeats)
+                fps[(c, variant)] = _median_rate(lambda c=c, r=r, n=n: [r.render(qpos, [c]) for _ in range(n)], n, repeats)
             if variant == "plain":
                 img = r.render(qpos, ["head"])["head"]
             r.close()
-        jpeg_ms = 1000 / _median_rate(lambda: [simplejpeg.encode_jpeg(img, quality=85, colorspace="RGB") for _ in range(frames)], frames, repeats)
+        jpeg_ms = 1000 / _median_rate(lambda img=img: [simplejpeg.encode_jpeg(img, quality=85, colorspace="RGB") for _ in range(frames)], frames, repeats)
         for c in cams:
             off, on = fps[(c, "plain")], fps[(c, "shadows")]
             msaa = fps.get((c, "msaa"))

@@ -575,7 +575,7 @@ def main() -> None:
         app()
     except UserError as e:
         typer.secho(f"error: {e}", fg=typer.colors.RED, err=True)
-        raise SystemExit(2)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -208,7 +208,7 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             if not res.success:
                 raise GraphError(f"/sim/reset failed: {res.message}{where}")
             ep = int(json.loads(res.message)["episode"])
-            if not spin_until(lambda: ep in st["info"], SERVICE_TIMEOUT_S):
+            if not spin_until(lambda ep=ep: ep in st["info"], SERVICE_TIMEOUT_S):
                 raise GraphError(f"no /sim/task_info for episode {ep} after the reset{where}")
             info = st["info"][ep]
             # 3. policy forgets the old episode; 4. fresh streamer from the new pose
@@ -227,7 +227,8 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             reset_s = time.monotonic() - t_reset
             last_note = [time.monotonic()]
 
-            def episode_over() -> bool:
+            # this episode's values bound now (B023); spin_until below is the only caller, in this iteration
+            def episode_over(last_note=last_note, pert=pert, seed=seed, log=log) -> bool:
                 if bar is not None and time.monotonic() - last_note[0] > 5.0:  # a slow sim shows progress
                     last_note[0] = time.monotonic()
                     bar.set_postfix_str(f"{pert} seed {seed}: sim {log.sim_time:.1f}/{cfg.max_duration_s:g} s, "

@@ -70,7 +70,7 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
         ("sim_robot_node", {"task": cfg.task, "seed": cfg.seed, "perturbation": cfg.perturbation,
                             "real_time_factor": cfg.real_time_factor,
                             **{f"cameras.{c}.{k}": v for c in ("head", "wrist_left", "wrist_right")
-                               for k, v in zip(("width", "height"), cfg.sim_camera_size)}}),
+                               for k, v in zip(("width", "height"), cfg.sim_camera_size, strict=True)}}),
         # only the cameras the policy reads: a set is complete (and a chunk can start) without
         # waiting for views the model ignores
         ("camera_node", {"width": w, "height": h, "cameras": cameras}),

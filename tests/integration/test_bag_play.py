@@ -38,7 +38,7 @@ def recording(tmp_path_factory) -> tuple[Path, np.ndarray, list[str]]:
         w.add_topic("/evt/joints", "sensor_msgs/msg/JointState", QosProfile(depth=100))
         w.add_topic("/evt/text", "std_msgs/msg/String", QosProfile(depth=100))
         w.add_topic("/evt/vendor", "sensor_msgs/msg/JointState", VENDOR_QOS)
-        for i, (ti, topic) in enumerate(zip(t, topics)):
+        for i, (ti, topic) in enumerate(zip(t, topics, strict=True)):
             ns = T0 + int(ti * NS)
             w.write(topic, cdr.encode_string(f"m{i}") if topic == "/evt/text" else cdr.encode_joint_state(ns, [float(i)]), ns)
             if i % 10 == 0:

@@ -105,7 +105,7 @@ def test_the_expert_succeeds_on_most_seeds(demos) -> None:
     print(f"scripted expert: {successes}/{len(files)} successes on seeds 0..{len(files) - 1}")
     assert successes >= MIN_SUCCESSES, outcomes
     assert f"{N_EPISODES} episodes, {successes} successes" in " ".join(output.split())
-    for f, o in zip(files, outcomes):
+    for f, o in zip(files, outcomes, strict=True):
         assert _sidecar(f)["outcome"] == o
 
 

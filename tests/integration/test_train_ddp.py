@@ -51,7 +51,7 @@ def test_two_gloo_processes_match_one_process_with_the_same_global_batch(tmp_pat
     assert proc.stdout.count("sft -> ") == 1  # only rank 0 reports
 
     one = _single_process(tmp_path / "one", GLOBAL_BATCH)
-    half = _single_process(tmp_path / "half", GLOBAL_BATCH // 2)  # what rank 0 alone would have trained
+    _single_process(tmp_path / "half", GLOBAL_BATCH // 2)  # what rank 0 alone would have trained
 
     w2, w1, wh = (load_file(p / "model.safetensors") for p in (out2, tmp_path / "one", tmp_path / "half"))
     assert set(w2) == set(w1)

@@ -48,7 +48,7 @@ def valid_segmentations(draw):
     cuts = sorted(draw(st.sets(st.integers(1, T - 1), min_size=k - 1, max_size=k - 1)))
     starts = [0] + cuts
     ends = [c - 1 for c in cuts] + [T - 1]
-    return instruction, T, [Subtask(s, a, b) for s, a, b in zip(steps, starts, ends)]
+    return instruction, T, [Subtask(s, a, b) for s, a, b in zip(steps, starts, ends, strict=True)]
 
 
 @SETTINGS

@@ -312,7 +312,7 @@ def test_every_ruckig_failure_falls_back_to_a_limit_safe_stop(result):
     assert np.all(np.abs(sim.s.velocity) < 1e-9)  # failed planning -> braked to a stop
     name = getattr(result, "name", "exception")
     assert follower.counters[f"ruckig_{name}"] == 50 * len(follower._joints)
-    for jt, otg in zip(follower._joints, real):
+    for jt, otg in zip(follower._joints, real, strict=True):
         jt.otg = otg
     sim.s.submit(ramp(sim.s.command, delta_arm(0.1), sim.now), sim.now)
     sim.run(1.0)

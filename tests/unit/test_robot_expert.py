@@ -48,7 +48,7 @@ def test_plan_reaches_the_object_and_respects_limits(expert, side, cube, bowl) -
     # phases in order, contiguous, covering the plan
     assert [p.name for p in plan.phases] == list(PHASES)
     assert plan.phases[0].start_frame == 0 and plan.phases[-1].end_frame == len(T) - 1
-    for a, b in zip(plan.phases, plan.phases[1:]):
+    for a, b in zip(plan.phases, plan.phases[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
         assert b.start_frame == a.end_frame + 1
     # the grasp centre is on the object at the end of the descent, with the fingers across its faces
     g = plan.phase("descend").end_frame

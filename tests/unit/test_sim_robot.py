@@ -62,7 +62,7 @@ def test_seeded_reset_is_bit_reproducible():
             obs = sim.step(target, render=False)
         runs.append((obs0, obs, sim.qpos(), sim.data.qvel.copy()))
     for other in runs[1:]:
-        for x, y in zip(runs[0], other):
+        for x, y in zip(runs[0], other, strict=True):
             if isinstance(x, np.ndarray):
                 assert np.array_equal(x, y)
             else:

@@ -28,7 +28,7 @@ def _feed(trace):
     tr = SubtaskProgressTracker(PICK_PLACE, float(trace.time[0]), CFG)
     t_det = t_adv = None
     reason = ""
-    for t, g, v, gt in zip(trace.time, trace.gripper, trace.joint_velocity, trace.task_gripper):
+    for t, g, v, gt in zip(trace.time, trace.gripper, trace.joint_velocity, trace.task_gripper, strict=True):
         det.update(float(t), float(gt))
         if t_det is None and det.grasp(float(t))[0] == "object":
             t_det = float(t)

@@ -104,7 +104,7 @@ def _boundary_errors(n_eps: int, seed: int, **kw) -> np.ndarray:
         ep, gt = synthetic_episode(rng, side=str(rng.choice(["left", "right"])), **kw)
         res = ann.annotate(ep)
         assert check_invariants(res.subtasks, len(ep), ep.instruction) == []
-        truth = [Subtask(s.instruction, 0, g) for s, g in zip(res.subtasks, gt + [len(ep) - 1])]
+        truth = [Subtask(s.instruction, 0, g) for s, g in zip(res.subtasks, gt + [len(ep) - 1], strict=True)]
         errs += list(boundary_errors(res.subtasks, truth))  # raises if the counts differ
     return np.asarray(errs)
 

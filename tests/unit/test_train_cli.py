@@ -90,7 +90,7 @@ def test_train_sft_records_the_datasets_seeds_in_the_checkpoint(tmp_path):
     from atomvla_core.train.synthetic import synthetic_episodes
 
     eps = synthetic_episodes(3, length=8)
-    for ep, seed in zip(eps, (12, 3, None)):  # two sim layouts and one teleop recording (no seed)
+    for ep, seed in zip(eps, (12, 3, None), strict=True):  # two sim layouts and one teleop recording (no seed)
         ep.meta["provenance"] = {"source": "teleop" if seed is None else "scripted_expert",
                                  "task": None if seed is None else "cube_to_bowl", "seed": seed,
                                  "perturbation": None if seed is None else "none"}

@@ -114,7 +114,7 @@ def test_frozen_backbone_stays_at_its_initial_weights(tmp_path):
 def test_learning_rate_schedules_and_config_checks():
     c = SFTConfig(steps=10, lr=1.0, warmup_steps=2, lr_schedule="cosine")
     lrs = [learning_rate(c, s) for s in range(10)]
-    assert lrs[:2] == [0.5, 1.0] and lrs[2] == 1.0 and all(a >= b for a, b in zip(lrs[2:], lrs[3:])) and lrs[-1] > 0
+    assert lrs[:2] == [0.5, 1.0] and lrs[2] == 1.0 and all(a >= b for a, b in zip(lrs[2:], lrs[3:], strict=False)) and lrs[-1] > 0  # strict=False: pairwise (the [1:] side is one shorter)
     assert learning_rate(SFTConfig(steps=10, lr=0.1), 7) == 0.1
     with pytest.raises(ValueError, match="mixed_precision"):
         SFTConfig(mixed_precision="fp8")

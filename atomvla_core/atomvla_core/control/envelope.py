@@ -107,7 +107,7 @@ class SafetyEnvelope:
             raise ChunkRejected(RejectReason.EMPTY, "the chunk has no points")
         names = tuple(chunk.joint_names)
         if names != JOINT_NAMES:
-            bad = next((i for i, (a, b) in enumerate(zip(names, JOINT_NAMES)) if a != b), min(len(names), len(JOINT_NAMES)))
+            bad = next((i for i, (a, b) in enumerate(zip(names, JOINT_NAMES, strict=False)) if a != b), min(len(names), len(JOINT_NAMES)))  # strict=False: lengths may differ: finds the first mismatch, else the shorter length
             got = names[bad] if bad < len(names) else "<missing>"
             want = JOINT_NAMES[bad] if bad < len(JOINT_NAMES) else "<none>"
             raise ChunkRejected(

@@ -148,7 +148,7 @@ class RuckigFollower:
             stop = self._stop_step(limits)
             self.counters["stop_steps"] += 1
             bad = ~ok
-            for c, s in zip(cand, stop):
+            for c, s in zip(cand, stop, strict=True):
                 c[bad] = s[bad]
         self._accept(*cand)
         return self.p
@@ -240,7 +240,7 @@ class RuckigFollower:
         # Ruckig refused (seen: its velocity interface failing in step 1 for a gripper state):
         # step the same time-optimal stop in closed form (stopping.py, checked against Ruckig).
         self.counters[f"stop_{getattr(result, 'name', 'exception')}_closed_form"] += 1
-        rows = zip(self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist())
+        rows = zip(self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist(), strict=True)
         step = np.array([stop_step(v, a, A, J, self.period) for v, a, A, J in rows])
         return self.p + step[:, 0], step[:, 1], step[:, 2]
 

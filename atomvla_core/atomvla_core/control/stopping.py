@@ -76,7 +76,7 @@ def stop_span(
     """Per DoF (min, max) position over the fastest stop from the given state."""
     p = np.asarray(position, dtype=float)
     lo, hi = np.empty(p.size), np.empty(p.size)
-    rows = zip(np.ravel(velocity).tolist(), np.ravel(acceleration).tolist(), np.ravel(max_acceleration).tolist(), np.ravel(max_jerk).tolist())
+    rows = zip(np.ravel(velocity).tolist(), np.ravel(acceleration).tolist(), np.ravel(max_acceleration).tolist(), np.ravel(max_jerk).tolist(), strict=True)
     for i, (v, a, A, J) in enumerate(rows):
         lo[i], hi[i] = stop_offsets(v, a, A, J)
     return p + lo, p + hi

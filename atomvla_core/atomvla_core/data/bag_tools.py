@@ -213,7 +213,7 @@ def recover_bag(src: str | Path, dst: str | Path | None = None, overwrite: bool 
         start = min(first.values()) if first else 0
         end = max(last.values()) if last else 0
         topics_meta = []
-        for cid, ch in sorted(reader.channels.items()):
+        for _cid, ch in sorted(reader.channels.items()):
             qos = [q.to_dict() for q in ch.qos]
             topics_meta.append(
                 {

@@ -56,7 +56,7 @@ def load_subtasks(mcap: Path, num_frames: int, fps: float) -> tuple[list[Subtask
         if last.end_frame != num_frames - 1 and abs(last.end_frame - (num_frames - 1)) <= max(2, int(0.2 * fps)):
             subs[-1] = Subtask(last.instruction, last.start_frame, num_frames - 1)
     problems = []
-    for a, b in zip(subs, subs[1:]):
+    for a, b in zip(subs, subs[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
         if b.start_frame != a.end_frame + 1:
             problems.append(f"{a.instruction!r} ends at {a.end_frame} but {b.instruction!r} starts at {b.start_frame}")
     if subs and (subs[0].start_frame != 0 or subs[-1].end_frame != num_frames - 1):

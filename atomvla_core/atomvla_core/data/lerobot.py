@@ -29,7 +29,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -122,8 +122,8 @@ def _merge_stats(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     """Combine per-episode stats (count-weighted mean/variance; quantiles count-weighted)."""
     counts = np.array([float(p["count"][0]) for p in parts])
     w = counts / counts.sum()
-    mean = sum(wi * p["mean"] for wi, p in zip(w, parts))
-    var = sum(wi * (p["std"] ** 2 + (p["mean"] - mean) ** 2) for wi, p in zip(w, parts))
+    mean = sum(wi * p["mean"] for wi, p in zip(w, parts, strict=True))
+    var = sum(wi * (p["std"] ** 2 + (p["mean"] - mean) ** 2) for wi, p in zip(w, parts, strict=True))
     out = {
         "min": np.min(np.stack([p["min"] for p in parts]), axis=0),
         "max": np.max(np.stack([p["max"] for p in parts]), axis=0),
@@ -133,7 +133,7 @@ def _merge_stats(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     }
     for k in parts[0]:
         if k.startswith("q"):
-            out[k] = sum(wi * p[k] for wi, p in zip(w, parts))
+            out[k] = sum(wi * p[k] for wi, p in zip(w, parts, strict=True))
     return out
 
 
@@ -161,7 +161,7 @@ def _read_indexed_table(path: Path, index_name: str, value_name: str) -> dict[in
     t = pq.read_table(path).to_pydict()
     if index_name not in t or value_name not in t:
         raise DatasetError(f"{path}: expected columns {index_name!r} and {value_name!r}, found {sorted(t)}")
-    return {int(i): str(s) for s, i in zip(t[index_name], t[value_name])}
+    return {int(i): str(s) for s, i in zip(t[index_name], t[value_name], strict=True)}
 
 
 class _VideoFile:

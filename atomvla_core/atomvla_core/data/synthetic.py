@@ -127,7 +127,7 @@ def write_synthetic_episode(
         ):
             if topic in defects.omit_topics:
                 continue
-            for i, (t, v) in enumerate(zip(times, values)):
+            for i, (t, v) in enumerate(zip(times, values, strict=True)):
                 stamp = T0_NS + int(t * NS)
                 if topic == feedback_arm("left") and i < defects.zero_stamps:
                     stamp = 0
@@ -137,7 +137,7 @@ def write_synthetic_episode(
     if defects.shuffle_feedback:
         # Swap neighbouring feedback messages: stamps arrive out of order.
         fb = [i for i, m in enumerate(msgs) if m[1] == feedback_arm("right")]
-        for a, b in zip(fb[::2], fb[1::2]):
+        for a, b in zip(fb[::2], fb[1::2], strict=False):  # strict=False: an odd last message stays unswapped
             msgs[a], msgs[b] = (msgs[a][0], *msgs[b][1:]), (msgs[b][0], *msgs[a][1:])
 
     counts: dict[str, int] = {}

@@ -237,7 +237,7 @@ def image_strip(path: Path, images: Sequence[np.ndarray], labels: Sequence[str],
     fig, axes = plt.subplots(rows, cols, figsize=(2.8 * cols, 2.0 * rows + 0.6), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    for ax, img, lab in zip(axes.ravel(), images, labels):
+    for ax, img, lab in zip(axes.ravel(), images, labels, strict=False):  # strict=False: the grid has >= len(images) axes; the rest stay blank
         ax.imshow(img)
         ax.set_title(lab, fontsize=8)
     fig.suptitle(title, fontsize=10)

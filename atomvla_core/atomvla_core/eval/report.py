@@ -139,7 +139,7 @@ def write_bag_report(result, out: str | Path) -> Path:
     plots.latency_histogram(out / "plots/latency.png", lat_ms, "all bags", budget_ms=dt * 1e3)
 
     he, ga, sm, la, st = ov["horizon_errors"], ov["gripper_agreement"], ov["smoothness"], ov["latency"], ov["subtasks"]
-    parts = [f"<h1>Offline evaluation on recorded bags</h1>",
+    parts = ["<h1>Offline evaluation on recorded bags</h1>",
              f"<div class='meta'>checkpoint <code>{_e(result.checkpoint or '-')}</code> · {ov['bags']} bag(s), "
              f"{ov['frames']} frames, {ov['chunks']} chunks of {ov['horizon']} steps at {result.config.fps:g} Hz · {_e(doc['created'])}</div>"]
     for f, why in result.failures:
@@ -189,8 +189,8 @@ def write_bag_report(result, out: str | Path) -> Path:
          _fmt(m["smoothness"]["arm_jump_rad"]["mean"]),
          _pct((m["subtasks"]["agreement"] or {}).get("frame_agreement")), m["subtasks"]["policy_input"],
          "damaged" if b.damage else ("notes" if b.notes else "ok")]
-        for b, m in zip(result.bags, doc["bags"])]))
-    for i, (b, m) in enumerate(zip(result.bags, doc["bags"])):
+        for b, m in zip(result.bags, doc["bags"], strict=True)]))
+    for i, (b, m) in enumerate(zip(result.bags, doc["bags"], strict=True)):
         slug = _slug(i, b.path)
         plots.joint_tracks(out / f"plots/{slug}_tracks.png", b.times_s, b.action, b.state, b.chunk_frames, b.chunks, dt, b.path.name)
         plots.error_vs_horizon(out / f"plots/{slug}_error.png", b.errors.mae(), b.errors.rmse(), dt, b.path.name)

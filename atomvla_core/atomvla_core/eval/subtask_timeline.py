@@ -80,7 +80,7 @@ def _layout_problems(subs: list[Subtask], num_frames: int) -> list[str]:
     out = []
     if subs[0].start_frame != 0:
         out.append(f"first subtask starts at frame {subs[0].start_frame}, not 0")
-    for i, (a, b) in enumerate(zip(subs, subs[1:]), 1):
+    for i, (a, b) in enumerate(zip(subs, subs[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
         if b.start_frame != a.end_frame + 1:
             out.append(f"subtasks {i} and {i + 1} are not contiguous ({a.end_frame} -> {b.start_frame})")
     if any(s.start_frame > s.end_frame for s in subs):

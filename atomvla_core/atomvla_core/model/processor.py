@@ -166,7 +166,7 @@ class PolicyProcessor:
                 raise ValueError(f"missing camera images {missing}; the policy expects {list(self.config.cameras)}, got {sorted(sample)}")
             flat.extend(self.resize(sample[c], c) for c in self.config.cameras)
         pix = self.image_processor(images=flat, return_tensors="pt")
-        texts = [self.prompt(i, s) for i, s in zip(instructions, subtasks)]
+        texts = [self.prompt(i, s) for i, s in zip(instructions, subtasks, strict=True)]
         enc = self.tokenizer(texts, padding=True, return_tensors="pt", add_special_tokens=False)
         input_ids = enc["input_ids"]
         n_img = int((input_ids == self.token_ids[IMAGE_PAD]).sum())

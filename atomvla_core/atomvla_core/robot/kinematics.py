@@ -152,7 +152,7 @@ class R1LiteKinematics:
         """4x4 poses of several frames (default: all of FRAME_NAMES) in base_link."""
         fids = [self._frame(f) for f in frames]
         pin.forwardKinematics(self.model, self.data, self.configuration(q14, torso))
-        return {f: pin.updateFramePlacement(self.model, self.data, i).homogeneous for f, i in zip(frames, fids)}
+        return {f: pin.updateFramePlacement(self.model, self.data, i).homogeneous for f, i in zip(frames, fids, strict=True)}
 
     # ------------------------------------------------------------------ Jacobians
     def jacobian(self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None) -> np.ndarray:

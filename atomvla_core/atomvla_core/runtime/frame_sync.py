@@ -85,5 +85,6 @@ class FrameSynchronizer(Generic[T]):
                 if newest < ref and now - ref < self.config.wait_for_partners:
                     return None, True
                 return None, False
+            assert best is not None  # ok above
             frames[cam] = best[1]
         return frames, False

@@ -37,7 +37,7 @@ class Supervisor:
         names = [s.name for s in self.specs]
         if len(set(names)) != len(names):
             raise ValueError(f"process names must be unique: {names}")
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.exit_reason: str | None = None
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()

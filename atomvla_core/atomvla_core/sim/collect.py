@@ -180,7 +180,7 @@ def ground_truth_subtasks(plan_subtasks: tuple[Subtask, ...], num_frames: int, i
         pass
     candidates.append([s.instruction for s in plan_subtasks])
     for names in candidates:  # the last one (the layout's names) is kept even if it does not validate
-        subs = tuple(Subtask(n, a, b) for n, (a, b) in zip(names, frames))
+        subs = tuple(Subtask(n, a, b) for n, (a, b) in zip(names, frames, strict=True))
         problems = check_invariants(subs, num_frames, instruction)
         if not problems:
             break

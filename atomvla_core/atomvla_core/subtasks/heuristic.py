@@ -222,7 +222,7 @@ class HeuristicAnnotator:
                 "sequences and single open/close/push tasks; use --annotator llm"
             )
         subs, start = [], 0
-        for step, b in zip(steps, bounds + [T - 1]):
+        for step, b in zip(steps, bounds + [T - 1], strict=True):
             if b < start:
                 raise HeuristicAnnotationError(f"boundaries out of order at '{step.text()}' (frame {b} < {start})")
             subs.append(Subtask(step.text(), start, int(b)))
@@ -251,7 +251,7 @@ class HeuristicAnnotator:
         bounds: list[int] = []
         gi = iter(grasps)
         g: Grasp | None = None
-        for k, s in enumerate(steps[:-1]):
+        for _k, s in enumerate(steps[:-1]):
             if s.verb == PICK:
                 g = next(gi)
                 limit = g.open_frame if g.open_frame is not None else T - 1
@@ -283,4 +283,4 @@ def boundary_errors(predicted: "list[Subtask] | tuple[Subtask, ...]", truth: "li
     Raises ValueError when the two segmentations have different numbers of subtasks."""
     if len(predicted) != len(truth):
         raise ValueError(f"{len(predicted)} predicted subtasks vs {len(truth)} in the ground truth")
-    return np.asarray([abs(p.end_frame - t.end_frame) for p, t in zip(predicted[:-1], truth[:-1])], dtype=int)
+    return np.asarray([abs(p.end_frame - t.end_frame) for p, t in zip(predicted[:-1], truth[:-1], strict=True)], dtype=int)

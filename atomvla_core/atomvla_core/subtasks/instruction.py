@@ -80,7 +80,7 @@ def instruction_steps(instruction: str) -> list[Step]:
     if not clauses:
         raise InstructionParseError("the instruction is empty")
     for clause in clauses:
-        for kind, rx in _CLAUSES:
+        for kind, rx in _CLAUSES:  # noqa: B007 -- `kind` of the matching clause is read after the loop
             m = rx.match(clause)
             if m:
                 break

@@ -110,7 +110,7 @@ class LLMAnnotator:
             episode.instruction, len(episode), float(episode.fps), object_mentions(episode.instruction), idx
         )
         parts: list[dict] = [{"type": "text", "text": text}]
-        for i, img in zip(idx, frames):
+        for i, img in zip(idx, frames, strict=True):
             b64 = base64.b64encode(_jpeg(img, self.config.image_max_side, self.config.jpeg_quality)).decode()
             parts.append({"type": "text", "text": f"Frame {i}:"})
             parts.append(

@@ -198,7 +198,7 @@ class SubtaskProgressTracker:
         cfg = self.config
         sig = self._sig
         if grippers is not None:
-            for side, g in zip(SIDES, grippers):
+            for side, g in zip(SIDES, grippers, strict=True):
                 if g is None or not np.isfinite(g):
                     continue
                 det = self._grasp[side]

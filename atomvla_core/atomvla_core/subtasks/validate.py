@@ -107,7 +107,7 @@ def _coerce(raw: Sequence[Mapping | Subtask], num_frames: int, notes: list[str])
             prev = rows[i - 1][2] if i > 0 else -1
             row[1] = prev + 1
             notes.append(f"subtask {pos} start_frame missing: set to {row[1]}")
-    return [tuple(r) for r in rows]  # type: ignore[misc]
+    return [tuple(r) for r in rows]
 
 
 def _template_place(obj: str, instruction: str) -> Step | None:
@@ -140,7 +140,7 @@ def mergeable(a: Step, b: Step) -> str | None:
 def _read_steps(rows, instruction: str, mentions: tuple[str, ...], notes: list[str]) -> list[_Item]:
     items: list[_Item] = []
     last_obj: str | None = None
-    for k, (instr, s, e, pos) in enumerate(rows):
+    for _k, (instr, s, e, pos) in enumerate(rows):
         try:
             ps = parse_step(instr, mentions, instruction)
         except VocabularyError as err:
@@ -149,7 +149,8 @@ def _read_steps(rows, instruction: str, mentions: tuple[str, ...], notes: list[s
         step = ps.step
         local = list(ps.notes)
 
-        def resolve(o: str) -> str:
+        # the current iteration's values, bound now (B023): resolve() runs only in this iteration anyway
+        def resolve(o: str, last_obj: str | None = last_obj, pos=pos, instr=instr, local=local) -> str:
             if o not in PRONOUNS:
                 return o
             if last_obj is None:
@@ -219,7 +220,7 @@ def _frames(items: list[_Item], T: int, cfg: ValidationConfig, notes: list[str])
             raise SubtaskValidationError(f"frames {last.end + 1}..{T - 1} are not covered (more than {cfg.max_edge_gap_frac:.0%} of the episode)", last.srcs[0])
         notes.append(f"{last.label} end {last.end} extended to the last frame {T - 1}")
         last.end = T - 1
-    for a, b in zip(items, items[1:]):
+    for a, b in zip(items, items[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
         d = b.start - a.end - 1  # 0: contiguous, > 0: gap, < 0: overlap
         if d == 0:
             continue
@@ -265,7 +266,7 @@ def validate_subtasks(
             s = 0
         fixed.append((instr, s, e, pos))
     order = sorted(range(len(fixed)), key=lambda i: fixed[i][1])
-    for a, b in zip(order, order[1:]):
+    for a, b in zip(order, order[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
         if fixed[a][1] == fixed[b][1]:
             raise SubtaskValidationError(
                 f"subtasks {fixed[a][3]} and {fixed[b][3]} both start at frame {fixed[a][1]}: their order is ambiguous", fixed[b][3]
@@ -316,7 +317,7 @@ def check_invariants(
             out.append(f"subtask {i} frames are not integers")
         elif s.start_frame > s.end_frame:
             out.append(f"subtask {i} starts after it ends")
-    for i, (a, b) in enumerate(zip(subs, subs[1:]), 1):
+    for i, (a, b) in enumerate(zip(subs, subs[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
         if b.start_frame != a.end_frame + 1:
             out.append(f"subtasks {i} and {i + 1} are not contiguous ({a.end_frame} -> {b.start_frame})")
     mentions = object_mentions(instruction)
@@ -331,7 +332,7 @@ def check_invariants(
         if ps.step is None or ps.notes or ps.step.text() != s.instruction or ps.step.obj in PRONOUNS or ps.step.target in PRONOUNS:
             out.append(f"subtask {i} '{s.instruction}' is not in canonical vocabulary form")
         steps.append(ps.step)
-    for i, (a, b) in enumerate(zip(steps, steps[1:]), 1):
-        if a is not None and b is not None and (why := mergeable(a, b)):
+    for i, (sa, sb) in enumerate(zip(steps, steps[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
+        if sa is not None and sb is not None and (why := mergeable(sa, sb)):
             out.append(f"subtasks {i} and {i + 1} should be one ({why})")
     return out

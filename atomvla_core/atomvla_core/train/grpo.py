@@ -279,7 +279,7 @@ def train_grpo(
         vals = all_reduce_mean(local, info).tolist()
         names = ["loss", "pg_loss", "kl", "reward_mean", "reward_group_std", "adv_abs_mean", "log_prob_mean",
                  "log_prob_recompute_err"] + [k for k in ("e_sub", "e_goal", "deviation") if k in terms]
-        rec = dict(zip(names, vals))
+        rec = dict(zip(names, vals, strict=True))
         rec.update(step=step + 1, grad_norm=float(grad_norm), lr=cfg.lr,
                    candidates_per_s=len(idx) * K * info.world_size / max(time.perf_counter() - t0, 1e-9))
         if not math.isfinite(rec["loss"]):

@@ -259,7 +259,7 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
     t_last = time.perf_counter()
     step = start
     end = min(cfg.steps, cfg.stop_after) if cfg.stop_after else cfg.steps
-    for step, batch in zip(range(start, end), loader):
+    for step, batch in zip(range(start, end), loader, strict=False):  # strict=False: the loader covers start..steps; --stop-after ends earlier on purpose
         batch = batch.to(device)
         lr = learning_rate(cfg, step)
         for g in optimizer.param_groups:

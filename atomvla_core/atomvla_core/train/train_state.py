@@ -53,7 +53,7 @@ def save_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, pa
     if torch.cuda.is_available() and torch.cuda.is_initialized():
         for i, s in enumerate(torch.cuda.get_rng_state_all()):
             rng[f"torch_cuda_{i}"] = s
-    np_state = np.random.get_state()
+    np_state = np.random.get_state()  # noqa: NPY002 -- checkpointing the legacy global RNG for exact resume
     rng["numpy_keys"] = torch.from_numpy(np.asarray(np_state[1], dtype=np.int64))
     save_file(rng, str(directory / RNG_FILE))
     state = {
@@ -98,7 +98,8 @@ def load_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, pa
         if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
             torch.cuda.set_rng_state_all(cuda)
         n = state["numpy_rng"]
-        np.random.set_state(("MT19937", rng["numpy_keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
+        np.random.set_state((  # noqa: NPY002 -- restoring the global RNG saved above
+                             "MT19937", rng["numpy_keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
                              n["cached_gaussian"]))
         v, internal, gauss = state["python_rng"]
         random.setstate((v, tuple(internal), gauss))

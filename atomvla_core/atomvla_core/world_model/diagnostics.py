@@ -40,7 +40,7 @@ def validation_l1(
     for s in range(0, len(index), batch_size):
         part = index[s : s + batch_size]
         l = world_model_losses(wm, make_batch(episodes, latents, part, wm.config.predictor))
-        for k, v in zip(sums, (l.teacher_forcing, l.rollout, l.rollout_final, l.copy_baseline)):
+        for k, v in zip(sums, (l.teacher_forcing, l.rollout, l.rollout_final, l.copy_baseline), strict=True):
             sums[k] += float(v) * len(part)
         n += len(part)
     return {k: v / n for k, v in sums.items()}
