@@ -19,7 +19,9 @@ def test_episode_provenance_from_sim_metadata_and_from_teleop():
 
 
 def test_summary_lists_sorted_unique_seeds_and_counts_unseeded_episodes():
-    p = lambda seed, pert="none": {"source": "scripted_expert", "task": "cube_to_bowl", "seed": seed, "perturbation": pert}  # noqa: E731
+    def p(seed, pert="none"):
+        return {"source": "scripted_expert", "task": "cube_to_bowl", "seed": seed, "perturbation": pert}
+
     teleop = episode_provenance("teleop", {})
     s = summarize_training_data([p(3), p(1), p(3, "height"), teleop, None])
     assert s == {"episodes": 5, "task": "cube_to_bowl", "seeds": [1, 3], "perturbations": ["height", "none"],

@@ -98,9 +98,8 @@ def load_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, pa
         if cuda and torch.cuda.is_available() and len(cuda) == torch.cuda.device_count():
             torch.cuda.set_rng_state_all(cuda)
         n = state["numpy_rng"]
-        np.random.set_state((  # noqa: NPY002 -- restoring the global RNG saved above
-                             "MT19937", rng["numpy_keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
-                             n["cached_gaussian"]))
+        keys = rng["numpy_keys"].numpy().astype(np.uint32)
+        np.random.set_state(("MT19937", keys, n["pos"], n["has_gauss"], n["cached_gaussian"]))  # noqa: NPY002 -- the RNG saved above
         v, internal, gauss = state["python_rng"]
         random.setstate((v, tuple(internal), gauss))
     return state
