@@ -9,3 +9,11 @@ from .metrics import count_violations, finite_differences, limit_ratios  # noqa:
 from .streamer import ChunkStreamer, StreamerConfig, StreamerState, StreamerStatus  # noqa: F401
 from .timing import CycleTiming  # noqa: F401
 from .watchdog import ChunkWatchdog  # noqa: F401
+
+# the public names (mypy's strict no-implicit-reexport on this package)
+__all__ = [
+    "ActionChunk", "ChunkReference", "KinematicLimits", "SafetyConfig", "SafetyEnvelope", "stopping_velocity",
+    "ChunkRejected", "RejectReason", "RuckigFollower", "stop_span", "TrackingGuard", "count_violations",
+    "finite_differences", "limit_ratios", "ChunkStreamer", "StreamerConfig", "StreamerState", "StreamerStatus",
+    "CycleTiming", "ChunkWatchdog",
+]

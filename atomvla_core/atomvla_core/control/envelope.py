@@ -67,7 +67,8 @@ def stopping_velocity(distance: np.ndarray, max_acceleration: np.ndarray, max_je
     a, j = max_acceleration, max_jerk
     big = 0.5 * (-a * a / j + np.sqrt((a * a / j) ** 2 + 8.0 * a * d))
     small = np.cbrt(d * d * j)
-    return np.where(d >= a**3 / j**2, big, small)
+    v: np.ndarray = np.where(d >= a**3 / j**2, big, small)
+    return v
 
 
 class SafetyEnvelope:
@@ -125,12 +126,12 @@ class SafetyEnvelope:
             )
         if not np.isfinite(chunk.stamp) or not np.all(np.isfinite(tfs)):
             raise ChunkRejected(RejectReason.NON_FINITE, "stamp or time_from_start is NaN/inf")
-        bad = np.argwhere(~np.isfinite(q))
-        if bad.size:
-            i, j = bad[0]
+        nonfinite = np.argwhere(~np.isfinite(q))
+        if nonfinite.size:
+            i, j = nonfinite[0]
             raise ChunkRejected(
                 RejectReason.NON_FINITE,
-                f"{len(bad)} NaN/inf targets, first at step {i} joint {JOINT_NAMES[j]!r} "
+                f"{len(nonfinite)} NaN/inf targets, first at step {i} joint {JOINT_NAMES[j]!r} "
                 "(a JointTrajectory point shorter than the joint list shows up as NaN)",
             )
         if tfs[0] < 0 or np.any(np.diff(tfs) <= 0):

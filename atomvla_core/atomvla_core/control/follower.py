@@ -56,7 +56,8 @@ def reachable_speed(distance: np.ndarray, u: np.ndarray, A: np.ndarray, J: np.nd
         f = (u + v) ** 2 * (v - u) - c
         df = 2 * (u + v) * (v - u) + (u + v) ** 2
         v = np.maximum(v - f / np.maximum(df, 1e-300), u)
-    return np.where(distance >= d_thr, trap, v)
+    out: np.ndarray = np.where(distance >= d_thr, trap, v)
+    return out
 
 
 class _Joint:
@@ -209,7 +210,7 @@ class RuckigFollower:
         # the exact closed form.
         speed = np.abs(v) + a * a / (2 * J)
         reach = speed * (np.abs(a) / J + speed / A + A / J)
-        ok = (p - reach >= lo - _TOL) & (p + reach <= hi + _TOL)
+        ok: np.ndarray = (p - reach >= lo - _TOL) & (p + reach <= hi + _TOL)
         close = ~ok
         if close.any():
             mn, mx = stop_span(p[close], v[close], a[close], A[close], J[close])

@@ -184,14 +184,14 @@ class EpisodePlan:
         if size is not None and (img.shape[1], img.shape[0]) != tuple(size):
             from PIL import Image
 
-            img = np.asarray(Image.fromarray(img).resize(tuple(size), Image.BILINEAR))
+            img = np.asarray(Image.fromarray(img).resize(tuple(size), Image.Resampling.BILINEAR))
         if shape[0] is None:
             shape[0] = img.shape
         elif img.shape != shape[0]:
             from PIL import Image
 
             self.report.count(f"resized_mismatched_frames:{camera}")
-            img = np.asarray(Image.fromarray(img).resize((shape[0][1], shape[0][0]), Image.BILINEAR))
+            img = np.asarray(Image.fromarray(img).resize((shape[0][1], shape[0][0]), Image.Resampling.BILINEAR))
         return img
 
     def iter_frame_sets(self) -> Iterator[dict[str, np.ndarray]]:

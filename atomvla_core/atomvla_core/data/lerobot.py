@@ -544,7 +544,7 @@ class LeRobotEpisodes(Sequence):
     def __len__(self) -> int:
         return len(self.episode_rows)
 
-    def __getitem__(self, i):  # type: ignore[override]
+    def __getitem__(self, i):
         if isinstance(i, slice):
             return [self[j] for j in range(*i.indices(len(self)))]
         if i < 0:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image
 
-RESAMPLE = Image.BICUBIC
+RESAMPLE = Image.Resampling.BICUBIC
 
 
 def resize_to_model(image: np.ndarray, width: int, height: int) -> np.ndarray:

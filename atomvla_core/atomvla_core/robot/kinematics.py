@@ -74,7 +74,7 @@ def _se3(T: np.ndarray | pin.SE3) -> pin.SE3:
 class R1LiteKinematics:
     """FK, Jacobians and per-arm DLS IK on the URDF (see the module docstring for conventions)."""
 
-    def __init__(self, urdf_path: str | Path | None = None, torso: Sequence[float] = TORSO_DEFAULT) -> None:
+    def __init__(self, urdf_path: str | Path | None = None, torso: Sequence[float] | np.ndarray = TORSO_DEFAULT) -> None:
         if urdf_path is None:
             from robot_description import URDF_PATH
 
@@ -94,7 +94,7 @@ class R1LiteKinematics:
             placement = g.placement * pin.SE3(np.eye(3), np.asarray(GRASP_CENTRE_IN_GRIPPER, float))
             self.model.addFrame(pin.Frame(GRASP_FRAMES[side], g.parentJoint, gid, placement, pin.FrameType.OP_FRAME))
         self.data: pin.Data = self.model.createData()
-        self._fid = {n: self.model.getFrameId(n) for n in FRAME_NAMES}
+        self._fid: dict[str, int] = {n: self.model.getFrameId(n) for n in FRAME_NAMES}
         # 14-D + torso index -> pinocchio q index (all kept joints are 1-DoF, so idx_q == idx_v)
         self._kin_to_q = np.full(len(KIN_JOINT_NAMES), -1, dtype=int)
         for i, n in enumerate(KIN_JOINT_NAMES):
@@ -140,7 +140,8 @@ class R1LiteKinematics:
     # ------------------------------------------------------------------ FK
     def pose(self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None) -> np.ndarray:
         """4x4 pose of one frame in base_link."""
-        return self.pose_se3(frame, q14, torso).homogeneous
+        pose: np.ndarray = self.pose_se3(frame, q14, torso).homogeneous
+        return pose
 
     def pose_se3(self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None) -> pin.SE3:
         fid = self._frame(frame)
@@ -185,7 +186,8 @@ class R1LiteKinematics:
         fid = self._frame(frame)
         Jq = pin.computeFrameJacobian(self.model, self.data, self.configuration(q14, torso), fid,
                                       pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return Jq[:, self._arm_v[side]]
+        J: np.ndarray = Jq[:, self._arm_v[side]]
+        return J
 
     # ------------------------------------------------------------------ IK
     def ik(

@@ -49,12 +49,14 @@ FINGER_STROKE_M = 0.05
 
 def gripper_to_finger_m(g: float | np.ndarray) -> float | np.ndarray:
     """Vendor gripper unit (0..100) -> per-finger travel in metres (0..0.05), clipped to range."""
-    return np.clip(np.asarray(g, dtype=float), 0.0, 100.0) / 100.0 * FINGER_STROKE_M
+    m: float | np.ndarray = np.clip(np.asarray(g, dtype=float), 0.0, 100.0) / 100.0 * FINGER_STROKE_M
+    return m
 
 
 def finger_m_to_gripper(m: float | np.ndarray) -> float | np.ndarray:
     """Per-finger travel in metres (0..0.05) -> vendor gripper unit (0..100), clipped to range."""
-    return np.clip(np.asarray(m, dtype=float), 0.0, FINGER_STROKE_M) / FINGER_STROKE_M * 100.0
+    g: float | np.ndarray = np.clip(np.asarray(m, dtype=float), 0.0, FINGER_STROKE_M) / FINGER_STROKE_M * 100.0
+    return g
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,8 @@ class JointLimits:
     max_jerk: np.ndarray
 
     def clip(self, q: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:
-        return np.clip(q, self.lower + margin, self.upper - margin)
+        clipped: np.ndarray = np.clip(q, self.lower + margin, self.upper - margin)
+        return clipped
 
     def within(self, q: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:
         return (q >= self.lower + margin) & (q <= self.upper - margin)
@@ -91,7 +94,7 @@ def _load(path: str) -> JointLimits:
     missing = [n for n in JOINT_NAMES if n not in table]
     if missing:
         raise ValueError(f"{path}: no limits for joints {missing}")
-    fields = {k: [] for k in ("min_position", "max_position", "max_velocity", "max_acceleration", "max_jerk")}
+    fields: dict[str, list[float]] = {k: [] for k in ("min_position", "max_position", "max_velocity", "max_acceleration", "max_jerk")}
     for n in JOINT_NAMES:
         entry = table[n]
         for flag, keys in (

@@ -65,7 +65,7 @@ def _jpeg(img: np.ndarray, max_side: int, quality: int) -> bytes:
     h, w = img.shape[:2]
     s = max_side / max(h, w)
     if s < 1.0:
-        img = np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.BILINEAR))
+        img = np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.Resampling.BILINEAR))
     return simplejpeg.encode_jpeg(np.ascontiguousarray(img), quality=quality, colorspace="RGB")
 
 
