@@ -60,7 +60,8 @@ def reachable_speed(distance: np.ndarray, u: np.ndarray, A: np.ndarray, J: np.nd
         f = (u + v) ** 2 * (v - u) - c
         df = 2 * (u + v) * (v - u) + (u + v) ** 2
         v = np.maximum(v - f / np.maximum(df, 1e-300), u)
-    return np.where(distance >= d_thr, trap, v)
+    out: np.ndarray = np.where(distance >= d_thr, trap, v)
+    return out
 
 
 class _Joint:
@@ -192,7 +193,7 @@ class RuckigFollower:
             stop = self._stop_step(limits)
             self.counters["stop_steps"] += 1
             bad = ~ok
-            for c, s in zip(cand, stop):
+            for c, s in zip(cand, stop, strict=True):
                 c[bad] = s[bad]
         self._accept(*cand)
         return self.p
@@ -302,7 +303,7 @@ class RuckigFollower:
         # the exact closed form.
         speed = np.abs(v) + a * a / (2 * J)
         reach = speed * (np.abs(a) / J + speed / A + A / J)
-        ok = (p - reach >= lo - _TOL) & (p + reach <= hi + _TOL)
+        ok: np.ndarray = (p - reach >= lo - _TOL) & (p + reach <= hi + _TOL)
         close = ~ok
         if close.any():
             mn, mx = stop_span(p[close], v[close], a[close], A[close], J[close])
@@ -333,7 +334,7 @@ class RuckigFollower:
         # Ruckig refused (seen: its velocity interface failing in step 1 for a gripper state):
         # step the same time-optimal stop in closed form (stopping.py, checked against Ruckig).
         self.counters[f"stop_{getattr(result, 'name', 'exception')}_closed_form"] += 1
-        rows = zip(self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist())
+        rows = zip(self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist(), strict=True)
         step = np.array([stop_step(v, a, A, J, self.period) for v, a, A, J in rows])
         return self.p + step[:, 0], step[:, 1], step[:, 2]
 

@@ -65,7 +65,7 @@ def _jpeg(img: np.ndarray, max_side: int, quality: int) -> bytes:
     h, w = img.shape[:2]
     s = max_side / max(h, w)
     if s < 1.0:
-        img = np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.BILINEAR))
+        img = np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.Resampling.BILINEAR))
     return simplejpeg.encode_jpeg(np.ascontiguousarray(img), quality=quality, colorspace="RGB")
 
 
@@ -110,7 +110,7 @@ class LLMAnnotator:
             episode.instruction, len(episode), float(episode.fps), object_mentions(episode.instruction), idx
         )
         parts: list[dict] = [{"type": "text", "text": text}]
-        for i, img in zip(idx, frames):
+        for i, img in zip(idx, frames, strict=True):
             b64 = base64.b64encode(_jpeg(img, self.config.image_max_side, self.config.jpeg_quality)).decode()
             parts.append({"type": "text", "text": f"Frame {i}:"})
             parts.append(
