@@ -1,4 +1,5 @@
 """atomvla_core: an ament_python package that is also pip-installable (pip install -e atomvla_core)."""
+
 from setuptools import find_packages, setup
 
 PACKAGE = "atomvla_core"

@@ -1,4 +1,5 @@
 """atomvla_ros: ament_python package; `ros2 run atomvla_ros <node>` finds lib/atomvla_ros/<node>."""
+
 from pathlib import Path
 
 from setuptools import setup

@@ -17,6 +17,7 @@
    and the ratios ours / rosbags (> 1: ours is faster); plus full extraction (images decoded at
    15 Hz) in frames/s. Prints, does not assert.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,15 +54,42 @@ def record(tmp: Path, args) -> Path:
     name = "recorder_bench"
     rec_log = open(tmp / "recorder.log", "wb")
     rec = subprocess.Popen(
-        [sys.executable, "-m", "atomvla_ros.recorder_node", "--ros-args", "-r", f"__node:={name}",
-         "-p", f"out_dir:={tmp / 'episodes'}", "-p", "diagnostics_period_s:=0.5"],
-        stdout=rec_log, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "atomvla_ros.recorder_node",
+            "--ros-args",
+            "-r",
+            f"__node:={name}",
+            "-p",
+            f"out_dir:={tmp / 'episodes'}",
+            "-p",
+            "diagnostics_period_s:=0.5",
+        ],
+        stdout=rec_log,
+        stderr=subprocess.STDOUT,
     )
     pub = subprocess.Popen(
-        [sys.executable, str(PUBLISHER), "--duration", str(args.record_s + 12), "--width", str(args.width),
-         "--height", str(args.height), "--camera-hz", str(args.camera_hz), "--joint-hz", str(args.joint_hz),
-         "--counts", str(tmp / "counts.json"), "--wait-subscribers", "15"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            str(PUBLISHER),
+            "--duration",
+            str(args.record_s + 12),
+            "--width",
+            str(args.width),
+            "--height",
+            str(args.height),
+            "--camera-hz",
+            str(args.camera_hz),
+            "--joint-hz",
+            str(args.joint_hz),
+            "--counts",
+            str(tmp / "counts.json"),
+            "--wait-subscribers",
+            "15",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.STDOUT,
     )
     rclpy.init()
     node = rclpy.create_node("data_bench")
@@ -124,17 +152,25 @@ def record(tmp: Path, args) -> Path:
     gaps = sum(int(v) for k, v in last.items() if k.startswith("seq_gaps "))
     cams = [t for t in counts if "camera" in t]
     joints = [t for t in counts if t.startswith("/hdas/feedback")]
-    print(f"recorded {wall:.1f} s: {n} messages ({n / wall:.0f} msg/s), {path.stat().st_size / 1e6:.1f} MB "
-          f"({path.stat().st_size / 1e6 / wall:.1f} MB/s), {len(r.chunks)} chunks")
-    print(f"  cameras: {[round(counts[t] / wall, 1) for t in cams]} Hz (target {args.camera_hz}); "
-          f"joint feedback: {[round(counts[t] / wall) for t in joints]} Hz (target {args.joint_hz:.0f})")
+    print(
+        f"recorded {wall:.1f} s: {n} messages ({n / wall:.0f} msg/s), {path.stat().st_size / 1e6:.1f} MB "
+        f"({path.stat().st_size / 1e6 / wall:.1f} MB/s), {len(r.chunks)} chunks"
+    )
+    print(
+        f"  cameras: {[round(counts[t] / wall, 1) for t in cams]} Hz (target {args.camera_hz}); "
+        f"joint feedback: {[round(counts[t] / wall) for t in joints]} Hz (target {args.joint_hz:.0f})"
+    )
     if pubc:
-        print(f"  publisher: {json.dumps({k: round(v / pubc['elapsed_s']) for k, v in pubc['counts'].items() if 'feedback_arm_left' in k or 'camera_head' in k})} msg/s over its run, "
-              f"JPEG {statistics.median(pubc['jpeg_bytes']) / 1e3:.0f} kB")
+        print(
+            f"  publisher: {json.dumps({k: round(v / pubc['elapsed_s']) for k, v in pubc['counts'].items() if 'feedback_arm_left' in k or 'camera_head' in k})} msg/s over its run, "
+            f"JPEG {statistics.median(pubc['jpeg_bytes']) / 1e3:.0f} kB"
+        )
     by_topic = {k.removeprefix("seq_gaps "): int(v) for k, v in last.items() if k.startswith("seq_gaps ") and int(v)}
-    print(f"  drops (writer queue full): {drops}   publisher sequence gaps (DDS loss): {gaps}"
-          + (f" {by_topic}" if by_topic else "")
-          + f"   max writer queue: {max_queue[0]}   recorder CPU: {cpu:.0f} % of one core")
+    print(
+        f"  drops (writer queue full): {drops}   publisher sequence gaps (DDS loss): {gaps}"
+        + (f" {by_topic}" if by_topic else "")
+        + f"   max writer queue: {max_queue[0]}   recorder CPU: {cpu:.0f} % of one core"
+    )
     return path
 
 
@@ -181,13 +217,17 @@ def read_bench(path: Path, repeats: int) -> None:
         print(f"  {k:28s} {v:10.0f} msg/s")
     print(f"  ratio read          ours/rosbags = {rates['ours read'] / rates['rosbags read']:.2f}")
     print(f"  ratio read+decode   ours/rosbags = {rates['ours read+decode'] / rates['rosbags read+deserialize']:.2f}")
-    print(f"  ratio plan/extract vs rosbags read+deserialize = {rates['ours plan (extract)'] / rates['rosbags read+deserialize']:.2f}")
+    print(
+        f"  ratio plan/extract vs rosbags read+deserialize = {rates['ours plan (extract)'] / rates['rosbags read+deserialize']:.2f}"
+    )
     t = time.perf_counter()
     ep = extract_episode(path)
     dt = time.perf_counter() - t
     px = sum(v.shape[1] * v.shape[2] for v in ep.images.values())
-    print(f"  full extraction (15 Hz, {len(ep.images)} cameras decoded, {px / 1e6:.1f} Mpx per frame): "
-          f"{len(ep) / dt:.1f} frames/s ({len(ep)} frames in {dt:.1f} s)")
+    print(
+        f"  full extraction (15 Hz, {len(ep.images)} cameras decoded, {px / 1e6:.1f} Mpx per frame): "
+        f"{len(ep) / dt:.1f} frames/s ({len(ep)} frames in {dt:.1f} s)"
+    )
 
 
 def main() -> None:
@@ -199,15 +239,20 @@ def main() -> None:
     ap.add_argument("--joint-hz", type=float, default=500.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--file", type=Path, default=None, help="skip recording; benchmark reading this MCAP")
-    ap.add_argument("--fastdds-profile", default=str(ROOT / "docker" / "fastdds_shm.xml"),
-                    help="Fast DDS XML profile for all processes ('' = Fast DDS defaults)")
+    ap.add_argument(
+        "--fastdds-profile",
+        default=str(ROOT / "docker" / "fastdds_shm.xml"),
+        help="Fast DDS XML profile for all processes ('' = Fast DDS defaults)",
+    )
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.fastdds_profile and Path(args.fastdds_profile).is_file():
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = args.fastdds_profile
     else:
         os.environ.pop("FASTRTPS_DEFAULT_PROFILES_FILE", None)
-    print(f"Fast DDS profile: {os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', 'defaults (512 KiB shared-memory segment)')}")
+    print(
+        f"Fast DDS profile: {os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', 'defaults (512 KiB shared-memory segment)')}"
+    )
     with tempfile.TemporaryDirectory(prefix="atomvla_data_bench_") as d:
         path = args.file or record(Path(d), args)
         read_bench(path, args.repeats)

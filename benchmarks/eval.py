@@ -14,6 +14,7 @@ both files (median of --repeats):
   rosbags read+deserialize / read   AnyReader.messages (+ deserialize, every message)
 Rates are bag messages / wall second. Ratios > 1: ours is faster. Prints, does not assert.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,12 +52,16 @@ def main() -> None:
 
     warnings.simplefilter("ignore")
     with tempfile.TemporaryDirectory(prefix="atomvla_bench_eval_") as tmp:
-        ours = write_synthetic_episode(Path(tmp) / "ep.mcap", duration_s=a.seconds, image_size=(a.width, a.height), joint_hz=200.0).path
+        ours = write_synthetic_episode(
+            Path(tmp) / "ep.mcap", duration_s=a.seconds, image_size=(a.width, a.height), joint_hz=200.0
+        ).path
         theirs = copy_with_rosbags(ours, Path(tmp) / "ep_rosbags")
         n = sum(1 for _ in BagReader(ours).iter_messages())
         size = ours.stat().st_size / 1e6
-        print(f"bag: {a.seconds:g} s, {n} messages, {size:.1f} MB (3 cameras {a.width}x{a.height} @30 Hz, joints @200 Hz); "
-              f"median of {a.repeats}")
+        print(
+            f"bag: {a.seconds:g} s, {n} messages, {size:.1f} MB (3 cameras {a.width}x{a.height} @30 Hz, joints @200 Hz); "
+            f"median of {a.repeats}"
+        )
 
         def rebuild(p):
             plan = plan_episode(p)
@@ -85,17 +90,23 @@ def main() -> None:
             }
             rows.append((name, r))
         print(f"observation rebuild yields {frames} frames at 15 Hz ({3 * frames} JPEG decodes)")
-        print(f"{'file':32s} {'ours rebuild':>13s} {'ours timeline':>14s} {'ours rd+dec':>12s} {'ours read':>11s} "
-              f"{'rosbags rd+deser':>17s} {'rosbags read':>13s}   [msgs/s]")
+        print(
+            f"{'file':32s} {'ours rebuild':>13s} {'ours timeline':>14s} {'ours rd+dec':>12s} {'ours read':>11s} "
+            f"{'rosbags rd+deser':>17s} {'rosbags read':>13s}   [msgs/s]"
+        )
         for name, r in rows:
-            print(f"{name:32s} {r['rebuild']:13.0f} {r['timeline']:14.0f} {r['read+decode']:12.0f} {r['read']:11.0f} "
-                  f"{r['rb read+deser']:17.0f} {r['rb read']:13.0f}")
+            print(
+                f"{name:32s} {r['rebuild']:13.0f} {r['timeline']:14.0f} {r['read+decode']:12.0f} {r['read']:11.0f} "
+                f"{r['rb read+deser']:17.0f} {r['rb read']:13.0f}"
+            )
         print("ratios vs rosbags on the same file (>1: ours faster):")
         for name, r in rows:
-            print(f"  {name:32s} rebuild / rosbags read+deserialize = {r['rebuild'] / r['rb read+deser']:.2f}; "
-                  f"timeline / rosbags read+deserialize = {r['timeline'] / r['rb read+deser']:.2f}; "
-                  f"read+decode / read+deserialize = {r['read+decode'] / r['rb read+deser']:.2f}; "
-                  f"read / read = {r['read'] / r['rb read']:.2f}")
+            print(
+                f"  {name:32s} rebuild / rosbags read+deserialize = {r['rebuild'] / r['rb read+deser']:.2f}; "
+                f"timeline / rosbags read+deserialize = {r['timeline'] / r['rb read+deser']:.2f}; "
+                f"read+decode / read+deserialize = {r['read+decode'] / r['rb read+deser']:.2f}; "
+                f"read / read = {r['read'] / r['rb read']:.2f}"
+            )
 
 
 if __name__ == "__main__":

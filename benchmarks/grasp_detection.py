@@ -20,6 +20,7 @@ Printed:
   - the full tracker (plan Pick up -> Place) advance time for comparison.
 Seeds stay below 1000. Prints, does not assert (tests/unit/test_subtasks_progress.py asserts).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -47,7 +48,9 @@ def _tracker_advance(trace, cfg):
     from atomvla_core.subtasks.plan import SubtaskPlan
     from atomvla_core.subtasks.progress import SubtaskProgressTracker
 
-    plan = SubtaskPlan("put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template")
+    plan = SubtaskPlan(
+        "put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template"
+    )
     tr = SubtaskProgressTracker(plan, float(trace.time[0]), cfg)
     for t, g, v in zip(trace.time, trace.gripper, trace.joint_velocity, strict=True):
         st = tr.update(float(t), grippers=(float(g[0]), float(g[1])), joint_velocities=v)
@@ -92,7 +95,9 @@ def main() -> None:
             print(f"seed {s} ({kind}): no plan ({e}); skipped")
     sim.close()
 
-    held_vals = np.concatenate([tr.task_gripper[tr.held & tr.lifted] for _, tr in runs if tr.grasp_time is not None] or [np.zeros(0)])
+    held_vals = np.concatenate(
+        [tr.task_gripper[tr.held & tr.lifted] for _, tr in runs if tr.grasp_time is not None] or [np.zeros(0)]
+    )
     stopped_free = {"expert": [], "failed": []}  # stopped (< 1 unit/s) below the open level, nothing pinched
     drift = []
     for kind, tr in runs:
@@ -110,23 +115,38 @@ def main() -> None:
     print(f"\n{len(runs)} episodes ({skipped} failed-grasp plans skipped), {time.perf_counter() - wall0:.0f} s wall")
     print("measured gripper (0..100):")
     if len(held_vals):
-        print(f"  cube held and lifted : {held_vals.min():.2f} .. {held_vals.max():.2f} (median {np.median(held_vals):.2f})")
+        print(
+            f"  cube held and lifted : {held_vals.min():.2f} .. {held_vals.max():.2f} (median {np.median(held_vals):.2f})"
+        )
     if drift:
         d = np.asarray(drift)
         print(f"  drift while held     : whole contact run <= {d[:, 0].max():.2f}, first 0.4 s <= {d[:, 1].max():.2f}")
-    for k, what in (("failed", "failed grasps, stopped, nothing pinched"), ("expert", "expert, stopped, nothing pinched")):
+    for k, what in (
+        ("failed", "failed grasps, stopped, nothing pinched"),
+        ("expert", "expert, stopped, nothing pinched"),
+    ):
         if stopped_free[k]:
             e = np.concatenate(stopped_free[k])
             big = e[e >= cfg.empty_closed_below]
-            print(f"  {what:<38}: {e.min():.2f} .. {e.max():.2f}; {len(big)} of {len(e)} samples >= {cfg.empty_closed_below:g}"
-                  + (f" ({big.min():.1f} .. {big.max():.1f}: fingers opening against the bowl after the release)" if k == "expert" and len(big) else ""))
-    print(f"rule: closed (< {cfg.gripper_closed_below:g}), then stopped after closing (within {cfg.grasp_still_band:g}) "
-          f"for {cfg.grasp_hold_s:g} s at >= {cfg.empty_closed_below:g}")
+            print(
+                f"  {what:<38}: {e.min():.2f} .. {e.max():.2f}; {len(big)} of {len(e)} samples >= {cfg.empty_closed_below:g}"
+                + (
+                    f" ({big.min():.1f} .. {big.max():.1f}: fingers opening against the bowl after the release)"
+                    if k == "expert" and len(big)
+                    else ""
+                )
+            )
+    print(
+        f"rule: closed (< {cfg.gripper_closed_below:g}), then stopped after closing (within {cfg.grasp_still_band:g}) "
+        f"for {cfg.grasp_hold_s:g} s at >= {cfg.empty_closed_below:g}"
+    )
 
     tp = fp = fn = 0
     ep_tp = ep_fp = ep_fn = ep_tn = 0
     lat, adv_lat = [], []
-    print(f"\n{'episode':>8} {'kind':>11} {'real grasp s':>12} {'detected s':>10} {'delay s':>7} {'tracker s':>9}  success")
+    print(
+        f"\n{'episode':>8} {'kind':>11} {'real grasp s':>12} {'detected s':>10} {'delay s':>7} {'tracker s':>9}  success"
+    )
     for kind, tr in runs:
         det = _detector_series(tr, cfg)
         tp += int((det & tr.held).sum())
@@ -147,16 +167,22 @@ def main() -> None:
         if gt is not None and t_adv is not None:
             adv_lat.append(t_adv - gt)
         f = lambda x: "-" if x is None else f"{x:.2f}"  # noqa: E731
-        print(f"{tr.seed:>8} {kind:>11} {f(gt):>12} {f(t_det):>10} {f(None if gt is None or t_det is None else t_det - gt):>7} "
-              f"{f(t_adv):>9}  {tr.success}")
+        print(
+            f"{tr.seed:>8} {kind:>11} {f(gt):>12} {f(t_det):>10} {f(None if gt is None or t_det is None else t_det - gt):>7} "
+            f"{f(t_adv):>9}  {tr.success}"
+        )
     prec = tp / max(tp + fp, 1)
     rec = tp / max(tp + fn, 1)
     print(f"\nper frame  : precision {prec:.3f} ({tp} / {tp + fp}), recall {rec:.3f} ({tp} / {tp + fn})")
-    print(f"per episode: precision {ep_tp / max(ep_tp + ep_fp, 1):.3f}, recall {ep_tp / max(ep_tp + ep_fn, 1):.3f} "
-          f"(TP {ep_tp}, FP {ep_fp}, FN {ep_fn}, TN {ep_tn})")
+    print(
+        f"per episode: precision {ep_tp / max(ep_tp + ep_fp, 1):.3f}, recall {ep_tp / max(ep_tp + ep_fn, 1):.3f} "
+        f"(TP {ep_tp}, FP {ep_fp}, FN {ep_fn}, TN {ep_tn})"
+    )
     if lat:
-        print(f"first detection - real grasp: {min(lat):.2f} .. {max(lat):.2f} s (median {np.median(lat):.2f}); "
-              f"tracker advance - real grasp: {min(adv_lat):.2f} .. {max(adv_lat):.2f} s")
+        print(
+            f"first detection - real grasp: {min(lat):.2f} .. {max(lat):.2f} s (median {np.median(lat):.2f}); "
+            f"tracker advance - real grasp: {min(adv_lat):.2f} .. {max(adv_lat):.2f} s"
+        )
 
 
 if __name__ == "__main__":

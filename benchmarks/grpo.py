@@ -9,6 +9,7 @@ Prints medians:
   - GRPO: candidates and states per second of full steps (SDE sampling + reward + update).
 Random weights (latency does not depend on training). Does not assert.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -49,7 +50,11 @@ def main() -> None:
     from atomvla_core.model.policy import AtomVLAPolicy
     from atomvla_core.train.grpo import GRPOConfig, train_grpo
     from atomvla_core.world_model import (
-        JointNormalization, LatentWorldModel, SubgoalReward, get_world_model_config, state_targets,
+        JointNormalization,
+        LatentWorldModel,
+        SubgoalReward,
+        get_world_model_config,
+        state_targets,
     )
     from atomvla_core.world_model.synthetic import synthetic_episodes
 
@@ -60,9 +65,11 @@ def main() -> None:
     wm_cfg = get_world_model_config(args.world_model)
     wm = LatentWorldModel(wm_cfg, JointNormalization.fit(states, actions)).to(dev).eval()
     enc = wm.encoder
-    print(f"device {dev}, world model {wm_cfg.name}: {enc.tokens_per_frame} tokens x {enc.latent_dim}, "
-          f"predictor {wm_cfg.predictor.depth}x{wm_cfg.predictor.width}, {wm_cfg.predictor.num_blocks} blocks, "
-          f"torch threads {torch.get_num_threads()}")
+    print(
+        f"device {dev}, world model {wm_cfg.name}: {enc.tokens_per_frame} tokens x {enc.latent_dim}, "
+        f"predictor {wm_cfg.predictor.depth}x{wm_cfg.predictor.width}, {wm_cfg.predictor.num_blocks} blocks, "
+        f"torch threads {torch.get_num_threads()}"
+    )
 
     # -- encoder
     frame = eps[0].images["head"][:1]
@@ -95,16 +102,19 @@ def main() -> None:
     pcfg = get_policy_config("tiny")
     policy = AtomVLAPolicy.build(pcfg, normalizer=Normalizer.fit(states, actions)).to(dev)
     steps = 4 if args.quick else 10
-    cfg = GRPOConfig(steps=steps, states_per_step=4, num_candidates=K, lr=1e-4, state_stride=2, progress=False,
-                     device=args.device)
+    cfg = GRPOConfig(
+        steps=steps, states_per_step=4, num_candidates=K, lr=1e-4, state_stride=2, progress=False, device=args.device
+    )
     t = time.perf_counter()
     res = train_grpo(policy, eps, cfg, None, world_model=wm)
     total = time.perf_counter() - t
     rates = [h["candidates_per_s"] for h in res.history[1:]]
     cps = statistics.median(rates)
-    print(f"grpo      {cfg.states_per_step} states x K={K} per step, {pcfg.flow.num_steps} SDE steps: "
-          f"{cps:8.1f} cand/s = {cps / K:6.2f} states/s (median of {len(rates)} steps; "
-          f"{total:.1f} s total incl. caching {len(eps)} episodes' backbone features)")
+    print(
+        f"grpo      {cfg.states_per_step} states x K={K} per step, {pcfg.flow.num_steps} SDE steps: "
+        f"{cps:8.1f} cand/s = {cps / K:6.2f} states/s (median of {len(rates)} steps; "
+        f"{total:.1f} s total incl. caching {len(eps)} episodes' backbone features)"
+    )
 
 
 if __name__ == "__main__":

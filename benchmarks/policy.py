@@ -12,6 +12,7 @@ Prints medians:
   - parameters per module and weight/training memory of the 4B config (built on the meta device).
 Random weights: latency does not depend on training. No downloads. Does not assert.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -67,8 +68,10 @@ def build(config_name: str, device: torch.device, dtype: torch.dtype):
             for p in policy.backbone.parameters():
                 p.data = p.data.to(dtype)
     _sync(device)
-    print(f"built {config_name} on {device} ({dtype}) in {time.perf_counter() - t:.1f} s: "
-          f"{sum(p.numel() for p in policy.parameters()):,} parameters")
+    print(
+        f"built {config_name} on {device} ({dtype}) in {time.perf_counter() - t:.1f} s: "
+        f"{sum(p.numel() for p in policy.parameters()):,} parameters"
+    )
     return policy.eval()
 
 
@@ -102,8 +105,10 @@ def bench_sft(policy, device: torch.device, dtype: torch.dtype, steps: int, batc
         rates[repeats] = _median_s(step, steps, device)
     policy.eval()
     frozen = "" if cfg.backbone.trainable else " (backbone frozen, head trained)"
-    print(f"SFT step{frozen}, batch {batch}: R=1 {1 / rates[1]:.2f} steps/s (baseline), "
-          f"R=4 {1 / rates[4]:.2f} steps/s = {batch / rates[4]:.1f} samples/s; R=4 costs {rates[4] / rates[1]:.2f}x R=1")
+    print(
+        f"SFT step{frozen}, batch {batch}: R=1 {1 / rates[1]:.2f} steps/s (baseline), "
+        f"R=4 {1 / rates[4]:.2f} steps/s = {batch / rates[4]:.1f} samples/s; R=4 costs {rates[4] / rates[1]:.2f}x R=1"
+    )
     if device.type == "cuda":
         print(f"  peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**30:.2f} GiB")
 
@@ -118,8 +123,10 @@ def bench_latency(policy, device: torch.device, repeats: int) -> None:
         head10 = _median_s(lambda: policy.sample(ctx, num_steps=10), repeats, device)
     n_tokens = int(ctx.mask.sum())
     print(f"predict_chunk p50: K=10 {t10 * 1e3:.1f} ms (baseline), K=4 {t4 * 1e3:.1f} ms, ratio K4/K10 {t4 / t10:.2f}")
-    print(f"  parts: backbone encode {enc * 1e3:.1f} ms ({n_tokens} tokens), 10 head steps {head10 * 1e3:.1f} ms "
-          f"({head10 / 10 * 1e3:.2f} ms/step)")
+    print(
+        f"  parts: backbone encode {enc * 1e3:.1f} ms ({n_tokens} tokens), 10 head steps {head10 * 1e3:.1f} ms "
+        f"({head10 / 10 * 1e3:.2f} ms/step)"
+    )
     if device.type == "cuda":
         print(f"  peak GPU memory {torch.cuda.max_memory_allocated(device) / 2**30:.2f} GiB")
 
@@ -138,8 +145,10 @@ def report_4b() -> None:
         print(f"  {k:<26}{format_bytes(v):>16}")
     frozen = meta_policy(get_policy_config("qwen3vl-4b").replace(**{"backbone.trainable": False}))
     m = memory_figures(frozen)
-    print(f"  frozen backbone: bf16 backbone {format_bytes(m['frozen_weights_bf16'])} + head AdamW state "
-          f"{format_bytes(m['adamw_train_state_fp32'])} (before activations)")
+    print(
+        f"  frozen backbone: bf16 backbone {format_bytes(m['frozen_weights_bf16'])} + head AdamW state "
+        f"{format_bytes(m['adamw_train_state_fp32'])} (before activations)"
+    )
 
 
 def main() -> None:
@@ -157,7 +166,9 @@ def main() -> None:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     dtype = torch.bfloat16 if args.dtype == "bf16" else torch.float32
-    dev_name = torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
+    dev_name = (
+        torch.cuda.get_device_name(device) if device.type == "cuda" else f"CPU, {torch.get_num_threads()} threads"
+    )
     print(f"benchmarks/policy.py: config {args.config}, {dev_name}, {args.dtype}, torch {torch.__version__}")
     policy = build(args.config, device, dtype)
     if args.sft_steps:

@@ -11,6 +11,7 @@ jitter, and chunk starvation of the async scheduler against a synchronous baseli
 3. the live stack in the MuJoCo sim (atomvla run sim) for a while: camera stamp -> chunk
    latency, the streamer's control-period p99 with the policy running.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,8 +74,10 @@ def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10,
     from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
 
     rng = np.random.default_rng(0)
-    print(f"2) starvation over {seconds:.0f} s of synthetic clock, 10-step chunks at 15 Hz, latencies drawn from"
-          f" {len(lat)} measured inferences (p50 {np.median(lat) * 1e3:.1f} ms, max {lat.max() * 1e3:.1f} ms)")
+    print(
+        f"2) starvation over {seconds:.0f} s of synthetic clock, 10-step chunks at 15 Hz, latencies drawn from"
+        f" {len(lat)} measured inferences (p50 {np.median(lat) * 1e3:.1f} ms, max {lat.max() * 1e3:.1f} ms)"
+    )
     for scale in (1.0, 3.0):
         draws = lambda scale=scale: float(rng.choice(lat)) * scale  # noqa: E731
         # async: scheduler on a 5 ms tick, observation taken when an inference starts
@@ -99,10 +102,15 @@ def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10,
             sync_starv += 1
             sync_wait += L
             t += horizon * dt
-        print(f"   latency x{scale:.0f}: async {s.starvations} starvations / {s.chunks} chunks, {uncovered:.2f} s uncovered;"
-              f" synchronous {sync_starv} waits, {sync_wait:.1f} s standing still"
-              + (f" -> ratio {sync_starv / s.starvations:.1f}x more stalls synchronous" if s.starvations
-                 else " -> async never stalled"))
+        print(
+            f"   latency x{scale:.0f}: async {s.starvations} starvations / {s.chunks} chunks, {uncovered:.2f} s uncovered;"
+            f" synchronous {sync_starv} waits, {sync_wait:.1f} s standing still"
+            + (
+                f" -> ratio {sync_starv / s.starvations:.1f}x more stalls synchronous"
+                if s.starvations
+                else " -> async never stalled"
+            )
+        )
 
 
 def bench_stack(seconds: float) -> None:
@@ -114,11 +122,17 @@ def bench_stack(seconds: float) -> None:
         s = run_sim(SimRunConfig(checkpoint=str(CKPT), duration=seconds, linger=1e9), out=null)
     pol = s.diagnostics.get("policy_node: inference", {})
     st = s.diagnostics.get("streamer_node: chunk streamer", {})
-    print(f"   camera stamp -> chunk published: p50 {pol.get('obs_to_chunk_p50', '?')}, p90 {pol.get('obs_to_chunk_p90', '?')}"
-          f" (+ <= 10 ms until the streamer's next cycle uses it); inference p50 {pol.get('latency_p50', '?')}")
-    print(f"   control loop with the policy running: period mean {st.get('period_mean_ms', '?')} ms,"
-          f" p99 {st.get('period_p99_ms', '?')} ms, max {st.get('period_max_ms', '?')} ms (target 10 ms)")
-    print(f"   chunks {pol.get('chunks', '?')}, policy-side starvations {pol.get('starvations', '?')}, watchdog stops {st.get('watchdog_stops', '?')}")
+    print(
+        f"   camera stamp -> chunk published: p50 {pol.get('obs_to_chunk_p50', '?')}, p90 {pol.get('obs_to_chunk_p90', '?')}"
+        f" (+ <= 10 ms until the streamer's next cycle uses it); inference p50 {pol.get('latency_p50', '?')}"
+    )
+    print(
+        f"   control loop with the policy running: period mean {st.get('period_mean_ms', '?')} ms,"
+        f" p99 {st.get('period_p99_ms', '?')} ms, max {st.get('period_max_ms', '?')} ms (target 10 ms)"
+    )
+    print(
+        f"   chunks {pol.get('chunks', '?')}, policy-side starvations {pol.get('starvations', '?')}, watchdog stops {st.get('watchdog_stops', '?')}"
+    )
 
 
 def main() -> None:

@@ -6,6 +6,7 @@ JPEG encode time, and the feedback/camera rates the ROS shim node achieves.
 Prints medians; ratios are against a baseline measured in the same run (raw mj_step for the
 SimRobot step, shadows off for shadows on, the configured rate for the node). Does not assert.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,28 +43,41 @@ def bench_physics(sim: SimRobot, repeats: int) -> None:
     raw = _median_rate(lambda: [mujoco.mj_step(m, d) for _ in range(500)], 500, repeats)
     ours = _median_rate(lambda: sim.advance(500), 500, repeats)
     print(f"physics  raw mj_step          {raw:10.0f} steps/s  ({raw * m.opt.timestep:5.1f}x real time)")
-    print(f"physics  SimRobot.advance     {ours:10.0f} steps/s  ({ours * m.opt.timestep:5.1f}x real time, {ours / raw:.2f} of raw)")
+    print(
+        f"physics  SimRobot.advance     {ours:10.0f} steps/s  ({ours * m.opt.timestep:5.1f}x real time, {ours / raw:.2f} of raw)"
+    )
     obs_rate = _median_rate(lambda: [sim.observe(render=False) for _ in range(100)], 100, repeats)
     print(f"physics  observe (no images)  {obs_rate:10.0f} /s")
 
 
 def bench_render(sim: SimRobot, frames: int, repeats: int) -> None:
     print(f"render   fps per camera, median of {repeats} runs; shadows on and 4x MSAA (head) use fewer frames")
-    print(f"         {'size':>10} {'camera':>12} {'plain':>8} {'shadows':>8} {'ratio':>6} {'msaa':>7} {'ratio':>6} {'jpeg ms':>8}")
+    print(
+        f"         {'size':>10} {'camera':>12} {'plain':>8} {'shadows':>8} {'ratio':>6} {'msaa':>7} {'ratio':>6} {'jpeg ms':>8}"
+    )
     qpos = sim.qpos()
     for w, h in RESOLUTIONS:
         cams = {c: CameraConfig(w, h) for c in ("head", "wrist_left", "wrist_right")}
         fps = {}
-        for variant, kw, n in (("plain", {}, frames), ("shadows", {"shadows": True}, max(2, frames // 3)),
-                               ("msaa", {"antialias": True}, max(2, frames // 3))):
+        for variant, kw, n in (
+            ("plain", {}, frames),
+            ("shadows", {"shadows": True}, max(2, frames // 3)),
+            ("msaa", {"antialias": True}, max(2, frames // 3)),
+        ):
             r = SceneRenderer(sim.model, RenderConfig(cameras=cams, **kw))
             for c in cams if variant != "msaa" else ("head",):
                 r.render(qpos, [c])  # warm-up (context, textures)
-                fps[(c, variant)] = _median_rate(lambda c=c, r=r, n=n: [r.render(qpos, [c]) for _ in range(n)], n, repeats)
+                fps[(c, variant)] = _median_rate(
+                    lambda c=c, r=r, n=n: [r.render(qpos, [c]) for _ in range(n)], n, repeats
+                )
             if variant == "plain":
                 img = r.render(qpos, ["head"])["head"]
             r.close()
-        jpeg_ms = 1000 / _median_rate(lambda img=img: [simplejpeg.encode_jpeg(img, quality=85, colorspace="RGB") for _ in range(frames)], frames, repeats)
+        jpeg_ms = 1000 / _median_rate(
+            lambda img=img: [simplejpeg.encode_jpeg(img, quality=85, colorspace="RGB") for _ in range(frames)],
+            frames,
+            repeats,
+        )
         for c in cams:
             off, on = fps[(c, "plain")], fps[(c, "shadows")]
             msaa = fps.get((c, "msaa"))
@@ -84,8 +98,12 @@ def bench_node(seconds: float) -> None:
 
     cfg = load_defaults("sim_robot_node")
     log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
-    proc = subprocess.Popen([sys.executable, "-P", "-m", "atomvla_ros.sim_robot_node"], stdout=log,
-                            stderr=subprocess.STDOUT, cwd=tempfile.gettempdir())
+    proc = subprocess.Popen(
+        [sys.executable, "-P", "-m", "atomvla_ros.sim_robot_node"],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        cwd=tempfile.gettempdir(),
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = Node("sim_bench_probe", context=ctx)
@@ -101,13 +119,19 @@ def bench_node(seconds: float) -> None:
     probe_qos = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=200)
 
     def sub(typ, topic, key):
-        node.create_subscription(typ, topic, lambda m, k=key: stamps.setdefault(k, []).append(time.monotonic()), probe_qos)
+        node.create_subscription(
+            typ, topic, lambda m, k=key: stamps.setdefault(k, []).append(time.monotonic()), probe_qos
+        )
 
     sub(JointState, topics.feedback_arm("left"), "feedback_arm_left")
     for c, t in topics.CAMERA_TOPICS.items():
         sub(CompressedImage, t, c)
-    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
-                             lambda m: diag.update({kv.key: kv.value for st in m.status for kv in st.values}), topics.DIAGNOSTICS_QOS)
+    node.create_subscription(
+        DiagnosticArray,
+        topics.DIAGNOSTICS,
+        lambda m: diag.update({kv.key: kv.value for st in m.status for kv in st.values}),
+        topics.DIAGNOSTICS_QOS,
+    )
     stop = threading.Event()
 
     def spin() -> None:
@@ -128,7 +152,9 @@ def bench_node(seconds: float) -> None:
         t0 = time.monotonic()
         time.sleep(seconds)
         snapshot = {k: np.asarray(v) for k, v in stamps.items()}
-        print(f"node     defaults, {seconds:.0f} s: received by a probe (median of 1 s windows) / self-reported on /diagnostics")
+        print(
+            f"node     defaults, {seconds:.0f} s: received by a probe (median of 1 s windows) / self-reported on /diagnostics"
+        )
         for k in ("feedback_arm_left", *topics.CAMERA_TOPICS):
             ts = snapshot.get(k, np.zeros(0))
             wins = [int(((ts >= t0 + i) & (ts < t0 + i + 1)).sum()) for i in range(int(seconds))]
@@ -138,9 +164,13 @@ def bench_node(seconds: float) -> None:
             else:
                 want, own = float(cfg[f"cameras.{k}.rate_hz"]), diag.get(f"camera_{k}_fps", "?")
                 size = f" {cfg[f'cameras.{k}.width']}x{cfg[f'cameras.{k}.height']}"
-            print(f"         {k + size:>30} received {med:6.1f} Hz  node {own:>6} Hz  (configured {want:g} Hz, ratio {med / want:.2f})")
-        print(f"         physics overruns {diag.get('physics_overruns', '?')}, dropped steps {diag.get('physics_dropped_steps', '?')}, "
-              f"camera frames dropped {[diag.get(f'camera_{c}_dropped', '?') for c in topics.CAMERA_TOPICS]}")
+            print(
+                f"         {k + size:>30} received {med:6.1f} Hz  node {own:>6} Hz  (configured {want:g} Hz, ratio {med / want:.2f})"
+            )
+        print(
+            f"         physics overruns {diag.get('physics_overruns', '?')}, dropped steps {diag.get('physics_dropped_steps', '?')}, "
+            f"camera frames dropped {[diag.get(f'camera_{c}_dropped', '?') for c in topics.CAMERA_TOPICS]}"
+        )
     finally:
         stop.set()
         spinner.join(timeout=2)
@@ -164,8 +194,10 @@ def main() -> None:
     repeats, frames = (2, 4) if a.quick else (3, 9)
     sim = SimRobot(SimConfig(render=RenderConfig(cameras={})))
     sim.reset("cube_to_bowl", seed=0, perturbation="distractor", render=False)
-    print(f"MuJoCo {mujoco.__version__}, MUJOCO_GL={os.environ.get('MUJOCO_GL')}, scene: cube_to_bowl + distractors, "
-          f"nbody={sim.model.nbody} ngeom={sim.model.ngeom} nu={sim.model.nu}")
+    print(
+        f"MuJoCo {mujoco.__version__}, MUJOCO_GL={os.environ.get('MUJOCO_GL')}, scene: cube_to_bowl + distractors, "
+        f"nbody={sim.model.nbody} ngeom={sim.model.ngeom} nu={sim.model.nu}"
+    )
     bench_physics(sim, repeats)
     bench_render(sim, frames, repeats)
     if not a.no_node:

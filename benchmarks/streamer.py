@@ -23,6 +23,7 @@ multiple of the limit (finite differences at 100 Hz), and of the limit-violating
 streamer's ratios to each baseline; the streamer's per-cycle compute time. The plot (PNG, path
 printed) shows arm RMS error against peak arm jerk, one point per method and scenario.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -99,7 +100,7 @@ def ensemble_at(arrived: list[ActionChunk], t: float, k: float = 0.01) -> np.nda
     if not live:
         return None
     w = np.exp(-k * np.arange(len(live)))  # ACT: w_i = exp(-k i), i = 0 the oldest
-    return np.sum([wi * linear_at(c, t) for wi, c in zip(w, live)], axis=0) / w.sum()
+    return np.sum([wi * linear_at(c, t) for wi, c in zip(w, live, strict=True)], axis=0) / w.sum()
 
 
 def run(duration: float, seed: int, scenario: str) -> tuple[dict[str, dict[str, float]], np.ndarray, dict]:
@@ -155,8 +156,13 @@ def run(duration: float, seed: int, scenario: str) -> tuple[dict[str, dict[str, 
         r["violations"] = count_violations(q, DT, env.stopping, lim.lower, lim.upper)
         res[m] = r
     st = streamer.status()
-    info = {"chunks": len(chunks), "accepted": st.accepted, "rejected": sum(st.rejections.values()),
-            "watchdog_stops": st.watchdog_stops, "planner": dict(st.planner)}
+    info = {
+        "chunks": len(chunks),
+        "accepted": st.accepted,
+        "rejected": sum(st.rejections.values()),
+        "watchdog_stops": st.watchdog_stops,
+        "planner": dict(st.planner),
+    }
     return res, np.array(compute) * 1e6, info
 
 
@@ -166,8 +172,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3, help="seeds per scenario (medians are over them)")
     ap.add_argument("--seed", type=int, default=0, help="first seed")
     ap.add_argument("--quick", action="store_true", help="one seed, 6 s per run")
-    ap.add_argument("--plot", type=Path, default=Path("out/bench/streamer_tracking_vs_jerk.png"),
-                    help="PNG of arm RMS error against peak arm jerk")
+    ap.add_argument(
+        "--plot",
+        type=Path,
+        default=Path("out/bench/streamer_tracking_vs_jerk.png"),
+        help="PNG of arm RMS error against peak arm jerk",
+    )
     args = ap.parse_args()
     seeds = [args.seed] if args.quick else list(range(args.seed, args.seed + args.seeds))
     duration = 6.0 if args.quick else args.duration
@@ -184,27 +194,40 @@ def main() -> None:
         medians[scenario] = med
         noisy, latency, every = SCENARIOS[scenario]
         c = np.concatenate(cpu)
-        print(f"\n== {scenario} chunks: {len(seeds)} seed(s) x {duration:g} s at {1 / DT:g} Hz, {infos[0]['chunks']} chunks per run "
-              f"({HORIZON} steps at {1 / POLICY_DT:g} Hz, latency {latency} s, every {every} s), 14 DoF; medians over seeds")
+        print(
+            f"\n== {scenario} chunks: {len(seeds)} seed(s) x {duration:g} s at {1 / DT:g} Hz, {infos[0]['chunks']} chunks per run "
+            f"({HORIZON} steps at {1 / POLICY_DT:g} Hz, latency {latency} s, every {every} s), 14 DoF; medians over seeds"
+        )
         keys = list(med["streamer"])
         print(f"{'method':10s} " + " ".join(f"{k:>15s}" for k in keys))
         for m in METHODS:
             print(f"{m:10s} " + " ".join(f"{med[m][k]:15.4g}" for k in keys))
-        print("streamer / baseline:   " + "   ".join(
-            f"{b}: arm RMS {med['streamer']['arm RMS'] / med[b]['arm RMS']:.3g}x, grip RMS "
-            f"{med['streamer']['grip RMS'] / med[b]['grip RMS']:.3g}x, arm jerk "
-            f"{med['streamer']['arm peak j/lim'] / med[b]['arm peak j/lim']:.3g}x" for b in BASELINES))
-        print(f"streamer: per-cycle thread CPU p50 {np.percentile(c, 50):.0f} us, p99 {np.percentile(c, 99):.0f} us; "
-              f"accepted {[i['accepted'] for i in infos]}, rejected {[i['rejected'] for i in infos]}, "
-              f"watchdog stops {[i['watchdog_stops'] for i in infos]}, planner {infos[0]['planner'] or {}}")
+        print(
+            "streamer / baseline:   "
+            + "   ".join(
+                f"{b}: arm RMS {med['streamer']['arm RMS'] / med[b]['arm RMS']:.3g}x, grip RMS "
+                f"{med['streamer']['grip RMS'] / med[b]['grip RMS']:.3g}x, arm jerk "
+                f"{med['streamer']['arm peak j/lim'] / med[b]['arm peak j/lim']:.3g}x"
+                for b in BASELINES
+            )
+        )
+        print(
+            f"streamer: per-cycle thread CPU p50 {np.percentile(c, 50):.0f} us, p99 {np.percentile(c, 99):.0f} us; "
+            f"accepted {[i['accepted'] for i in infos]}, rejected {[i['rejected'] for i in infos]}, "
+            f"watchdog stops {[i['watchdog_stops'] for i in infos]}, planner {infos[0]['planner'] or {}}"
+        )
 
-    print("\n== goal (issue 14): arm RMS vs intended <= 1.5x linear (consistent), <= 1.0x linear (disagreeing), 0 violations")
+    print(
+        "\n== goal (issue 14): arm RMS vs intended <= 1.5x linear (consistent), <= 1.0x linear (disagreeing), 0 violations"
+    )
     for scenario in ("consistent", "disagreeing", "late"):
         med = medians[scenario]
         ratio = med["streamer"]["arm RMS"] / med["linear"]["arm RMS"]
-        print(f"{scenario:12s} streamer/linear arm RMS {ratio:.3f}x; streamer violations {med['streamer']['violations']:g}, "
-              f"peak v/a/j over limit {med['streamer']['arm peak v/lim']:.3f}/{med['streamer']['arm peak a/lim']:.3f}/"
-              f"{med['streamer']['arm peak j/lim']:.3f}")
+        print(
+            f"{scenario:12s} streamer/linear arm RMS {ratio:.3f}x; streamer violations {med['streamer']['violations']:g}, "
+            f"peak v/a/j over limit {med['streamer']['arm peak v/lim']:.3f}/{med['streamer']['arm peak a/lim']:.3f}/"
+            f"{med['streamer']['arm peak j/lim']:.3f}"
+        )
     plot(medians, args.plot)
 
 
@@ -216,12 +239,18 @@ def plot(medians, path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 5))
     markers = {"consistent": "o", "disagreeing": "s", "late": "^"}
-    colors = dict(zip(METHODS, ("C3", "C0", "C1", "C2", "C4")))
+    colors = dict(zip(METHODS, ("C3", "C0", "C1", "C2", "C4"), strict=True))
     for scenario, med in medians.items():
         for m in METHODS:
             x, y = med[m]["arm peak j/lim"], med[m]["arm RMS"]
-            ax.scatter(x, y, marker=markers[scenario], color=colors[m], s=60,
-                       label=f"{m}" if scenario == "consistent" else None)
+            ax.scatter(
+                x,
+                y,
+                marker=markers[scenario],
+                color=colors[m],
+                s=60,
+                label=f"{m}" if scenario == "consistent" else None,
+            )
             ax.annotate(f"{m} ({scenario[:4]})", (x, y), fontsize=7, xytext=(4, 3), textcoords="offset points")
     ax.axvline(1.0, color="k", lw=0.8, ls="--")
     ax.set_xscale("log")

@@ -1,4 +1,5 @@
 """robot_description: URDF/MJCF/limits installed to share/ for ROS, paths importable from Python."""
+
 from pathlib import Path
 
 from setuptools import setup

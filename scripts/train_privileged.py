@@ -7,6 +7,7 @@ sim (no rendering), flow-matching training of the DiT head on ground-truth objec
 About 2-3 min of data and 2-4 min of training on one CPU thread. Seeds must stay below 1000
 (the held-out evaluation layouts); the checkpoint records them, so `eval sim` refuses overlaps.
 """
+
 from __future__ import annotations
 
 import os
@@ -40,8 +41,10 @@ def main(
 
     last = seed + episodes - 1
     if last >= HELD_OUT_SEED:
-        raise SystemExit(f"error: seeds {seed}..{last} reach the held-out range (>= {HELD_OUT_SEED}); "
-                         f"use --seed/--episodes so that the last seed is below {HELD_OUT_SEED}")
+        raise SystemExit(
+            f"error: seeds {seed}..{last} reach the held-out range (>= {HELD_OUT_SEED}); "
+            f"use --seed/--episodes so that the last seed is below {HELD_OUT_SEED}"
+        )
     torch.set_num_threads(threads)
     try:
         cfg = PrivilegedTrainConfig(steps=steps, batch_size=batch_size, repeats=repeats, lr=lr, seed=train_seed)
@@ -50,8 +53,10 @@ def main(
     except (ValueError, FileExistsError, RuntimeError, KeyError) as e:
         raise SystemExit(f"error: {str(e).strip(chr(39))}") from None
     failed = f", {len(data.failed_seeds)} expert failures dropped ({data.failed_seeds})" if data.failed_seeds else ""
-    print(f"privileged -> {res.checkpoint}: {len(data.seeds)} episodes ({len(data)} frames){failed}; "
-          f"loss {res.losses[0]:.4f} -> {res.losses[-1]:.4f} in {steps} steps, {res.wall_s:.0f} s")
+    print(
+        f"privileged -> {res.checkpoint}: {len(data.seeds)} episodes ({len(data)} frames){failed}; "
+        f"loss {res.losses[0]:.4f} -> {res.losses[-1]:.4f} in {steps} steps, {res.wall_s:.0f} s"
+    )
 
 
 if __name__ == "__main__":

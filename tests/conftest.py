@@ -1,4 +1,5 @@
 """Test-wide settings: ROS stays on loopback in its own domain; MuJoCo renders headless."""
+
 from __future__ import annotations
 
 import os

@@ -4,6 +4,7 @@ This file only declares the command tree and parses options; each command calls 
 of its area (sim, data, train, ...). Keep imports of heavy modules (torch, mujoco, transformers)
 inside the command functions so `atomvla --help` stays fast.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,16 +18,25 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
 )
-run_app = typer.Typer(help="Run the full stack (shim or robot + cameras + policy + monitor + streamer).", no_args_is_help=True)
+run_app = typer.Typer(
+    help="Run the full stack (shim or robot + cameras + policy + monitor + streamer).", no_args_is_help=True
+)
 sim_app = typer.Typer(help="MuJoCo simulation: scripted demonstrations.", no_args_is_help=True)
 bag_app = typer.Typer(help="MCAP bags: info, crash recovery, replay into the ROS graph.", no_args_is_help=True)
 dataset_app = typer.Typer(help="LeRobot v3 datasets.", no_args_is_help=True)
 train_app = typer.Typer(help="Training: SFT, world model, GRPO.", no_args_is_help=True)
-eval_app = typer.Typer(help="Offline evaluation on bags and closed-loop evaluation in simulation.", no_args_is_help=True)
+eval_app = typer.Typer(
+    help="Offline evaluation on bags and closed-loop evaluation in simulation.", no_args_is_help=True
+)
 model_app = typer.Typer(help="Policy model inspection.", no_args_is_help=True)
 for _name, _sub in (
-    ("run", run_app), ("sim", sim_app), ("bag", bag_app), ("dataset", dataset_app),
-    ("train", train_app), ("eval", eval_app), ("model", model_app),
+    ("run", run_app),
+    ("sim", sim_app),
+    ("bag", bag_app),
+    ("dataset", dataset_app),
+    ("train", train_app),
+    ("eval", eval_app),
+    ("model", model_app),
 ):
     app.add_typer(_sub, name=_name)
 
@@ -53,13 +63,23 @@ DEMO_CHECKPOINT = default_checkpoint()
 
 @run_app.command("sim")
 def run_sim_cmd(
-    checkpoint: Path = typer.Option(DEMO_CHECKPOINT, help="Policy checkpoint directory (default: the project's demo checkpoint, trained on its own scripted sim demos)."),
+    checkpoint: Path = typer.Option(
+        DEMO_CHECKPOINT,
+        help="Policy checkpoint directory (default: the project's demo checkpoint, trained on its own scripted sim demos).",
+    ),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
     seed: int = typer.Option(1000, help="Seed of the task layout (>= 1000: held out from training)."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all"),
-    duration: float = typer.Option(60.0, help="Wall-clock limit in seconds; the run also ends shortly after task success."),
-    episodes: int = typer.Option(1, help="More than 1: that many episodes (seeds SEED..) through `atomvla eval ros` (graph started once, reset between; no recording); the report goes to --record DIR."),
-    record: Path | None = typer.Option(None, help="Record the episode (vendor topics + instruction) to an MCAP in this directory."),
+    duration: float = typer.Option(
+        60.0, help="Wall-clock limit in seconds; the run also ends shortly after task success."
+    ),
+    episodes: int = typer.Option(
+        1,
+        help="More than 1: that many episodes (seeds SEED..) through `atomvla eval ros` (graph started once, reset between; no recording); the report goes to --record DIR.",
+    ),
+    record: Path | None = typer.Option(
+        None, help="Record the episode (vendor topics + instruction) to an MCAP in this directory."
+    ),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second."),
     log_dir: Path | None = typer.Option(None, help="Write every node's output to <log_dir>/<node>.log."),
@@ -70,31 +90,56 @@ def run_sim_cmd(
     import os
 
     if not checkpoint.is_dir():
-        raise UserError(f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')")
+        raise UserError(
+            f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')"
+        )
     if episodes > 1:
         if record is None:
-            raise UserError("--episodes > 1 runs `atomvla eval ros`: give --record DIR for its report (metrics.json, index.html)")
-        eval_ros_cmd(episodes=episodes, seed=seed, out=record, checkpoint=checkpoint, task=task, perturbation=[perturbation],
-                     max_duration=30.0, camera_size="320x180", real_time_factor=real_time_factor, device=device, log_dir=log_dir,
-                     overwrite=False)
+            raise UserError(
+                "--episodes > 1 runs `atomvla eval ros`: give --record DIR for its report (metrics.json, index.html)"
+            )
+        eval_ros_cmd(
+            episodes=episodes,
+            seed=seed,
+            out=record,
+            checkpoint=checkpoint,
+            task=task,
+            perturbation=[perturbation],
+            max_duration=30.0,
+            camera_size="320x180",
+            real_time_factor=real_time_factor,
+            device=device,
+            log_dir=log_dir,
+            overwrite=False,
+        )
     try:
         from atomvla_ros.launcher import SimRunConfig, run_sim
     except ImportError as e:
         raise UserError(f"the ROS runtime needs rclpy (the project's .venv has it): {e}") from e
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    summary = run_sim(SimRunConfig(
-        checkpoint=str(checkpoint), task=task, seed=seed, perturbation=perturbation, duration=duration,
-        record=str(record) if record else None, device=device, real_time_factor=real_time_factor,
-        log_dir=str(log_dir) if log_dir else None, quiet=not verbose))
+    summary = run_sim(
+        SimRunConfig(
+            checkpoint=str(checkpoint),
+            task=task,
+            seed=seed,
+            perturbation=perturbation,
+            duration=duration,
+            record=str(record) if record else None,
+            device=device,
+            real_time_factor=real_time_factor,
+            log_dir=str(log_dir) if log_dir else None,
+            quiet=not verbose,
+        )
+    )
     typer.echo("\n".join(["", "=== AtomVLA sim run ==="] + summary.lines()))
-
-
 
 
 # ---- sim: MuJoCo scene, tasks, perturbations (atomvla_core.sim) ----
 @sim_app.command("snapshot")
 def sim_snapshot_cmd(
-    out: Path = typer.Option(..., "--out", help="Image file (.png or .jpg): head | wrist_left | wrist_right side by side."),
+    out: Path = typer.Option(
+        ..., "--out", help="Image file (.png or .jpg): head | wrist_left | wrist_right side by side."
+    ),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
     seed: int = typer.Option(0, help="Seed of the task layout."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all"),
@@ -118,9 +163,14 @@ def sim_snapshot_cmd(
 # ---- subtasks: annotation (atomvla_core.subtasks) ----
 @app.command()
 def annotate(
-    directory: Path = typer.Argument(..., help="Folder of <name>.mcap episodes; writes <name>.subtasks.json beside each."),
+    directory: Path = typer.Argument(
+        ..., help="Folder of <name>.mcap episodes; writes <name>.subtasks.json beside each."
+    ),
     annotator: str = typer.Option("heuristic", help="heuristic (offline, gripper events + arm pauses) or llm."),
-    base_url: str = typer.Option("https://api.openai.com/v1", help="OpenAI-compatible endpoint (e.g. a local vLLM/Ollama: http://127.0.0.1:8000/v1)."),
+    base_url: str = typer.Option(
+        "https://api.openai.com/v1",
+        help="OpenAI-compatible endpoint (e.g. a local vLLM/Ollama: http://127.0.0.1:8000/v1).",
+    ),
     model: str = typer.Option("gpt-4o", help="Model name at that endpoint."),
     frames: int = typer.Option(12, min=2, help="Head-camera frames sampled per episode for the LLM."),
     cache_dir: Optional[Path] = typer.Option(None, help="LLM answer cache (default ~/.cache/atomvla/subtasks)."),
@@ -131,7 +181,15 @@ def annotate(
     from atomvla_core.subtasks.annotate import annotate_command
 
     try:
-        code = annotate_command(directory, annotator, base_url=base_url, model=model, cache_dir=cache_dir, frames=frames, overwrite=overwrite)
+        code = annotate_command(
+            directory,
+            annotator,
+            base_url=base_url,
+            model=model,
+            cache_dir=cache_dir,
+            frames=frames,
+            overwrite=overwrite,
+        )
     except ValueError as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)
@@ -141,7 +199,9 @@ def annotate(
 @app.command()
 def record(
     out: Path = typer.Option(..., "--out", help="Folder for the episode files (one .mcap per episode)."),
-    instruction: str = typer.Option(..., "--instruction", help="The task the operator demonstrates, e.g. 'put the red cube into the bowl'."),
+    instruction: str = typer.Option(
+        ..., "--instruction", help="The task the operator demonstrates, e.g. 'put the red cube into the bowl'."
+    ),
     notes: str = typer.Option("", help="Operator notes stored in every episode's metadata."),
     operator: str = typer.Option("", help="Operator name stored in the metadata."),
     node_name: str = typer.Option("recorder_node", help="Recorder node to attach to, or to start if none runs."),
@@ -157,7 +217,9 @@ def record(
             "Install them with `pip install -r requirements.txt` in the venv, or source a ROS 2 Jazzy workspace."
         ) from None
     try:
-        code = record_command(out, instruction, notes=notes, operator=operator, node_name=node_name, attach_only=attach_only)
+        code = record_command(
+            out, instruction, notes=notes, operator=operator, node_name=node_name, attach_only=attach_only
+        )
     except (ValueError, RuntimeError) as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)
@@ -207,7 +269,20 @@ def dataset_export(
     from atomvla_core.data.commands import dataset_export_command
 
     try:
-        code = dataset_export_command(directory, out, fps, cameras, image_size, codec, crf, stamp_source, max_gap, include_failures, strict, overwrite)
+        code = dataset_export_command(
+            directory,
+            out,
+            fps,
+            cameras,
+            image_size,
+            codec,
+            crf,
+            stamp_source,
+            max_gap,
+            include_failures,
+            strict,
+            overwrite,
+        )
     except ValueError as e:  # DatasetError, ExtractionError, BagError, bad options
         raise UserError(str(e)) from None
     raise typer.Exit(code)
@@ -216,16 +291,22 @@ def dataset_export(
 # ---- sim: scripted-expert demonstrations (atomvla_core.sim.collect) ----
 @sim_app.command("collect")
 def sim_collect(
-    task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS), e.g. cube_to_bowl, cube_to_bowl_left."),
+    task: str = typer.Option(
+        "cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS), e.g. cube_to_bowl, cube_to_bowl_left."
+    ),
     episodes: int = typer.Option(..., min=1, help="Episodes to run: seeds SEED..SEED+N-1."),
     out: Path = typer.Option(..., "--out", help="Folder for <task>_seed<S>.mcap + <task>_seed<S>.subtasks.json."),
     seed: int = typer.Option(0, min=0, help="Seed of the first episode (layout, arm)."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all."),
     image_size: str = typer.Option("320x180", help="WIDTHxHEIGHT of all three cameras."),
-    feedback_rate_hz: float = typer.Option(100.0, help="Joint feedback rate (sim time); cameras and commands run at the expert's 15 Hz."),
+    feedback_rate_hz: float = typer.Option(
+        100.0, help="Joint feedback rate (sim time); cameras and commands run at the expert's 15 Hz."
+    ),
     jpeg_quality: int = typer.Option(85, min=1, max=100, help="JPEG quality of the camera frames."),
     settle_s: float = typer.Option(1.0, min=0.0, help="Hold after the plan before the success check (s)."),
-    only_success: bool = typer.Option(True, "--only-success/--keep-failures", help="Keep only episodes the sim's success check passes."),
+    only_success: bool = typer.Option(
+        True, "--only-success/--keep-failures", help="Keep only episodes the sim's success check passes."
+    ),
     overwrite: bool = typer.Option(False, help="Replace episodes that already exist in --out."),
 ) -> None:
     """Scripted pick-and-place demos: one MCAP per episode on the vendor topics (like a teleop
@@ -236,8 +317,15 @@ def sim_collect(
     from atomvla_core.sim.collect import CollectConfig, collect_command, parse_image_size
 
     try:
-        cfg = CollectConfig(perturbation=perturbation, image_size=parse_image_size(image_size), feedback_rate_hz=feedback_rate_hz,
-                            jpeg_quality=jpeg_quality, settle_s=settle_s, only_success=only_success, overwrite=overwrite)
+        cfg = CollectConfig(
+            perturbation=perturbation,
+            image_size=parse_image_size(image_size),
+            feedback_rate_hz=feedback_rate_hz,
+            jpeg_quality=jpeg_quality,
+            settle_s=settle_s,
+            only_success=only_success,
+            overwrite=overwrite,
+        )
         code = collect_command(task, episodes, out, seed, cfg)
     except ValueError as e:
         raise UserError(str(e)) from None
@@ -251,12 +339,16 @@ def train_world_model_cmd(
     dataset: Optional[Path] = typer.Option(None, help="LeRobot v3 dataset directory."),
     synthetic: bool = typer.Option(False, help="Train on generated episodes whose images depend on the state."),
     steps: int = typer.Option(1000, help="Optimiser steps."),
-    out: Path = typer.Option(..., help="Checkpoint directory to write (config.json, model.safetensors, metrics.jsonl)."),
+    out: Path = typer.Option(
+        ..., help="Checkpoint directory to write (config.json, model.safetensors, metrics.jsonl)."
+    ),
     episodes: int = typer.Option(48, help="With --synthetic: how many episodes to generate."),
     horizon: Optional[int] = typer.Option(None, help="Chunk length N (must equal the policy's chunk size)."),
     num_blocks: Optional[int] = typer.Option(None, help="Time blocks the chunk is split into (divides N)."),
     cameras: Optional[str] = typer.Option(None, help="Cameras the encoder sees, comma-separated (default: head)."),
-    encoder_dir: Optional[str] = typer.Option(None, help="Local V-JEPA2 directory (safetensors); default: the config's."),
+    encoder_dir: Optional[str] = typer.Option(
+        None, help="Local V-JEPA2 directory (safetensors); default: the config's."
+    ),
     batch_size: Optional[int] = typer.Option(None, help="Samples per step."),
     lr: Optional[float] = typer.Option(None, help="Peak AdamW learning rate."),
     cache_dir: Optional[str] = typer.Option(None, help="Directory for cached V-JEPA2 encodings (safetensors)."),
@@ -268,9 +360,21 @@ def train_world_model_cmd(
 
     try:
         final = run_world_model_training(
-            config, out, steps, dataset=dataset, synthetic=synthetic, synthetic_episodes=episodes,
-            horizon=horizon, num_blocks=num_blocks, cameras=tuple(cameras.split(",")) if cameras else None,
-            encoder_dir=encoder_dir, batch_size=batch_size, lr=lr, cache_dir=cache_dir, device=device, seed=seed,
+            config,
+            out,
+            steps,
+            dataset=dataset,
+            synthetic=synthetic,
+            synthetic_episodes=episodes,
+            horizon=horizon,
+            num_blocks=num_blocks,
+            cameras=tuple(cameras.split(",")) if cameras else None,
+            encoder_dir=encoder_dir,
+            batch_size=batch_size,
+            lr=lr,
+            cache_dir=cache_dir,
+            device=device,
+            seed=seed,
         )
     except (ValueError, FileNotFoundError, KeyError) as e:
         raise UserError(str(e)) from None
@@ -307,17 +411,34 @@ def train_grpo_cmd(
 
     try:
         res = run_grpo_training(
-            init, world_model, out, steps, dataset=dataset, synthetic=synthetic, synthetic_episodes=episodes,
-            states_per_step=states_per_step, num_candidates=candidates, noise_level=noise_level,
-            kl_weight=kl_weight, lr=lr, num_flow_steps=flow_steps, state_stride=state_stride,
-            lambda_sub=lambda_sub, lambda_goal=lambda_goal, alpha=alpha, device=device, seed=seed,
+            init,
+            world_model,
+            out,
+            steps,
+            dataset=dataset,
+            synthetic=synthetic,
+            synthetic_episodes=episodes,
+            states_per_step=states_per_step,
+            num_candidates=candidates,
+            noise_level=noise_level,
+            kl_weight=kl_weight,
+            lr=lr,
+            num_flow_steps=flow_steps,
+            state_stride=state_stride,
+            lambda_sub=lambda_sub,
+            lambda_goal=lambda_goal,
+            alpha=alpha,
+            device=device,
+            seed=seed,
         )
     except (ValueError, FileNotFoundError, KeyError) as e:
         raise UserError(str(e)) from None
     if res.checkpoint is not None and res.history:
         first, last = res.history[0], res.history[-1]
-        typer.echo(f"grpo -> {res.checkpoint}: mean reward {first['reward_mean']:.4f} -> {last['reward_mean']:.4f}, "
-                   f"KL {last['kl']:.4g}")
+        typer.echo(
+            f"grpo -> {res.checkpoint}: mean reward {first['reward_mean']:.4f} -> {last['reward_mean']:.4f}, "
+            f"KL {last['kl']:.4g}"
+        )
 
 
 # ---- model + SFT: the policy (atomvla_core.model, atomvla_core.train.sft) ----
@@ -339,7 +460,10 @@ def model_info_cmd(
 
 @train_app.command("sft")
 def train_sft_cmd(
-    config: str = typer.Option("tiny", help="Policy config: tiny (toy widths, 3 views at 64x64) | demo (the demo checkpoint's: head view 96x160) | qwen3vl-4b."),
+    config: str = typer.Option(
+        "tiny",
+        help="Policy config: tiny (toy widths, 3 views at 64x64) | demo (the demo checkpoint's: head view 96x160) | qwen3vl-4b.",
+    ),
     dataset: Optional[Path] = typer.Option(None, help="LeRobot v3 dataset directory (atomvla dataset export)."),
     synthetic: bool = typer.Option(False, help="Train on generated episodes (a pick-and-place toy task)."),
     steps: int = typer.Option(..., min=1, help="Total optimizer steps (with --resume: continue up to this)."),
@@ -350,22 +474,45 @@ def train_sft_cmd(
     warmup: int = typer.Option(0, min=0, help="Linear warm-up steps."),
     repeats: int = typer.Option(4, min=1, help="Repeated diffusion steps: (tau, eps) draws per sample."),
     grad_clip: float = typer.Option(1.0, min=0.0, help="Max gradient norm (0: off)."),
-    weights: Optional[Path] = typer.Option(None, help="Local Qwen3-VL weights directory (safetensors + tokenizer); none: random init."),
-    train_backbone: Optional[bool] = typer.Option(None, "--train-backbone/--freeze-backbone", help="Default: the config's (trainable)."),
+    weights: Optional[Path] = typer.Option(
+        None, help="Local Qwen3-VL weights directory (safetensors + tokenizer); none: random init."
+    ),
+    train_backbone: Optional[bool] = typer.Option(
+        None, "--train-backbone/--freeze-backbone", help="Default: the config's (trainable)."
+    ),
     input_mode: Optional[str] = typer.Option(None, help="image_only | instruction | instruction_subtask (default)."),
     chunk_size: Optional[int] = typer.Option(None, min=1, help="Action horizon N (default: the config's, 10)."),
-    context_positions: Optional[int] = typer.Option(None, min=0, help="Learned position embeddings on the first N context tokens of the head (default: the config's; 0: none)."),
+    context_positions: Optional[int] = typer.Option(
+        None,
+        min=0,
+        help="Learned position embeddings on the first N context tokens of the head (default: the config's; 0: none).",
+    ),
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on CUDA, off on CPU) | bf16 | off."),
     device: str = typer.Option("auto", help="auto | cpu | cuda (under torchrun each rank takes its LOCAL_RANK GPU)."),
     save_every: int = typer.Option(0, min=0, help="Checkpoint every N steps (0: at the end only)."),
     log_every: int = typer.Option(1, min=1, help="Metrics (metrics.jsonl) every N steps."),
     seed: int = typer.Option(0, help="Seed of init, data order and noise."),
     workers: int = typer.Option(0, min=0, help="DataLoader worker processes."),
-    gradient_checkpointing: bool = typer.Option(False, help="Recompute backbone activations in backward (less memory)."),
-    state_noise: float = typer.Option(0.0, min=0.0, help="Std of noise on the normalised proprioceptive state in training (against copying one's own motion)."),
-    state_dropout: float = typer.Option(0.0, min=0.0, max=0.99, help="Probability that a training sample's state is zeroed (the head must read the pose from the images)."),
-    init: Optional[Path] = typer.Option(None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."),
-    stop_after: int = typer.Option(0, min=0, help="Stop and save after this many steps; the lr schedule stays that of --steps (0: run to --steps)."),
+    gradient_checkpointing: bool = typer.Option(
+        False, help="Recompute backbone activations in backward (less memory)."
+    ),
+    state_noise: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="Std of noise on the normalised proprioceptive state in training (against copying one's own motion).",
+    ),
+    state_dropout: float = typer.Option(
+        0.0,
+        min=0.0,
+        max=0.99,
+        help="Probability that a training sample's state is zeroed (the head must read the pose from the images).",
+    ),
+    init: Optional[Path] = typer.Option(
+        None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."
+    ),
+    stop_after: int = typer.Option(
+        0, min=0, help="Stop and save after this many steps; the lr schedule stays that of --steps (0: run to --steps)."
+    ),
     episodes: int = typer.Option(8, min=1, help="With --synthetic: how many episodes."),
     episode_length: int = typer.Option(20, min=8, help="With --synthetic: frames per episode."),
     resume: bool = typer.Option(False, help="Continue the run saved in --out (weights, optimizer, step, RNG)."),
@@ -380,13 +527,38 @@ def train_sft_cmd(
 
     try:
         _, summary = sft_command(
-            config, out, steps, dataset=dataset, synthetic=synthetic, synthetic_episodes=episodes,
-            synthetic_length=episode_length, weights=weights, train_backbone=train_backbone, input_mode=input_mode,
-            chunk_size=chunk_size, context_positions=context_positions, resume=resume, overwrite=overwrite, batch_size=batch_size, lr=lr, lr_schedule=schedule,
-            warmup_steps=warmup, diffusion_repeats=repeats, grad_clip=grad_clip, mixed_precision=mixed_precision,
-            device=device, save_every=save_every, log_every=log_every, seed=seed, num_workers=workers,
-            gradient_checkpointing=gradient_checkpointing, progress=progress, state_noise=state_noise, state_dropout=state_dropout,
-            init_from=str(init) if init else None, stop_after=stop_after,
+            config,
+            out,
+            steps,
+            dataset=dataset,
+            synthetic=synthetic,
+            synthetic_episodes=episodes,
+            synthetic_length=episode_length,
+            weights=weights,
+            train_backbone=train_backbone,
+            input_mode=input_mode,
+            chunk_size=chunk_size,
+            context_positions=context_positions,
+            resume=resume,
+            overwrite=overwrite,
+            batch_size=batch_size,
+            lr=lr,
+            lr_schedule=schedule,
+            warmup_steps=warmup,
+            diffusion_repeats=repeats,
+            grad_clip=grad_clip,
+            mixed_precision=mixed_precision,
+            device=device,
+            save_every=save_every,
+            log_every=log_every,
+            seed=seed,
+            num_workers=workers,
+            gradient_checkpointing=gradient_checkpointing,
+            progress=progress,
+            state_noise=state_noise,
+            state_dropout=state_dropout,
+            init_from=str(init) if init else None,
+            stop_after=stop_after,
         )
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError, CheckpointError) as e:
         raise UserError(str(e)) from None
@@ -397,19 +569,28 @@ def train_sft_cmd(
 # ---- eval: offline evaluation on bags, closed-loop sim evaluation, bag replay (atomvla_core.eval, atomvla_ros.bag_player) ----
 @eval_app.command("bag")
 def eval_bag_cmd(
-    files: list[Path] = typer.Argument(..., help="MCAP episodes (ours, rosbag2's, the rosbags library's); a rosbag2 folder stands for its .mcap files."),
+    files: list[Path] = typer.Argument(
+        ..., help="MCAP episodes (ours, rosbag2's, the rosbags library's); a rosbag2 folder stands for its .mcap files."
+    ),
     checkpoint: Path = typer.Option(..., "--checkpoint", help="Policy checkpoint directory."),
     out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png."),
     fps: float = typer.Option(15.0, help="Policy rate: the bag is resampled to it; chunk step i is frame t + i."),
     stride: int = typer.Option(1, help="Predict a chunk at every STRIDE-th frame (1: every frame)."),
     max_frames: Optional[int] = typer.Option(None, help="Evaluate only the first frames of each bag (quick look)."),
-    subtask_source: str = typer.Option("auto", help="Subtask the policy gets: auto (annotated <bag>.subtasks.json if present, else the monitor's), annotated, monitor, none."),
-    plan_file: Optional[Path] = typer.Option(None, help="Subtask plan file for the monitor replay (default: the instruction templates)."),
+    subtask_source: str = typer.Option(
+        "auto",
+        help="Subtask the policy gets: auto (annotated <bag>.subtasks.json if present, else the monitor's), annotated, monitor, none.",
+    ),
+    plan_file: Optional[Path] = typer.Option(
+        None, help="Subtask plan file for the monitor replay (default: the instruction templates)."
+    ),
     gripper_threshold: float = typer.Option(50.0, help="Gripper counts as open at or above this (0..100)."),
     seed: int = typer.Option(0, help="Policy noise seed (frame t uses SEED + t): reruns give the same numbers."),
     num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
     stamp_source: str = typer.Option("header", help="header (acquisition stamps) or log_time (receive time)."),
-    max_gap: float = typer.Option(0.5, help="Longest camera gap (s) bridged by repeating the last frame (e.g. a corrupt chunk)."),
+    max_gap: float = typer.Option(
+        0.5, help="Longest camera gap (s) bridged by repeating the last frame (e.g. a corrupt chunk)."
+    ),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
     threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
     overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
@@ -421,9 +602,22 @@ def eval_bag_cmd(
 
     try:
         code = eval_bag_command(
-            files, checkpoint, out, device=device, threads=threads, overwrite=overwrite, fps=fps, stride=stride,
-            max_frames=max_frames, subtask_source=subtask_source, plan_file=str(plan_file) if plan_file else None,
-            gripper_threshold=gripper_threshold, seed=seed, num_steps=num_steps, stamp_source=stamp_source, max_gap_s=max_gap,
+            files,
+            checkpoint,
+            out,
+            device=device,
+            threads=threads,
+            overwrite=overwrite,
+            fps=fps,
+            stride=stride,
+            max_frames=max_frames,
+            subtask_source=subtask_source,
+            plan_file=str(plan_file) if plan_file else None,
+            gripper_threshold=gripper_threshold,
+            seed=seed,
+            num_steps=num_steps,
+            stamp_source=stamp_source,
+            max_gap_s=max_gap,
         )
     except EvalInputError as e:
         raise UserError(str(e)) from None
@@ -432,21 +626,43 @@ def eval_bag_cmd(
 
 @eval_app.command("sim")
 def eval_sim_cmd(
-    checkpoint: Optional[Path] = typer.Option(None, "--checkpoint", help="Policy checkpoint directory (--policy checkpoint or privileged; default for checkpoint: the project's demo checkpoint, checkpoints/demo)."),
-    policy: str = typer.Option("checkpoint", help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py)."),
-    allow_train_seeds: bool = typer.Option(False, help="Evaluate even on layout seeds the checkpoint records as training data."),
+    checkpoint: Optional[Path] = typer.Option(
+        None,
+        "--checkpoint",
+        help="Policy checkpoint directory (--policy checkpoint or privileged; default for checkpoint: the project's demo checkpoint, checkpoints/demo).",
+    ),
+    policy: str = typer.Option(
+        "checkpoint",
+        help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py).",
+    ),
+    allow_train_seeds: bool = typer.Option(
+        False, help="Evaluate even on layout seeds the checkpoint records as training data."
+    ),
     oracle_chunk_size: int = typer.Option(10, min=1, help="--policy oracle: steps per chunk."),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
-    episodes: int = typer.Option(10, help="Episodes per perturbation (seeds SEED..SEED+N-1, the same under every perturbation)."),
-    perturbation: list[str] = typer.Option(["none"], "--perturbation", help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several."),
+    episodes: int = typer.Option(
+        10, help="Episodes per perturbation (seeds SEED..SEED+N-1, the same under every perturbation)."
+    ),
+    perturbation: list[str] = typer.Option(
+        ["none"],
+        "--perturbation",
+        help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several.",
+    ),
     out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png."),
     max_duration: float = typer.Option(30.0, help="Longest episode in sim seconds (ends earlier on success)."),
     seed: int = typer.Option(0, help="Seed of the first episode."),
     policy_rate: float = typer.Option(15.0, help="Policy rate (Hz): chunk step i is t_obs + i / rate."),
-    inference_delay: str = typer.Option("measured", help="'measured' (each inference's wall time passes in sim time) or a fixed delay in seconds."),
-    camera_size: Optional[str] = typer.Option("320x180", help="WIDTHxHEIGHT rendered for every camera (default 320x180: what `sim collect` records the demos at and the ROS shim renders)."),
+    inference_delay: str = typer.Option(
+        "measured", help="'measured' (each inference's wall time passes in sim time) or a fixed delay in seconds."
+    ),
+    camera_size: Optional[str] = typer.Option(
+        "320x180",
+        help="WIDTHxHEIGHT rendered for every camera (default 320x180: what `sim collect` records the demos at and the ROS shim renders).",
+    ),
     num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
-    plan_file: Optional[Path] = typer.Option(None, help="Subtask plan file for the monitor (default: the instruction templates)."),
+    plan_file: Optional[Path] = typer.Option(
+        None, help="Subtask plan file for the monitor (default: the instruction templates)."
+    ),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
     threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
     overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
@@ -461,10 +677,23 @@ def eval_sim_cmd(
 
     try:
         code = eval_sim_command(
-            checkpoint, out, task=task, episodes=episodes, perturbations=[p.strip() for e in perturbation for p in e.split(",") if p.strip()],
-            policy=policy, allow_train_seeds=allow_train_seeds, oracle_chunk_size=oracle_chunk_size,
-            device=device, threads=threads, overwrite=overwrite, max_duration_s=max_duration, seed=seed, policy_rate_hz=policy_rate,
-            inference_delay_s=parse_delay(inference_delay), camera_size=parse_camera_size(camera_size), num_steps=num_steps,
+            checkpoint,
+            out,
+            task=task,
+            episodes=episodes,
+            perturbations=[p.strip() for e in perturbation for p in e.split(",") if p.strip()],
+            policy=policy,
+            allow_train_seeds=allow_train_seeds,
+            oracle_chunk_size=oracle_chunk_size,
+            device=device,
+            threads=threads,
+            overwrite=overwrite,
+            max_duration_s=max_duration,
+            seed=seed,
+            policy_rate_hz=policy_rate,
+            inference_delay_s=parse_delay(inference_delay),
+            camera_size=parse_camera_size(camera_size),
+            num_steps=num_steps,
             plan_file=str(plan_file) if plan_file else None,
         )
     except EvalInputError as e:
@@ -486,15 +715,27 @@ def eval_ros_cmd(
     episodes: int = typer.Option(..., "--episodes", help="Episodes per perturbation (seeds SEED..SEED+N-1)."),
     seed: int = typer.Option(1000, help="Seed of the first episode (>= 1000: held-out layouts)."),
     out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png, logs/."),
-    checkpoint: Path = typer.Option(DEMO_CHECKPOINT, help="Policy checkpoint directory (default: the project's demo checkpoint)."),
+    checkpoint: Path = typer.Option(
+        DEMO_CHECKPOINT, help="Policy checkpoint directory (default: the project's demo checkpoint)."
+    ),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
-    perturbation: list[str] = typer.Option(["none"], "--perturbation", help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several."),
-    max_duration: float = typer.Option(30.0, help="Longest episode in sim seconds (ends earlier on success or a latched streamer)."),
-    camera_size: str = typer.Option("320x180", help="WIDTHxHEIGHT the shim renders every camera at (the policy sees its own size anyway)."),
+    perturbation: list[str] = typer.Option(
+        ["none"],
+        "--perturbation",
+        help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several.",
+    ),
+    max_duration: float = typer.Option(
+        30.0, help="Longest episode in sim seconds (ends earlier on success or a latched streamer)."
+    ),
+    camera_size: str = typer.Option(
+        "320x180", help="WIDTHxHEIGHT the shim renders every camera at (the policy sees its own size anyway)."
+    ),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second of the shim."),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     log_dir: Optional[Path] = typer.Option(None, help="Node logs (default: OUT/logs)."),
-    allow_train_seeds: bool = typer.Option(False, help="Evaluate even on layout seeds the checkpoint records as training data."),
+    allow_train_seeds: bool = typer.Option(
+        False, help="Evaluate even on layout seeds the checkpoint records as training data."
+    ),
     overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
 ) -> None:
     """Closed loop over the real ROS graph (shim, camera, policy, subtask monitor, streamer over
@@ -506,15 +747,21 @@ def eval_ros_cmd(
     from atomvla_core.eval.errors import EvalInputError
 
     if not checkpoint.is_dir():
-        raise UserError(f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')")
+        raise UserError(
+            f"checkpoint {checkpoint} not found (train one: atomvla train sft ..., or see README 'Demo checkpoint')"
+        )
     try:
         size = parse_camera_size(camera_size)
         # the same refusal as eval sim: never score a checkpoint on the layouts it trained on
         from atomvla_core.eval.train_seeds import check_eval_seeds
         from atomvla_core.model.checkpoint import read_training_data
 
-        for w in check_eval_seeds(read_training_data(checkpoint), range(seed, seed + episodes),
-                                  allow_train_seeds=allow_train_seeds, checkpoint=str(checkpoint)):
+        for w in check_eval_seeds(
+            read_training_data(checkpoint),
+            range(seed, seed + episodes),
+            allow_train_seeds=allow_train_seeds,
+            checkpoint=str(checkpoint),
+        ):
             typer.echo(f"warning: {w}", err=True)
     except (EvalInputError, ValueError) as e:
         raise UserError(str(e)) from None
@@ -527,9 +774,19 @@ def eval_ros_cmd(
         raise UserError(f"`atomvla eval ros` needs rclpy and atomvla_ros (the project's .venv has them): {e}") from e
     try:
         code = eval_ros_command(
-            checkpoint, out, overwrite=overwrite, device=device, log_dir=log_dir, task=task, episodes=episodes, seed=seed,
+            checkpoint,
+            out,
+            overwrite=overwrite,
+            device=device,
+            log_dir=log_dir,
+            task=task,
+            episodes=episodes,
+            seed=seed,
             perturbations=tuple(p.strip() for e in perturbation for p in e.split(",") if p.strip()),
-            max_duration_s=max_duration, real_time_factor=real_time_factor, camera_size=size)
+            max_duration_s=max_duration,
+            real_time_factor=real_time_factor,
+            camera_size=size,
+        )
     except (EvalInputError, GraphError) as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)
@@ -539,13 +796,17 @@ def eval_ros_cmd(
 def bag_play_cmd(
     file: Path = typer.Argument(..., help="MCAP file to replay."),
     rate: float = typer.Option(1.0, help="Speed factor (2: twice as fast)."),
-    topics: Optional[list[str]] = typer.Option(None, "--topics", help="Only these topics (repeat or comma-separate); default all."),
+    topics: Optional[list[str]] = typer.Option(
+        None, "--topics", help="Only these topics (repeat or comma-separate); default all."
+    ),
     loop: bool = typer.Option(False, help="Start over at the end, until Ctrl-C."),
     clock: bool = typer.Option(False, help="Publish the bag time on /clock (for nodes with use_sim_time)."),
     clock_hz: float = typer.Option(40.0, help="/clock rate with --clock."),
     start_offset: float = typer.Option(0.0, help="Skip this many seconds of the bag's beginning."),
     delay: float = typer.Option(0.0, help="Wait this many seconds before playing (discovery)."),
-    wait_for_subscribers: float = typer.Option(0.0, help="Wait up to this many seconds for a subscriber on every topic first."),
+    wait_for_subscribers: float = typer.Option(
+        0.0, help="Wait up to this many seconds for a subscriber on every topic first."
+    ),
     progress: bool = typer.Option(True, help="Progress bar on stderr."),
 ) -> None:
     """Publish the recorded messages into the live ROS graph with their original timing and QoS
@@ -563,8 +824,18 @@ def bag_play_cmd(
             "Install them with `pip install -r requirements.txt` in the venv, or source a ROS 2 Jazzy workspace."
         ) from None
     try:
-        code = play_command(file, rate=rate, topics_=topics, loop=loop, clock=clock, clock_hz=clock_hz, start_offset_s=start_offset,
-                            delay_s=delay, wait_for_subscribers_s=wait_for_subscribers, progress=progress)
+        code = play_command(
+            file,
+            rate=rate,
+            topics_=topics,
+            loop=loop,
+            clock=clock,
+            clock_hz=clock_hz,
+            start_offset_s=start_offset,
+            delay_s=delay,
+            wait_for_subscribers_s=wait_for_subscribers,
+            progress=progress,
+        )
     except EvalInputError as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)

@@ -10,6 +10,7 @@ topic. --clock publishes rosgraph_msgs/Clock on /clock with the bag time, so nod
 use_sim_time:=true run on the recording's clock. The timing comes from
 atomvla_core.eval.playback (ROS-free); this file only sleeps and publishes.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,12 +61,22 @@ def replay_qos(topic: str, recorded: list[CoreQos]) -> QoSProfile:
     rel = _REL.get(q.reliability, base.reliability)
     dur = _DUR.get(q.durability, base.durability)
     if q.history == "keep_all":
-        return QoSProfile(reliability=rel, durability=dur, history=HistoryPolicy.KEEP_ALL, depth=max(1, q.depth),
-                          liveliness=_LIVE.get(q.liveliness, LivelinessPolicy.AUTOMATIC))
+        return QoSProfile(
+            reliability=rel,
+            durability=dur,
+            history=HistoryPolicy.KEEP_ALL,
+            depth=max(1, q.depth),
+            liveliness=_LIVE.get(q.liveliness, LivelinessPolicy.AUTOMATIC),
+        )
     # Latched topics keep their depth (it is what a late joiner gets); volatile ones get room for bursts.
     depth = max(1, q.depth) if dur == DurabilityPolicy.TRANSIENT_LOCAL else max(10, q.depth)
-    return QoSProfile(reliability=rel, durability=dur, history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      liveliness=_LIVE.get(q.liveliness, LivelinessPolicy.AUTOMATIC))
+    return QoSProfile(
+        reliability=rel,
+        durability=dur,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        liveliness=_LIVE.get(q.liveliness, LivelinessPolicy.AUTOMATIC),
+    )
 
 
 def message_class(type_name: str):
@@ -141,8 +152,12 @@ class BagPlayer:
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=round(self.schedule.duration_s, 1), desc=f"play {self.schedule.path.name}", unit="s bag",
-                       bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s {postfix}")
+            bar = tqdm(
+                total=round(self.schedule.duration_s, 1),
+                desc=f"play {self.schedule.path.name}",
+                unit="s bag",
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s {postfix}",
+            )
         # A short lead so the first messages are not late from the first /clock publish.
         t0 = time.monotonic() + 0.05
         last_bar = t0
@@ -175,9 +190,19 @@ class BagPlayer:
         return self.stats
 
 
-def play_command(file: Path, *, rate: float = 1.0, topics_: list[str] | None = None, loop: bool = False, clock: bool = False,
-                 clock_hz: float = 40.0, start_offset_s: float = 0.0, delay_s: float = 0.0, wait_for_subscribers_s: float = 0.0,
-                 progress: bool = True) -> int:
+def play_command(
+    file: Path,
+    *,
+    rate: float = 1.0,
+    topics_: list[str] | None = None,
+    loop: bool = False,
+    clock: bool = False,
+    clock_hz: float = 40.0,
+    start_offset_s: float = 0.0,
+    delay_s: float = 0.0,
+    wait_for_subscribers_s: float = 0.0,
+    progress: bool = True,
+) -> int:
     """Body of `atomvla bag play` (EvalInputError for user mistakes). Returns the exit code."""
     if clock and not clock_hz > 0:
         raise EvalInputError(f"--clock-hz {clock_hz}: must be > 0")
@@ -186,7 +211,9 @@ def play_command(file: Path, *, rate: float = 1.0, topics_: list[str] | None = N
     wanted = None
     if topics_:
         wanted = tuple(t.strip() for entry in topics_ for t in entry.split(",") if t.strip())
-    schedule = PlaybackSchedule(file, PlaybackConfig(rate=rate, topics=wanted, loop=loop, start_offset_s=start_offset_s))
+    schedule = PlaybackSchedule(
+        file, PlaybackConfig(rate=rate, topics=wanted, loop=loop, start_offset_s=start_offset_s)
+    )
     if schedule.damage:
         print(f"warning: {file}: {schedule.damage}; playing the readable part", file=sys.stderr)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # loopback unless told otherwise
@@ -199,7 +226,10 @@ def play_command(file: Path, *, rate: float = 1.0, topics_: list[str] | None = N
         if wait_for_subscribers_s > 0:
             missing = player.wait_for_subscribers(wait_for_subscribers_s)
             if missing:
-                print(f"warning: no subscriber after {wait_for_subscribers_s:g} s on {missing}; playing anyway", file=sys.stderr)
+                print(
+                    f"warning: no subscriber after {wait_for_subscribers_s:g} s on {missing}; playing anyway",
+                    file=sys.stderr,
+                )
         if delay_s > 0:
             time.sleep(delay_s)
         try:
@@ -231,9 +261,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
-        code = play_command(a.file, rate=a.rate, topics_=a.topics, loop=a.loop, clock=a.clock, clock_hz=a.clock_hz,
-                            start_offset_s=a.start_offset, delay_s=a.delay, wait_for_subscribers_s=a.wait_for_subscribers,
-                            progress=not a.no_progress)
+        code = play_command(
+            a.file,
+            rate=a.rate,
+            topics_=a.topics,
+            loop=a.loop,
+            clock=a.clock,
+            clock_hz=a.clock_hz,
+            start_offset_s=a.start_offset,
+            delay_s=a.delay,
+            wait_for_subscribers_s=a.wait_for_subscribers,
+            progress=not a.no_progress,
+        )
     except EvalInputError as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None

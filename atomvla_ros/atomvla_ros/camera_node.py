@@ -6,6 +6,7 @@
 Decoding and synchronisation live in atomvla_core.runtime (image_decode, frame_sync). Corrupt
 JPEGs, wrong formats and missing cameras are counted on /diagnostics; the node never exits on one.
 """
+
 from __future__ import annotations
 
 import time
@@ -36,9 +37,15 @@ class CameraNode(Node):
         if unknown:
             raise ValueError(f"unknown cameras {unknown}; known: {sorted(topics.CAMERA_TOPICS)}")
         self.size = (int(p["width"]), int(p["height"]))
-        self.sync: FrameSynchronizer[np.ndarray] = FrameSynchronizer(SyncConfig(
-            cameras=self.cameras, reference=self.cameras[0], max_skew=float(p["max_skew_s"]),
-            max_age=float(p["max_age_s"]), wait_for_partners=float(p["wait_for_partners_s"])))
+        self.sync: FrameSynchronizer[np.ndarray] = FrameSynchronizer(
+            SyncConfig(
+                cameras=self.cameras,
+                reference=self.cameras[0],
+                max_skew=float(p["max_skew_s"]),
+                max_age=float(p["max_age_s"]),
+                wait_for_partners=float(p["wait_for_partners_s"]),
+            )
+        )
         self.missing_after = float(p["missing_after_s"])
         self.errors: Counter[str] = Counter()
         self.decode_ms: list[float] = []
@@ -46,7 +53,9 @@ class CameraNode(Node):
         self.published = 0
         self.pubs = {c: self.create_publisher(Image, topics.camera_image(c), topics.RELIABLE_QOS) for c in self.cameras}
         for c in self.cameras:
-            self.create_subscription(CompressedImage, topics.CAMERA_TOPICS[c], lambda m, c=c: self._on_jpeg(c, m), topics.VENDOR_QOS)
+            self.create_subscription(
+                CompressedImage, topics.CAMERA_TOPICS[c], lambda m, c=c: self._on_jpeg(c, m), topics.VENDOR_QOS
+            )
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         self.create_timer(float(p["diagnostics_period_s"]), self._diagnostics)
         self.create_timer(0.02, lambda: self._publish(self.sync.poll(self._now())))  # apply sync timeouts
@@ -80,8 +89,11 @@ class CameraNode(Node):
     def _diagnostics(self) -> None:
         now = self._now()
         missing = [c for c in self.cameras if now - self.last_rx.get(c, -1e9) > self.missing_after]
-        level = DiagnosticStatus.ERROR if len(missing) == len(self.cameras) else (
-            DiagnosticStatus.WARN if missing or self.errors else DiagnosticStatus.OK)
+        level = (
+            DiagnosticStatus.ERROR
+            if len(missing) == len(self.cameras)
+            else (DiagnosticStatus.WARN if missing or self.errors else DiagnosticStatus.OK)
+        )
         msg = f"missing cameras: {missing}" if missing else ("input errors" if self.errors else "ok")
         values: dict[str, object] = {"sets_published": self.published, **dict(self.sync.counts), **dict(self.errors)}
         if self.decode_ms:

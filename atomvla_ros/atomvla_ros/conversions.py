@@ -1,4 +1,5 @@
 """ROS message <-> numpy conversions (no logic beyond unit-free packing)."""
+
 from __future__ import annotations
 
 from typing import Iterable
@@ -85,7 +86,9 @@ def compressed_jpeg(data: bytes, stamp_sec: float, frame_id: str = "") -> Compre
     return msg
 
 
-def diagnostic_status(name: str, level: int | bytes, message: str, values: dict[str, object], hardware_id: str = "") -> DiagnosticStatus:
+def diagnostic_status(
+    name: str, level: int | bytes, message: str, values: dict[str, object], hardware_id: str = ""
+) -> DiagnosticStatus:
     """level: DiagnosticStatus.OK/WARN/ERROR/STALE (bytes in rclpy) or the int 0..3."""
     st = DiagnosticStatus()
     st.level = level if isinstance(level, bytes) else bytes([level])

@@ -15,6 +15,7 @@ The episode's messages are told from the previous one's by the shim's episode co
 (/sim/episode_state, /sim/task_info), the streamer's activation counter (/diagnostics) and
 header stamps later than the reset. Bookkeeping, metrics and report: atomvla_core.eval.ros_eval.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,7 +28,14 @@ from typing import Callable
 import numpy as np
 
 from atomvla_core.eval.errors import EvalInputError
-from atomvla_core.eval.ros_eval import RosEpisodeLog, RosEpisodeResult, RosEvalConfig, RosEvalResult, config_dict, make_result
+from atomvla_core.eval.ros_eval import (
+    RosEpisodeLog,
+    RosEpisodeResult,
+    RosEvalConfig,
+    RosEvalResult,
+    config_dict,
+    make_result,
+)
 from atomvla_core.runtime.supervisor import Supervisor
 
 from .launcher import SimRunConfig, build_specs
@@ -40,9 +48,16 @@ class GraphError(RuntimeError):
     """The node graph did not come up or a node died: says which and where its log is."""
 
 
-def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", log_dir: str | None = None,
-                 progress: bool = True, out=sys.stdout,
-                 on_episode: Callable[[RosEpisodeResult], None] | None = None) -> RosEvalResult:
+def run_eval_ros(
+    cfg: RosEvalConfig,
+    checkpoint: str,
+    *,
+    device: str = "cpu",
+    log_dir: str | None = None,
+    progress: bool = True,
+    out=sys.stdout,
+    on_episode: Callable[[RosEpisodeResult], None] | None = None,
+) -> RosEvalResult:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from rcl_interfaces.srv import SetParameters
@@ -62,8 +77,18 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     runs = cfg.runs()
     first_p, first_s = runs[0]
-    specs = build_specs(SimRunConfig(checkpoint=checkpoint, task=cfg.task, seed=first_s, perturbation=first_p, device=device,
-                                     real_time_factor=cfg.real_time_factor, sim_camera_size=tuple(cfg.camera_size), log_dir=log_dir))
+    specs = build_specs(
+        SimRunConfig(
+            checkpoint=checkpoint,
+            task=cfg.task,
+            seed=first_s,
+            perturbation=first_p,
+            device=device,
+            real_time_factor=cfg.real_time_factor,
+            sim_camera_size=tuple(cfg.camera_size),
+            log_dir=log_dir,
+        )
+    )
     devnull = open(os.devnull, "w")
     sup = Supervisor(specs, out=devnull, log_dir=log_dir)
     where = f" (logs: {log_dir})" if log_dir else " (pass --log-dir to keep the nodes' logs)"
@@ -100,12 +125,14 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
 
         def _joint_slice(into: np.ndarray, record: str):
             """A callback that copies one arm's/gripper's JointState into `into[idx]` and logs the whole vector."""
+
             def on_msg(idx, msg: JointState) -> None:
                 log = st["log"]
                 if log is None or not fresh(msg.header.stamp) or len(msg.position) < idx.stop - idx.start:
                     return
                 into[idx] = msg.position[: idx.stop - idx.start]
                 getattr(log, record)(into)
+
             return on_msg
 
         on_feedback = _joint_slice(fb, "on_feedback")
@@ -145,9 +172,13 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             a, g = arm_slice(s), gripper_index(s)
             q = topics.VENDOR_QOS
             node.create_subscription(JointState, topics.feedback_arm(s), lambda m, a=a: on_feedback(a, m), q)
-            node.create_subscription(JointState, topics.feedback_gripper(s), lambda m, g=g: on_feedback(slice(g, g + 1), m), q)
+            node.create_subscription(
+                JointState, topics.feedback_gripper(s), lambda m, g=g: on_feedback(slice(g, g + 1), m), q
+            )
             node.create_subscription(JointState, topics.command_arm(s), lambda m, a=a: on_command(a, m), q)
-            node.create_subscription(JointState, topics.command_gripper(s), lambda m, g=g: on_command(slice(g, g + 1), m), q)
+            node.create_subscription(
+                JointState, topics.command_gripper(s), lambda m, g=g: on_command(slice(g, g + 1), m), q
+            )
 
         cli_params = node.create_client(SetParameters, "/sim_robot_node/set_parameters")
         cli_sim = node.create_client(Trigger, "/sim/reset")
@@ -178,15 +209,19 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             return fut.result()
 
         sup.start()
-        out.write(f"[eval ros] started {', '.join(s.name for s in specs)} (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}); "
-                  "waiting for the policy's warm-up\n")
+        out.write(
+            f"[eval ros] started {', '.join(s.name for s in specs)} (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}); "
+            "waiting for the policy's warm-up\n"
+        )
         out.flush()
         # policy_node creates its services after loading + warming up the model: ready means ready
         for cli in (cli_policy, cli_params, cli_sim, cli_stream, cli_monitor):
             if not spin_until(cli.service_is_ready, STARTUP_TIMEOUT_S):
                 raise GraphError(f"{cli.srv_name} not up after {STARTUP_TIMEOUT_S:g} s{where}")
         startup_s = time.monotonic() - t_start
-        out.write(f"[eval ros] graph up in {startup_s:.1f} s; {len(runs)} episode(s) of at most {cfg.max_duration_s:g} s sim time\n")
+        out.write(
+            f"[eval ros] graph up in {startup_s:.1f} s; {len(runs)} episode(s) of at most {cfg.max_duration_s:g} s sim time\n"
+        )
         out.flush()
 
         if progress:
@@ -198,12 +233,18 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             # 1. stop commanding the robot (the previous episode is over)
             call(cli_stream, SetBool.Request(data=False), "disable the streamer")
             # 2. new layout in the shim
-            req = SetParameters.Request(parameters=[Parameter(n, value=v).to_parameter_msg() for n, v in
-                                                    (("task", cfg.task), ("seed", int(seed)), ("perturbation", pert))])
+            req = SetParameters.Request(
+                parameters=[
+                    Parameter(n, value=v).to_parameter_msg()
+                    for n, v in (("task", cfg.task), ("seed", int(seed)), ("perturbation", pert))
+                ]
+            )
             res = call(cli_params, req, "set task/seed/perturbation")
             bad = [r.reason for r in res.results if not r.successful]
             if bad:
-                raise EvalInputError(f"sim_robot_node refused task={cfg.task!r} seed={seed} perturbation={pert!r}: {'; '.join(bad)}")
+                raise EvalInputError(
+                    f"sim_robot_node refused task={cfg.task!r} seed={seed} perturbation={pert!r}: {'; '.join(bad)}"
+                )
             res = call(cli_sim, Trigger.Request(), "reset the sim")
             if not res.success:
                 raise GraphError(f"/sim/reset failed: {res.message}{where}")
@@ -217,8 +258,15 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             fb[:], cmd[:] = np.nan, np.nan
             en = json.loads(call(cli_stream, SetBool.Request(data=True), "enable the streamer").message)
             st["activation"], st["episode"] = int(en["activation"]), ep
-            log = RosEpisodeLog(pert, seed, info.get("instruction", ""), ep, info.get("layout", {}),
-                                cfg.max_duration_s, cfg.stall_timeout_s)
+            log = RosEpisodeLog(
+                pert,
+                seed,
+                info.get("instruction", ""),
+                ep,
+                info.get("layout", {}),
+                cfg.max_duration_s,
+                cfg.stall_timeout_s,
+            )
             st["log"], st["policy_status"] = log, ""
             # 5. subtask plan from the start (no plan yet before the first instruction: fine)
             call(cli_monitor, Trigger.Request(), "reset the subtask monitor")
@@ -231,8 +279,10 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
             def episode_over(last_note=last_note, pert=pert, seed=seed, log=log) -> bool:
                 if bar is not None and time.monotonic() - last_note[0] > 5.0:  # a slow sim shows progress
                     last_note[0] = time.monotonic()
-                    bar.set_postfix_str(f"{pert} seed {seed}: sim {log.sim_time:.1f}/{cfg.max_duration_s:g} s, "
-                                        f"{len(log.chunk_times)} chunks")
+                    bar.set_postfix_str(
+                        f"{pert} seed {seed}: sim {log.sim_time:.1f}/{cfg.max_duration_s:g} s, "
+                        f"{len(log.chunk_times)} chunks"
+                    )
                 return log.end_reason() is not None
 
             spin_until(episode_over, float("inf"))
@@ -249,8 +299,10 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
                 on_episode(rec)
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix_str(f"{pert} seed {seed}: {'success' if rec.success else rec.end_reason}; "
-                                    f"{sum(e.success for e in episodes)}/{len(episodes)} ok")
+                bar.set_postfix_str(
+                    f"{pert} seed {seed}: {'success' if rec.success else rec.end_reason}; "
+                    f"{sum(e.success for e in episodes)}/{len(episodes)} ok"
+                )
     finally:
         if bar is not None:
             bar.close()
@@ -258,14 +310,27 @@ def run_eval_ros(cfg: RosEvalConfig, checkpoint: str, *, device: str = "cpu", lo
         node.destroy_node()
         rclpy.try_shutdown()
         devnull.close()
-    ros = {"ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"), "startup_s": round(startup_s, 2),
-           "wall_s": round(time.monotonic() - t_start, 2), "exit_codes": codes, "config": config_dict(cfg),
-           "nodes": [s.name for s in specs]}
+    ros = {
+        "ros_domain_id": os.environ.get("ROS_DOMAIN_ID", "0"),
+        "startup_s": round(startup_s, 2),
+        "wall_s": round(time.monotonic() - t_start, 2),
+        "exit_codes": codes,
+        "config": config_dict(cfg),
+        "nodes": [s.name for s in specs],
+    }
     return make_result(cfg, episodes, checkpoint, ros)
 
 
-def eval_ros_command(checkpoint: Path, out: Path, *, overwrite: bool = False, device: str = "cpu",
-                     log_dir: Path | None = None, progress: bool = True, **config) -> int:
+def eval_ros_command(
+    checkpoint: Path,
+    out: Path,
+    *,
+    overwrite: bool = False,
+    device: str = "cpu",
+    log_dir: Path | None = None,
+    progress: bool = True,
+    **config,
+) -> int:
     """`atomvla eval ros`: run, write metrics.json + index.html, print the summary table."""
     from rich.console import Console
     from rich.table import Table
@@ -280,13 +345,35 @@ def eval_ros_command(checkpoint: Path, out: Path, *, overwrite: bool = False, de
     con = Console()
     result = run_eval_ros(cfg, str(checkpoint), device=device, log_dir=str(logs), progress=progress)
     index = write_ros_report(result, out)
-    t = Table(title=f"eval ros: {cfg.task}, {len(result.episodes)} episode(s), graph up in {result.ros['startup_s']:.0f} s")
-    for c in ("perturbation", "seed", "outcome", "sim time", "wall", "chunks seen", "accepted", "rejected", "arm motion", "final subtask"):
+    t = Table(
+        title=f"eval ros: {cfg.task}, {len(result.episodes)} episode(s), graph up in {result.ros['startup_s']:.0f} s"
+    )
+    for c in (
+        "perturbation",
+        "seed",
+        "outcome",
+        "sim time",
+        "wall",
+        "chunks seen",
+        "accepted",
+        "rejected",
+        "arm motion",
+        "final subtask",
+    ):
         t.add_column(c)
     for e in result.episodes:
-        t.add_row(e.perturbation, str(e.seed), "success" if e.success else e.end_reason, f"{e.duration_s:.1f} s", f"{e.wall_s:.1f} s",
-                  str(e.inferences), str(e.chunks_accepted), str(sum(e.rejections.values())), f"{e.max_arm_motion_rad:.3f} rad",
-                  e.final_subtask or "-")
+        t.add_row(
+            e.perturbation,
+            str(e.seed),
+            "success" if e.success else e.end_reason,
+            f"{e.duration_s:.1f} s",
+            f"{e.wall_s:.1f} s",
+            str(e.inferences),
+            str(e.chunks_accepted),
+            str(sum(e.rejections.values())),
+            f"{e.max_arm_motion_rad:.3f} rad",
+            e.final_subtask or "-",
+        )
     con.print(t)
     for line in summary_rows(result):
         con.print(line)

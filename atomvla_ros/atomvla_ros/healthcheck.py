@@ -11,6 +11,7 @@ A status belongs to the node when its name, before the first ':' (diagnostic_upd
 is the node name. The verdict logic below is plain Python (no rclpy) and takes the time as an
 argument, so it is tested with a synthetic clock; only run() touches ROS.
 """
+
 from __future__ import annotations
 
 import argparse

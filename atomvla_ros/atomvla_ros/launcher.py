@@ -11,6 +11,7 @@ prints (task success, subtask sequence, chunk latency, control-loop statistics, 
 With --record, the head camera's contact sheet PNG (and an mp4 when PyAV is installed) is written
 next to the MCAP from the recording (atomvla_core.data.episode_video).
 """
+
 from __future__ import annotations
 
 import json
@@ -70,13 +71,27 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
     size, cameras = _checkpoint_inputs(cfg.checkpoint)
     h, w = cfg.image_size or size
     render_all = bool(cfg.record) if cfg.render_unused_cameras is None else cfg.render_unused_cameras
-    off = {f"cameras.{c}.rate_hz": 0.0 for c in ("head", "wrist_left", "wrist_right")
-           if c not in cameras and not render_all}
+    off = {
+        f"cameras.{c}.rate_hz": 0.0
+        for c in ("head", "wrist_left", "wrist_right")
+        if c not in cameras and not render_all
+    }
     nodes: list[tuple[str, dict[str, object]]] = [
-        ("sim_robot_node", {"task": cfg.task, "seed": cfg.seed, "perturbation": cfg.perturbation,
-                            "real_time_factor": cfg.real_time_factor,
-                            **{f"cameras.{c}.{k}": v for c in ("head", "wrist_left", "wrist_right")
-                               for k, v in zip(("width", "height"), cfg.sim_camera_size, strict=True)}, **off}),
+        (
+            "sim_robot_node",
+            {
+                "task": cfg.task,
+                "seed": cfg.seed,
+                "perturbation": cfg.perturbation,
+                "real_time_factor": cfg.real_time_factor,
+                **{
+                    f"cameras.{c}.{k}": v
+                    for c in ("head", "wrist_left", "wrist_right")
+                    for k, v in zip(("width", "height"), cfg.sim_camera_size, strict=True)
+                },
+                **off,
+            },
+        ),
         # only the cameras the policy reads: a set is complete (and a chunk can start) without
         # waiting for views the model ignores
         ("camera_node", {"width": w, "height": h, "cameras": cameras}),
@@ -86,8 +101,16 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
     ]
     if cfg.record:
         # + the subtask, so the contact sheet can label each frame with it
-        nodes.append(("recorder_node", {"out_dir": cfg.record, "source": "atomvla run sim",
-                                        "extra_topics": ["/atomvla/subtask=std_msgs/msg/String"]}))
+        nodes.append(
+            (
+                "recorder_node",
+                {
+                    "out_dir": cfg.record,
+                    "source": "atomvla run sim",
+                    "extra_topics": ["/atomvla/subtask=std_msgs/msg/String"],
+                },
+            )
+        )
     specs = []
     for name, params in nodes:
         params = {**params, **cfg.extra_params.get(name, {})}
@@ -109,13 +132,37 @@ class RunSummary:
     wall_s: float = 0.0
 
     def lines(self) -> list[str]:
-        out = [f"run ended: {self.reason} after {self.wall_s:.1f} s",
-               f"instruction: {self.instruction!r}",
-               f"task success: {'YES' if self.success else 'no'}" + (f" (at {self.success_time:.1f} s)" if self.success_time else "")]
+        out = [
+            f"run ended: {self.reason} after {self.wall_s:.1f} s",
+            f"instruction: {self.instruction!r}",
+            f"task success: {'YES' if self.success else 'no'}"
+            + (f" (at {self.success_time:.1f} s)" if self.success_time else ""),
+        ]
         out.append("subtask sequence: " + (" -> ".join(f"{s!r} @ {t:.1f}s" for t, s in self.subtasks) or "none"))
         for name, vals in sorted(self.diagnostics.items()):
-            keep = {k: v for k, v in vals.items() if any(w in k for w in (
-                "latency", "chunks", "starv", "model_errors", "state", "period", "compute", "rejected_total", "watchdog", "sets", "dropped", "obs_to_chunk", "feedback_rate", "fps"))}
+            keep = {
+                k: v
+                for k, v in vals.items()
+                if any(
+                    w in k
+                    for w in (
+                        "latency",
+                        "chunks",
+                        "starv",
+                        "model_errors",
+                        "state",
+                        "period",
+                        "compute",
+                        "rejected_total",
+                        "watchdog",
+                        "sets",
+                        "dropped",
+                        "obs_to_chunk",
+                        "feedback_rate",
+                        "fps",
+                    )
+                )
+            }
             if keep:
                 out.append(f"{name}: " + ", ".join(f"{k}={v}" for k, v in sorted(keep.items())))
         out.append(f"recorded MCAP: {self.recording or 'not recorded (use --record DIR)'}")
@@ -185,11 +232,15 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
         node.create_subscription(String, topics.SUBTASK, on_subtask, topics.LATCHED_QOS)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.DIAGNOSTICS_QOS)
         sup.start()
-        out.write(f"[run] started {', '.join(s.name for s in specs)} (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})\n")
+        out.write(
+            f"[run] started {', '.join(s.name for s in specs)} (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')})\n"
+        )
 
         recorder = None
         if cfg.record:
-            recorder = {k: node.create_client(Trigger, f"/recorder_node/{k}") for k in ("start", "stop_success", "stop_failure")}
+            recorder = {
+                k: node.create_client(Trigger, f"/recorder_node/{k}") for k in ("start", "stop_success", "stop_failure")
+            }
 
         def call(cli, timeout: float = 5.0) -> str:
             if not cli.wait_for_service(timeout_sec=timeout):

@@ -1,4 +1,5 @@
 """The one way a node's main() runs: init, build, spin, and a quiet, clean exit on Ctrl-C/SIGTERM."""
+
 from __future__ import annotations
 
 import sys

@@ -5,6 +5,7 @@ file is the documentation and `--ros-args -p key:=value` / `--params-file` overr
 The file is found in the source tree (venv, `python -m`) or in share/atomvla_ros/config after
 `colcon build`.
 """
+
 from __future__ import annotations
 
 import os

@@ -13,6 +13,7 @@ Service ~/reset (std_srvs/Trigger): a new episode (`atomvla eval ros`). The chun
 in flight is dropped, frames/state/instruction/subtask are forgotten (frames stamped before the
 reset are ignored), and the node waits for the next instruction on /atomvla/instruction.
 """
+
 from __future__ import annotations
 
 import threading
@@ -61,9 +62,15 @@ class PolicyNode(Node):
         self.num_steps = int(p["num_steps"]) or None
         self._warm_up()
         self.dt = 1.0 / float(p["policy_rate_hz"])
-        self.sched = InferenceScheduler(SchedulerConfig(
-            horizon=self.policy.chunk_size, dt=self.dt, min_steps_between=int(p["min_steps_between"]),
-            margin=float(p["margin_s"]), initial_latency=float(p["initial_latency_s"])))
+        self.sched = InferenceScheduler(
+            SchedulerConfig(
+                horizon=self.policy.chunk_size,
+                dt=self.dt,
+                min_steps_between=int(p["min_steps_between"]),
+                margin=float(p["margin_s"]),
+                initial_latency=float(p["initial_latency_s"]),
+            )
+        )
         self.obs = ObservationBuffer(tuple(p["cameras"]), float(p["max_frame_age_s"]), float(p["max_state_age_s"]))
         self.obs.instruction = str(p["instruction"])
         self._state = np.full(14, np.nan)
@@ -79,10 +86,16 @@ class PolicyNode(Node):
         self.chunk_pub = self.create_publisher(JointTrajectory, topics.ACTION_CHUNK, topics.RELIABLE_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         for cam in self.obs.cameras:
-            self.create_subscription(Image, topics.camera_image(cam), lambda m, c=cam: self._on_image(c, m), topics.RELIABLE_QOS)
+            self.create_subscription(
+                Image, topics.camera_image(cam), lambda m, c=cam: self._on_image(c, m), topics.RELIABLE_QOS
+            )
         for side in SIDES:
-            self.create_subscription(JointState, topics.feedback_arm(side), lambda m, s=side: self._on_arm(s, m), topics.VENDOR_QOS)
-            self.create_subscription(JointState, topics.feedback_gripper(side), lambda m, s=side: self._on_gripper(s, m), topics.VENDOR_QOS)
+            self.create_subscription(
+                JointState, topics.feedback_arm(side), lambda m, s=side: self._on_arm(s, m), topics.VENDOR_QOS
+            )
+            self.create_subscription(
+                JointState, topics.feedback_gripper(side), lambda m, s=side: self._on_gripper(s, m), topics.VENDOR_QOS
+            )
         self.create_subscription(String, topics.INSTRUCTION, self._on_instruction, topics.LATCHED_QOS)
         self.create_subscription(String, topics.SUBTASK, self._on_subtask, topics.LATCHED_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -175,7 +188,9 @@ class PolicyNode(Node):
     def _infer(self, obs: Observation, episode: int) -> None:
         stamp: float | None = None
         try:
-            chunk = self.policy.predict_chunk(obs.images, obs.state, obs.instruction, obs.subtask, num_steps=self.num_steps)
+            chunk = self.policy.predict_chunk(
+                obs.images, obs.state, obs.instruction, obs.subtask, num_steps=self.num_steps
+            )
             with self._lock:
                 if episode != self._episode:  # reset while computing: the chunk belongs to the previous episode
                     self.counts["chunks_dropped_by_reset"] += 1
@@ -189,8 +204,9 @@ class PolicyNode(Node):
         except Exception as e:  # a model error must not take the node down; the streamer holds the robot
             self.counts["model_errors"] += 1
             self.last_error = f"{type(e).__name__}: {e}"
-            self.get_logger().error(f"inference failed ({self.counts['model_errors']}): {self.last_error}",
-                                    throttle_duration_sec=5.0)
+            self.get_logger().error(
+                f"inference failed ({self.counts['model_errors']}): {self.last_error}", throttle_duration_sec=5.0
+            )
             self.get_logger().debug(traceback.format_exc())
         finally:
             with self._lock:
@@ -199,15 +215,22 @@ class PolicyNode(Node):
     def _diagnostics(self) -> None:
         with self._lock:
             lat = self.sched.latency_stats()
-            values: dict[str, object] = {**dict(self.counts), "starvations": self.sched.starvations,
-                                         "instruction": self.obs.instruction, "subtask": self.obs.subtask}
+            values: dict[str, object] = {
+                **dict(self.counts),
+                "starvations": self.sched.starvations,
+                "instruction": self.obs.instruction,
+                "subtask": self.obs.subtask,
+            }
             values.update({f"latency_{k}": (f"{v * 1e3:.1f} ms" if k != "count" else v) for k, v in lat.items()})
             if self._chunk_age:
                 values["obs_to_chunk_p50"] = f"{np.median(self._chunk_age) * 1e3:.1f} ms"
                 values["obs_to_chunk_p90"] = f"{np.quantile(self._chunk_age, 0.9) * 1e3:.1f} ms"
             wait, err = self.last_wait, self.last_error
-        level = DiagnosticStatus.ERROR if err and self.counts["model_errors"] and not self.counts["chunks"] else (
-            DiagnosticStatus.WARN if err or wait else DiagnosticStatus.OK)
+        level = (
+            DiagnosticStatus.ERROR
+            if err and self.counts["model_errors"] and not self.counts["chunks"]
+            else (DiagnosticStatus.WARN if err or wait else DiagnosticStatus.OK)
+        )
         if err:
             values["last_error"] = err
         arr = DiagnosticArray()

@@ -11,6 +11,7 @@ A live line shows the state, elapsed time, per-topic rates and drops from the re
 /diagnostics. Without a terminal (stdin is a pipe) the same keys are read from stdin, so the
 console can be scripted: `printf 's' ; sleep 10 ; printf ' q'`.
 """
+
 from __future__ import annotations
 
 import os
@@ -57,7 +58,9 @@ class RecorderClient(Node):
         super().__init__(f"atomvla_record_cli_{os.getpid()}")
         self.target = node_name.strip("/")
         base = f"/{self.target}"
-        self.clients_ = {k: self.create_client(Trigger, f"{base}/{k}") for k in ("start", "stop_success", "stop_failure", "discard")}
+        self.clients_ = {
+            k: self.create_client(Trigger, f"{base}/{k}") for k in ("start", "stop_success", "stop_failure", "discard")
+        }
         self.status: dict[str, str] = {}
         self.status_level = 0
         self.status_message = ""
@@ -96,7 +99,11 @@ class RecorderClient(Node):
         if not client.wait_for_services(timeout_sec=timeout_s):
             return False
         fut = client.set_parameters(
-            [Parameter("instruction", value=instruction), Parameter("operator_notes", value=notes), Parameter("operator", value=operator)]
+            [
+                Parameter("instruction", value=instruction),
+                Parameter("operator_notes", value=notes),
+                Parameter("operator", value=operator),
+            ]
         )
         done = threading.Event()
         fut.add_done_callback(lambda _f: done.set())
@@ -161,7 +168,9 @@ def _status_line(client: RecorderClient, spawned: bool):
     return line
 
 
-def _spawn_recorder(out: Path, instruction: str, notes: str, operator: str, node_name: str) -> tuple[subprocess.Popen, Path]:
+def _spawn_recorder(
+    out: Path, instruction: str, notes: str, operator: str, node_name: str
+) -> tuple[subprocess.Popen, Path]:
     import yaml
 
     out.mkdir(parents=True, exist_ok=True)
@@ -170,13 +179,32 @@ def _spawn_recorder(out: Path, instruction: str, notes: str, operator: str, node
     params = out / f"{node_name}.params.yaml"
     values = {"out_dir": str(out.resolve()), "instruction": instruction, "operator_notes": notes, "operator": operator}
     params.write_text(yaml.safe_dump({node_name: {"ros__parameters": values}}))
-    cmd = [sys.executable, "-m", "atomvla_ros.recorder_node", "--ros-args", "-r", f"__node:={node_name}", "--params-file", str(params)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "atomvla_ros.recorder_node",
+        "--ros-args",
+        "-r",
+        f"__node:={node_name}",
+        "--params-file",
+        str(params),
+    ]
     with open(log, "ab") as f:
-        proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = subprocess.Popen(
+            cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+        )
     return proc, log
 
 
-def record_command(out: Path, instruction: str, notes: str = "", operator: str = "", node_name: str = "recorder_node", attach_only: bool = False, publish_instruction: bool = True) -> int:
+def record_command(
+    out: Path,
+    instruction: str,
+    notes: str = "",
+    operator: str = "",
+    node_name: str = "recorder_node",
+    attach_only: bool = False,
+    publish_instruction: bool = True,
+) -> int:
     """Run the operator console; returns the process exit code."""
     from rich.console import Console
     from rich.live import Live
@@ -188,6 +216,7 @@ def record_command(out: Path, instruction: str, notes: str = "", operator: str =
     client = RecorderClient(node_name)
     executor = SingleThreadedExecutor()
     executor.add_node(client)
+
     def _spin() -> None:
         try:
             executor.spin()
@@ -201,11 +230,15 @@ def record_command(out: Path, instruction: str, notes: str = "", operator: str =
         # Discovery on loopback takes well under a second; wait longer before starting a second
         # recorder under the same name, and longer still when told to attach.
         if client.available(10.0 if attach_only else 3.0):
-            console.print(f"attached to the running /{client.target} (episodes go to its out_dir, not necessarily {out})")
+            console.print(
+                f"attached to the running /{client.target} (episodes go to its out_dir, not necessarily {out})"
+            )
             if not client.set_metadata(instruction, notes, operator):
                 console.print("[yellow]could not set the recorder's instruction/notes parameters; it uses its own[/]")
         elif attach_only:
-            raise RuntimeError(f"no recorder node /{client.target} is running (its {'/' + client.target}/start service is absent)")
+            raise RuntimeError(
+                f"no recorder node /{client.target} is running (its {'/' + client.target}/start service is absent)"
+            )
         else:
             proc, log = _spawn_recorder(out, instruction, notes, operator, client.target)
             deadline = time.monotonic() + 20.0
@@ -220,19 +253,34 @@ def record_command(out: Path, instruction: str, notes: str = "", operator: str =
         console.print(f"instruction: [bold]{instruction}[/]")
         recording = False
         quit_armed = 0.0
-        with _keys() as next_key, Live(_status_line(client, proc is not None), console=console, refresh_per_second=4, transient=False) as live:
+        with (
+            _keys() as next_key,
+            Live(
+                _status_line(client, proc is not None), console=console, refresh_per_second=4, transient=False
+            ) as live,
+        ):
             while True:
                 key = next_key()
                 live.update(_status_line(client, proc is not None))
                 if key is None:
                     continue
-                action = {"s": "start", " ": "stop_success", "\n": "stop_success", "\r": "stop_success", "f": "stop_failure", "d": "discard", "q": "quit"}.get(key.lower())
+                action = {
+                    "s": "start",
+                    " ": "stop_success",
+                    "\n": "stop_success",
+                    "\r": "stop_success",
+                    "f": "stop_failure",
+                    "d": "discard",
+                    "q": "quit",
+                }.get(key.lower())
                 if action is None:
                     continue
                 if action == "quit":
                     if recording and time.monotonic() - quit_armed > 3.0:
                         quit_armed = time.monotonic()
-                        console.print("[yellow]an episode is recording: stop it (space / f) or discard it (d) first; q again saves it as a failure and quits[/]")
+                        console.print(
+                            "[yellow]an episode is recording: stop it (space / f) or discard it (d) first; q again saves it as a failure and quits[/]"
+                        )
                         continue
                     if recording:
                         ok, msg = client.call("stop_failure")
@@ -255,4 +303,3 @@ def record_command(out: Path, instruction: str, notes: str = "", operator: str =
         spin.join(timeout=5)
         executor.shutdown(timeout_sec=1.0)
         client.destroy_node()
-

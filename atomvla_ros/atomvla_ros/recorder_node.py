@@ -11,6 +11,7 @@ The offered QoS written to each channel's `offered_qos_profiles` is read from th
 episode start (what the publishers offer, as rosbag2 does), else the topics.py profile.
 On shutdown an open episode is saved with outcome "unknown".
 """
+
 from __future__ import annotations
 
 import importlib
@@ -35,10 +36,26 @@ from .params import declare_defaults
 NODE_NAME = "recorder_node"
 
 
-_REL = {ReliabilityPolicy.RELIABLE: "reliable", ReliabilityPolicy.BEST_EFFORT: "best_effort", ReliabilityPolicy.SYSTEM_DEFAULT: "system_default"}
-_DUR = {DurabilityPolicy.VOLATILE: "volatile", DurabilityPolicy.TRANSIENT_LOCAL: "transient_local", DurabilityPolicy.SYSTEM_DEFAULT: "system_default"}
-_HIST = {HistoryPolicy.KEEP_LAST: "keep_last", HistoryPolicy.KEEP_ALL: "keep_all", HistoryPolicy.SYSTEM_DEFAULT: "system_default"}
-_LIVE = {LivelinessPolicy.AUTOMATIC: "automatic", LivelinessPolicy.MANUAL_BY_TOPIC: "manual_by_topic", LivelinessPolicy.SYSTEM_DEFAULT: "system_default"}
+_REL = {
+    ReliabilityPolicy.RELIABLE: "reliable",
+    ReliabilityPolicy.BEST_EFFORT: "best_effort",
+    ReliabilityPolicy.SYSTEM_DEFAULT: "system_default",
+}
+_DUR = {
+    DurabilityPolicy.VOLATILE: "volatile",
+    DurabilityPolicy.TRANSIENT_LOCAL: "transient_local",
+    DurabilityPolicy.SYSTEM_DEFAULT: "system_default",
+}
+_HIST = {
+    HistoryPolicy.KEEP_LAST: "keep_last",
+    HistoryPolicy.KEEP_ALL: "keep_all",
+    HistoryPolicy.SYSTEM_DEFAULT: "system_default",
+}
+_LIVE = {
+    LivelinessPolicy.AUTOMATIC: "automatic",
+    LivelinessPolicy.MANUAL_BY_TOPIC: "manual_by_topic",
+    LivelinessPolicy.SYSTEM_DEFAULT: "system_default",
+}
 for _table, _enum in ((_REL, ReliabilityPolicy), (_DUR, DurabilityPolicy), (_LIVE, LivelinessPolicy)):
     if hasattr(_enum, "BEST_AVAILABLE"):  # Jazzy: matches whatever the other side offers
         _table[_enum.BEST_AVAILABLE] = "best_available"
@@ -75,7 +92,9 @@ def _message_class(type_name: str):
 def subscription_qos(topic: str, depth: int) -> QoSProfile:
     """The publishers' reliability/durability from topics.py, with a deeper history for bursts."""
     base = topics.LATCHED_QOS if topic == topics.INSTRUCTION else topics.VENDOR_QOS
-    return QoSProfile(reliability=base.reliability, durability=base.durability, history=HistoryPolicy.KEEP_LAST, depth=max(1, depth))
+    return QoSProfile(
+        reliability=base.reliability, durability=base.durability, history=HistoryPolicy.KEEP_LAST, depth=max(1, depth)
+    )
 
 
 class RecorderNode(Node):
@@ -108,7 +127,13 @@ class RecorderNode(Node):
         self._subs = []
         for rt in recorded:
             self._subs.append(
-                self.create_subscription(_message_class(rt.type_name), rt.topic, self._callback(rt.topic), subscription_qos(rt.topic, depth), raw=True)
+                self.create_subscription(
+                    _message_class(rt.type_name),
+                    rt.topic,
+                    self._callback(rt.topic),
+                    subscription_qos(rt.topic, depth),
+                    raw=True,
+                )
             )
         self.create_service(Trigger, "~/start", self._start)
         self.create_service(Trigger, "~/stop_success", lambda req, res: self._stop(res, "success"))
@@ -116,19 +141,29 @@ class RecorderNode(Node):
         self.create_service(Trigger, "~/discard", self._discard)
         self._diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         self.create_timer(float(p("diagnostics_period_s")), self._publish_diagnostics)
-        self.get_logger().info(f"recording {len(recorded)} topics into {config.out_dir} (services {self.get_fully_qualified_name()}/start ...)")
+        self.get_logger().info(
+            f"recording {len(recorded)} topics into {config.out_dir} (services {self.get_fully_qualified_name()}/start ...)"
+        )
 
     def _callback(self, topic: str):
         on_message = self.recorder.on_message
 
         def cb(data: bytes, info: dict) -> None:
-            on_message(topic, data, info.get("received_timestamp") or self.get_clock().now().nanoseconds, info.get("source_timestamp"), info.get("publication_sequence_number"))
+            on_message(
+                topic,
+                data,
+                info.get("received_timestamp") or self.get_clock().now().nanoseconds,
+                info.get("source_timestamp"),
+                info.get("publication_sequence_number"),
+            )
 
         return cb
 
     def _metadata(self) -> EpisodeMetadata:
         g = lambda n: str(self.get_parameter(n).value)  # noqa: E731
-        return EpisodeMetadata(instruction=g("instruction"), operator_notes=g("operator_notes"), operator=g("operator"), source=g("source"))
+        return EpisodeMetadata(
+            instruction=g("instruction"), operator_notes=g("operator_notes"), operator=g("operator"), source=g("source")
+        )
 
     def _start(self, request, response):
         for topic in self.recorder.counters:
@@ -186,7 +221,9 @@ class RecorderNode(Node):
             level, msg = DiagnosticStatus.ERROR, st.error
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [diagnostic_status(f"{NODE_NAME}: recorder", level, msg, values, hardware_id=self.get_fully_qualified_name())]
+        arr.status = [
+            diagnostic_status(f"{NODE_NAME}: recorder", level, msg, values, hardware_id=self.get_fully_qualified_name())
+        ]
         self._diag.publish(arr)
 
     def destroy_node(self) -> None:

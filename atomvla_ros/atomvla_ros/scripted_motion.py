@@ -10,6 +10,7 @@ holds the waypoint until the feedback is within tolerance (at most 3 s more, so 
 than real time still completes). Exit status 1 if a waypoint is missed or a camera sends nothing;
 feedback slower than 200 Hz is reported.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,11 +55,15 @@ class ScriptedMotion(Node):
         self.success: bool | None = None
         for s in SIDES:
             self.create_subscription(JointState, topics.feedback_arm(s), lambda m, s=s: self._on_arm(s, m), listen)
-            self.create_subscription(JointState, topics.feedback_gripper(s), lambda m, s=s: self._on_gripper(s, m), listen)
+            self.create_subscription(
+                JointState, topics.feedback_gripper(s), lambda m, s=s: self._on_gripper(s, m), listen
+            )
         for c, t in topics.CAMERA_TOPICS.items():
             self.create_subscription(CompressedImage, t, lambda m, c=c: self._on_frame(c, m), q)
         self.create_subscription(String, topics.SIM_TASK_INFO, self._on_info, topics.LATCHED_QOS)
-        self.create_subscription(Bool, topics.SIM_TASK_SUCCESS, lambda m: setattr(self, "success", bool(m.data)), topics.RELIABLE_QOS)
+        self.create_subscription(
+            Bool, topics.SIM_TASK_SUCCESS, lambda m: setattr(self, "success", bool(m.data)), topics.RELIABLE_QOS
+        )
         self.arm_pub = {s: self.create_publisher(JointState, topics.command_arm(s), q) for s in SIDES}
         self.grip_pub = {s: self.create_publisher(JointState, topics.command_gripper(s), q) for s in SIDES}
 
@@ -120,8 +125,14 @@ def run(rate_hz: float, timeout_s: float) -> int:
         start = node.state()
         traj = WaypointTrajectory(start, demo_waypoints(), load_joint_limits())
         info = node.task_info or {}
-        print(f"scripted motion: {len(traj.waypoints)} waypoints, {traj.duration:.1f} s, commands at {rate_hz:g} Hz"
-              + (f"; sim task {info.get('task')} seed {info.get('seed')} ({info.get('perturbation')}): \"{info.get('instruction')}\"" if info else ""))
+        print(
+            f"scripted motion: {len(traj.waypoints)} waypoints, {traj.duration:.1f} s, commands at {rate_hz:g} Hz"
+            + (
+                f'; sim task {info.get("task")} seed {info.get("seed")} ({info.get("perturbation")}): "{info.get("instruction")}"'
+                if info
+                else ""
+            )
+        )
         checks = traj.check_times()
         results = []
         t0 = time.monotonic()
@@ -155,13 +166,23 @@ def run(rate_hz: float, timeout_s: float) -> int:
         elapsed = time.monotonic() - t0
         fb_rate = (len(node.feedback_times) - n_fb0) / elapsed
         ok = True
-        print(f"{'waypoint':<16}{'at [s]':>8}{'waited [s]':>11}{'left arm err':>16}{'right arm err':>16}{'left grip':>11}{'right grip':>12}")
+        print(
+            f"{'waypoint':<16}{'at [s]':>8}{'waited [s]':>11}{'left arm err':>16}{'right arm err':>16}{'left grip':>11}{'right grip':>12}"
+        )
         for name, t, waited, ae, ge, reached in results:
             ok &= reached
-            print(f"{name:<16}{t:8.2f}{waited:11.2f}{ae['left']:12.2e} rad{ae['right']:12.2e} rad{ge['left']:11.1f}{ge['right']:12.1f}"
-                  + ("" if reached else "   MISSED"))
-        print(f"feedback: {topics.feedback_arm('left')} at {fb_rate:.0f} Hz (received)"
-              + ("" if fb_rate >= MIN_FEEDBACK_HZ else f"  - below {MIN_FEEDBACK_HZ:g} Hz: the machine is busy, or the robot is slow"))
+            print(
+                f"{name:<16}{t:8.2f}{waited:11.2f}{ae['left']:12.2e} rad{ae['right']:12.2e} rad{ge['left']:11.1f}{ge['right']:12.1f}"
+                + ("" if reached else "   MISSED")
+            )
+        print(
+            f"feedback: {topics.feedback_arm('left')} at {fb_rate:.0f} Hz (received)"
+            + (
+                ""
+                if fb_rate >= MIN_FEEDBACK_HZ
+                else f"  - below {MIN_FEEDBACK_HZ:g} Hz: the machine is busy, or the robot is slow"
+            )
+        )
         for c, topic in topics.CAMERA_TOPICS.items():
             n = node.frames[c]
             w, h = node.frame_size.get(c, (0, 0))

@@ -26,6 +26,7 @@ camera that owns its MuJoCo renderer (GL contexts are per thread) and renders a 
 so a slow frame never delays feedback (a frame still pending when the next is due is dropped and
 counted on /diagnostics).
 """
+
 from __future__ import annotations
 
 import json
@@ -87,12 +88,16 @@ class SimRobotNode(Node):
         declare_defaults(self, NODE_NAME)  # every key of config/sim_robot_node.yaml
         p = self._param
         self._limits = load_joint_limits()
-        self._cams = {c: CameraConfig(int(p(f"cameras.{c}.width")), int(p(f"cameras.{c}.height"))) for c in topics.CAMERAS}
+        self._cams = {
+            c: CameraConfig(int(p(f"cameras.{c}.width")), int(p(f"cameras.{c}.height"))) for c in topics.CAMERAS
+        }
         self._cam_rate = {c: float(p(f"cameras.{c}.rate_hz")) for c in topics.CAMERAS}
         active = {c: cfg for c, cfg in self._cams.items() if self._cam_rate[c] > 0}
         self._render_cfg = RenderConfig(cameras=active, shadows=bool(p("shadows")), antialias=bool(p("antialias")))
         self._jpeg_quality = int(p("jpeg_quality"))
-        self.sim = SimRobot(SimConfig(render=self._render_cfg, tracker_velocity_scale=float(p("tracker_velocity_scale"))))
+        self.sim = SimRobot(
+            SimConfig(render=self._render_cfg, tracker_velocity_scale=float(p("tracker_velocity_scale")))
+        )
         self._check_episode_params(str(p("task")), int(p("seed")), str(p("perturbation")))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -135,7 +140,9 @@ class SimRobotNode(Node):
         self._reset_episode()
         self._physics = threading.Thread(target=self._physics_loop, name="physics", daemon=True)
         # one render thread per camera: each owns its renderer (GL context) and one camera
-        self._renderers = [threading.Thread(target=self._render_loop, args=(c,), name=f"render_{c}", daemon=True) for c in active]
+        self._renderers = [
+            threading.Thread(target=self._render_loop, args=(c,), name=f"render_{c}", daemon=True) for c in active
+        ]
         for th in self._renderers:
             th.start()
         self._physics.start()
@@ -163,7 +170,9 @@ class SimRobotNode(Node):
         vals = {"task": self._param("task"), "seed": self._param("seed"), "perturbation": self._param("perturbation")}
         for prm in params:
             if prm.name not in vals:
-                return SetParametersResult(successful=False, reason=f"{prm.name} is read at start-up only; restart the node")
+                return SetParametersResult(
+                    successful=False, reason=f"{prm.name} is read at start-up only; restart the node"
+                )
             vals[prm.name] = prm.value
         try:
             self._check_episode_params(str(vals["task"]), int(vals["seed"]), str(vals["perturbation"]))
@@ -202,8 +211,10 @@ class SimRobotNode(Node):
         key = f"{topic}:{e.reason}"
         self._rejected[key] = self._rejected.get(key, 0) + 1
         if self._throttle.should_warn(key, time.monotonic()):
-            self.get_logger().warning(f"rejected command on {topic} ({e}); holding the last good target "
-                                      f"[{self._rejected[key]} so far for this reason]")
+            self.get_logger().warning(
+                f"rejected command on {topic} ({e}); holding the last good target "
+                f"[{self._rejected[key]} so far for this reason]"
+            )
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         done = threading.Event()
@@ -214,8 +225,15 @@ class SimRobotNode(Node):
             return response
         lay = self.sim.layout
         response.success = True
-        response.message = json.dumps({"episode": self._generation, "task": lay.task, "seed": lay.seed,
-                                       "perturbation": lay.perturbation, "instruction": lay.instruction})
+        response.message = json.dumps(
+            {
+                "episode": self._generation,
+                "task": lay.task,
+                "seed": lay.seed,
+                "perturbation": lay.perturbation,
+                "instruction": lay.instruction,
+            }
+        )
         return response
 
     # ---- physics thread
@@ -234,10 +252,20 @@ class SimRobotNode(Node):
         self._pacer.start(time.monotonic(), self.sim.physics_steps)
         lay = self.sim.layout
         info = {
-            "episode": self._generation, "task": lay.task, "seed": lay.seed, "perturbation": lay.perturbation, "arm": lay.arm,
-            "instruction": lay.instruction, "objects": list(lay.object_names), "layout": lay.to_dict(),
-            "timestep": self.sim.config.timestep, "real_time_factor": self._pacer.rtf,
-            "cameras": {c: {"width": cfg.width, "height": cfg.height, "rate_hz": self._cam_rate[c]} for c, cfg in self._render_cfg.cameras.items()},
+            "episode": self._generation,
+            "task": lay.task,
+            "seed": lay.seed,
+            "perturbation": lay.perturbation,
+            "arm": lay.arm,
+            "instruction": lay.instruction,
+            "objects": list(lay.object_names),
+            "layout": lay.to_dict(),
+            "timestep": self.sim.config.timestep,
+            "real_time_factor": self._pacer.rtf,
+            "cameras": {
+                c: {"width": cfg.width, "height": cfg.height, "rate_hz": self._cam_rate[c]}
+                for c, cfg in self._render_cfg.cameras.items()
+            },
         }
         self._pub_info.publish(String(data=json.dumps(info)))
 
@@ -310,8 +338,13 @@ class SimRobotNode(Node):
         self._pub_poses.publish(msg)
         self._last_success = self.sim.is_success()
         self._pub_success.publish(Bool(data=self._last_success))
-        self._pub_state.publish(String(data=json.dumps(
-            {"episode": self._generation, "sim_time": round(self.sim.time, 4), "success": self._last_success})))
+        self._pub_state.publish(
+            String(
+                data=json.dumps(
+                    {"episode": self._generation, "sim_time": round(self.sim.time, 4), "success": self._last_success}
+                )
+            )
+        )
 
     def _request_render(self, cameras: list[str]) -> None:
         # one snapshot for every camera due now: frames of one tick share a stamp (camera_node syncs on it)
@@ -322,12 +355,17 @@ class SimRobotNode(Node):
     # ---- render threads (each owns one camera's GL context)
     def _render_loop(self, camera: str) -> None:
         try:  # on a busy CPU, rendering yields to physics + feedback (Linux: per-thread nice value)
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), min(19, os.getpriority(os.PRIO_PROCESS, 0) + RENDER_NICE))
+            os.setpriority(
+                os.PRIO_PROCESS, threading.get_native_id(), min(19, os.getpriority(os.PRIO_PROCESS, 0) + RENDER_NICE)
+            )
         except (AttributeError, OSError):
             pass
         slot = self._render_slots[camera]
-        cfg = RenderConfig(cameras={camera: self._render_cfg.cameras[camera]}, shadows=self._render_cfg.shadows,
-                           antialias=self._render_cfg.antialias)
+        cfg = RenderConfig(
+            cameras={camera: self._render_cfg.cameras[camera]},
+            shadows=self._render_cfg.shadows,
+            antialias=self._render_cfg.antialias,
+        )
         renderer: SceneRenderer | None = None
         generation = -1
         try:

@@ -17,6 +17,7 @@ publishing commands at once and answers with the final status of the episode's s
 true starts a fresh streamer (new plan, counters, latches) from feedback of both arms and grippers
 stamped after the call (same clock as this node), i.e. from the new pose, never the previous episode's.
 """
+
 from __future__ import annotations
 
 import json
@@ -116,11 +117,15 @@ class StreamerNode(Node):
         self._pub_grip = {s: self.create_publisher(JointState, topics.command_gripper(s), q) for s in SIDES}
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         for s in SIDES:
-            self.create_subscription(JointState, topics.feedback_arm(s), lambda m, s=s: self._on_arm(s, m), q, callback_group=io)
+            self.create_subscription(
+                JointState, topics.feedback_arm(s), lambda m, s=s: self._on_arm(s, m), q, callback_group=io
+            )
             self.create_subscription(
                 JointState, topics.feedback_gripper(s), lambda m, s=s: self._on_gripper(s, m), q, callback_group=io
             )
-        self.create_subscription(JointTrajectory, topics.ACTION_CHUNK, self._on_chunk, topics.RELIABLE_QOS, callback_group=io)
+        self.create_subscription(
+            JointTrajectory, topics.ACTION_CHUNK, self._on_chunk, topics.RELIABLE_QOS, callback_group=io
+        )
         self.create_subscription(Bool, topics.ESTOP, self._on_estop, topics.ESTOP_QOS, callback_group=io)
         self._reset_service = str(p["reset_service"])
         self.create_service(Trigger, self._reset_service, self._on_reset, callback_group=io)
@@ -148,7 +153,9 @@ class StreamerNode(Node):
         q = np.asarray(msg.position, dtype=float)
         if q.size < 6 or not np.all(np.isfinite(q[:6])):
             self._counts["bad_feedback"] += 1
-            return self._warn("bad_feedback", f"ignoring arm feedback of {side}: need 6 finite positions, got {q.tolist()}")
+            return self._warn(
+                "bad_feedback", f"ignoring arm feedback of {side}: need 6 finite positions, got {q.tolist()}"
+            )
         if stamp_to_sec(msg.header.stamp) < self._fb_not_before:
             return
         with self._lock:
@@ -159,7 +166,9 @@ class StreamerNode(Node):
         g = np.asarray(msg.position, dtype=float)
         if g.size < 1 or not np.isfinite(g[0]):
             self._counts["bad_feedback"] += 1
-            return self._warn("bad_feedback", f"ignoring gripper feedback of {side}: need 1 finite position, got {g.tolist()}")
+            return self._warn(
+                "bad_feedback", f"ignoring gripper feedback of {side}: need 1 finite position, got {g.tolist()}"
+            )
         if stamp_to_sec(msg.header.stamp) < self._fb_not_before:
             return
         with self._lock:
@@ -211,7 +220,10 @@ class StreamerNode(Node):
         with self._lock:
             if self._streamer is None:
                 released, self._pending_estop = self._pending_estop, False
-                ok, text = released, "e-stop released (streamer not started yet)" if released else "nothing to reset: not started"
+                ok, text = (
+                    released,
+                    "e-stop released (streamer not started yet)" if released else "nothing to reset: not started",
+                )
             else:
                 ok, text = self._streamer.reset(self._now())
         response.success, response.message = ok, text
@@ -297,13 +309,22 @@ class StreamerNode(Node):
         values["activation"] = self._activation
         values["enabled"] = self._enabled
         values["control_rate_hz"] = round(1 / self._config.control_period, 3)
-        for k in ("chunks_before_start", "unreadable_chunks", "bad_feedback", "stale_feedback_cycles", "internal_errors", "cycle_errors"):
+        for k in (
+            "chunks_before_start",
+            "unreadable_chunks",
+            "bad_feedback",
+            "stale_feedback_cycles",
+            "internal_errors",
+            "cycle_errors",
+        ):
             values[k] = counts.get(k, 0)
         if counts.get("cycle_errors", 0) or counts.get("internal_errors", 0):
             level, text = DiagnosticStatus.ERROR, f"{text}; internal errors (see the log)"
         msg = DiagnosticArray()
         msg.header.stamp = sec_to_stamp(self._now())
-        msg.status = [diagnostic_status(f"{NODE_NAME}: chunk streamer", _level(level), text, values, hardware_id=NODE_NAME)]
+        msg.status = [
+            diagnostic_status(f"{NODE_NAME}: chunk streamer", _level(level), text, values, hardware_id=NODE_NAME)
+        ]
         self._pub_diag.publish(msg)
 
 

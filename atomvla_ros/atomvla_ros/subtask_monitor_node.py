@@ -7,6 +7,7 @@ Services (std_srvs/Trigger): ~/reset (back to the first subtask), ~/advance (ope
 Planning (atomvla_core.subtasks.plan) and progress rules (atomvla_core.subtasks.progress) are in
 core; the LLM planner runs off the executor thread, since a remote call may take seconds.
 """
+
 from __future__ import annotations
 
 import threading
@@ -39,17 +40,24 @@ class SubtaskMonitorNode(Node):
         self.p = p
         timeout = float(p["subtask_timeout_s"])
         self.progress_config = ProgressConfig(
-            gripper_closed_below=float(p["gripper_closed_below"]), gripper_open_above=float(p["gripper_open_above"]),
-            grasp_hold_s=float(p["grasp_hold_s"]), pick_lift_s=float(p["pick_lift_s"]),
+            gripper_closed_below=float(p["gripper_closed_below"]),
+            gripper_open_above=float(p["gripper_open_above"]),
+            grasp_hold_s=float(p["grasp_hold_s"]),
+            pick_lift_s=float(p["pick_lift_s"]),
             release_hold_s=float(p["release_hold_s"]),
-            joint_move_speed=float(p["joint_move_speed"]), joint_settle_speed=float(p["joint_settle_speed"]),
-            settle_s=float(p["settle_s"]), subtask_timeout_s=timeout if timeout > 0 else None,
-            on_timeout=str(p["on_timeout"]))
+            joint_move_speed=float(p["joint_move_speed"]),
+            joint_settle_speed=float(p["joint_settle_speed"]),
+            settle_s=float(p["settle_s"]),
+            subtask_timeout_s=timeout if timeout > 0 else None,
+            on_timeout=str(p["on_timeout"]),
+        )
         self.llm_client = None
         if p["llm_base_url"]:
             from atomvla_core.subtasks.llm_client import LLMClientConfig, OpenAIChatClient
 
-            self.llm_client = OpenAIChatClient(LLMClientConfig(base_url=str(p["llm_base_url"]), model=str(p["llm_model"])))
+            self.llm_client = OpenAIChatClient(
+                LLMClientConfig(base_url=str(p["llm_base_url"]), model=str(p["llm_model"]))
+            )
         self.tracker: SubtaskProgressTracker | None = None
         self.instruction = ""
         self.plan_error = ""
@@ -64,8 +72,12 @@ class SubtaskMonitorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         self.create_subscription(String, topics.INSTRUCTION, self._on_instruction, topics.LATCHED_QOS)
         for i, side in enumerate(SIDES):
-            self.create_subscription(JointState, topics.feedback_arm(side), lambda m, i=i: self._on_arm(i, m), topics.VENDOR_QOS)
-            self.create_subscription(JointState, topics.feedback_gripper(side), lambda m, i=i: self._on_gripper(i, m), topics.VENDOR_QOS)
+            self.create_subscription(
+                JointState, topics.feedback_arm(side), lambda m, i=i: self._on_arm(i, m), topics.VENDOR_QOS
+            )
+            self.create_subscription(
+                JointState, topics.feedback_gripper(side), lambda m, i=i: self._on_gripper(i, m), topics.VENDOR_QOS
+            )
         self.create_service(Trigger, "~/reset", self._srv_reset)
         self.create_service(Trigger, "~/advance", self._srv_advance)
         self.create_timer(1.0 / float(p["update_rate_hz"]), self._update)
@@ -85,8 +97,12 @@ class SubtaskMonitorNode(Node):
 
     def _plan(self, text: str) -> None:
         try:
-            plan: SubtaskPlan = make_plan(text, plan_file=self.p["plan_file"] or None, llm_client=self.llm_client,
-                                          use_templates=bool(self.p["use_templates"]))
+            plan: SubtaskPlan = make_plan(
+                text,
+                plan_file=self.p["plan_file"] or None,
+                llm_client=self.llm_client,
+                use_templates=bool(self.p["use_templates"]),
+            )
         except PlanError as e:
             with self._lock:
                 self.plan_error = str(e)
@@ -102,7 +118,7 @@ class SubtaskMonitorNode(Node):
 
     def _on_arm(self, i: int, msg: JointState) -> None:
         if len(msg.velocity) >= 6 and np.all(np.isfinite(msg.velocity[:6])):
-            self.joint_vel[6 * i: 6 * i + 6] = msg.velocity[:6]
+            self.joint_vel[6 * i : 6 * i + 6] = msg.velocity[:6]
         else:
             self.counts["arm_feedback_without_velocity"] += 1
 
@@ -161,7 +177,11 @@ class SubtaskMonitorNode(Node):
                 values.update(st.to_diagnostics())
                 values["plan"] = " | ".join(self.tracker.plan.steps)
                 values["plan_source"] = self.tracker.plan.source
-                level, text = (DiagnosticStatus.WARN, "subtask timed out") if st.timed_out else (DiagnosticStatus.OK, st.instruction)
+                level, text = (
+                    (DiagnosticStatus.WARN, "subtask timed out")
+                    if st.timed_out
+                    else (DiagnosticStatus.OK, st.instruction)
+                )
             elif self.plan_error:
                 level, text = DiagnosticStatus.ERROR, self.plan_error
             else:

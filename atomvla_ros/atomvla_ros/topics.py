@@ -3,12 +3,14 @@
 Vendor facts: shared/reference/r1lite_kinematics.yaml (`ros_interface`). Every node takes its
 names and QoS from here, so the shim, the real robot and the stack cannot drift apart.
 """
+
 from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 SIDES = ("left", "right")
 CAMERAS = ("head", "wrist_left", "wrist_right")
+
 
 # ---- vendor interface (HDAS feedback, motion_target commands, cameras)
 def feedback_arm(side: str) -> str:
@@ -43,6 +45,7 @@ VENDOR_QOS = QoSProfile(
     depth=1,
     durability=DurabilityPolicy.VOLATILE,
 )
+
 
 # ---- AtomVLA internal topics
 def camera_image(name: str) -> str:
@@ -83,6 +86,4 @@ ESTOP_QOS = QoSProfile(
     depth=10,
     durability=DurabilityPolicy.VOLATILE,
 )
-DIAGNOSTICS_QOS = QoSProfile(
-    reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10
-)
+DIAGNOSTICS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)

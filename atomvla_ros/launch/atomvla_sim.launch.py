@@ -7,6 +7,7 @@ With use_sim:=false the shim is not started: run this against the real R1 Lite (
 up, see docker/README.md). Parameter defaults come from atomvla_ros/config/<node>.yaml; the
 venv CLI `atomvla run sim` starts the same nodes with the same parameters.
 """
+
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
@@ -28,17 +29,37 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument("record_dir", default_value="", description="Start recorder_node writing here"),
     ]
     nodes = [
-        Node(package="atomvla_ros", executable="sim_robot_node", name="sim_robot_node", output="screen",
-             condition=IfCondition(arg("use_sim")),
-             parameters=[{"task": arg("task"), "seed": arg("seed"), "perturbation": arg("perturbation")}]),
-        Node(package="atomvla_ros", executable="camera_node", name="camera_node", output="screen",
-             parameters=[{"width": arg("image_width"), "height": arg("image_height")}]),
-        Node(package="atomvla_ros", executable="policy_node", name="policy_node", output="screen",
-             parameters=[{"checkpoint": arg("checkpoint"), "device": arg("device")}]),
+        Node(
+            package="atomvla_ros",
+            executable="sim_robot_node",
+            name="sim_robot_node",
+            output="screen",
+            condition=IfCondition(arg("use_sim")),
+            parameters=[{"task": arg("task"), "seed": arg("seed"), "perturbation": arg("perturbation")}],
+        ),
+        Node(
+            package="atomvla_ros",
+            executable="camera_node",
+            name="camera_node",
+            output="screen",
+            parameters=[{"width": arg("image_width"), "height": arg("image_height")}],
+        ),
+        Node(
+            package="atomvla_ros",
+            executable="policy_node",
+            name="policy_node",
+            output="screen",
+            parameters=[{"checkpoint": arg("checkpoint"), "device": arg("device")}],
+        ),
         Node(package="atomvla_ros", executable="subtask_monitor_node", name="subtask_monitor_node", output="screen"),
         Node(package="atomvla_ros", executable="streamer_node", name="streamer_node", output="screen"),
-        Node(package="atomvla_ros", executable="recorder_node", name="recorder_node", output="screen",
-             condition=IfCondition(PythonExpression(["'", arg("record_dir"), "' != ''"])),
-             parameters=[{"out_dir": arg("record_dir")}]),
+        Node(
+            package="atomvla_ros",
+            executable="recorder_node",
+            name="recorder_node",
+            output="screen",
+            condition=IfCondition(PythonExpression(["'", arg("record_dir"), "' != ''"])),
+            parameters=[{"out_dir": arg("record_dir")}],
+        ),
     ]
     return LaunchDescription(args + nodes)

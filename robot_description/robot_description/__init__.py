@@ -3,6 +3,7 @@
 In the source tree (and a `pip install -e`) the files sit next to this package; after
 `colcon build` they are under share/robot_description, found through the ament index.
 """
+
 from __future__ import annotations
 
 import os

@@ -3,6 +3,7 @@
 These numbers are not in the vendor facts file: they describe the primitive gripper model
 (robot_description/scripts/generate.py builds the finger pads around them).
 """
+
 from __future__ import annotations
 
 # Grasp centre: the point midway between the two finger pads, in the *_gripper_link frame.

@@ -1,4 +1,5 @@
 """Shared fixtures for tests that run real rclpy nodes on loopback (own ROS_DOMAIN_ID: conftest)."""
+
 from __future__ import annotations
 
 import os

@@ -8,6 +8,7 @@ both arms and grippers and commands for both arms and grippers, all with the ven
 serialized CDR (atomvla_core.data.cdr, no per-message Python message objects). At exit (end of
 --duration, SIGINT or SIGTERM) it writes the published count per topic to --counts.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,7 +40,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--command-hz", type=float, default=30.0)
     ap.add_argument("--instruction", default="put the red cube into the bowl")
     ap.add_argument("--counts", type=Path, default=None)
-    ap.add_argument("--wait-subscribers", type=float, default=10.0, help="wait up to this long for a subscriber on every topic")
+    ap.add_argument(
+        "--wait-subscribers", type=float, default=10.0, help="wait up to this long for a subscriber on every topic"
+    )
     args = ap.parse_args(argv)
 
     rclpy.init()
@@ -119,7 +122,9 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(sleep)
     elapsed = time.monotonic() - t0
     if args.counts:
-        args.counts.write_text(json.dumps({"elapsed_s": elapsed, "counts": counts, "jpeg_bytes": [len(j) for j in jpegs]}))
+        args.counts.write_text(
+            json.dumps({"elapsed_s": elapsed, "counts": counts, "jpeg_bytes": [len(j) for j in jpegs]})
+        )
     node.destroy_node()
     rclpy.shutdown()
     return 0

@@ -7,6 +7,7 @@ Timing tolerance: after removing the constant start offset (median of receive - 
 spacing and every one within 50 ms (separate publisher process on a loaded 2-core machine:
 the tail is the OS waking the player late; ~1-5 ms on an idle machine).
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -40,7 +41,11 @@ def recording(tmp_path_factory) -> tuple[Path, np.ndarray, list[str]]:
         w.add_topic("/evt/vendor", "sensor_msgs/msg/JointState", VENDOR_QOS)
         for i, (ti, topic) in enumerate(zip(t, topics, strict=True)):
             ns = T0 + int(ti * NS)
-            w.write(topic, cdr.encode_string(f"m{i}") if topic == "/evt/text" else cdr.encode_joint_state(ns, [float(i)]), ns)
+            w.write(
+                topic,
+                cdr.encode_string(f"m{i}") if topic == "/evt/text" else cdr.encode_joint_state(ns, [float(i)]),
+                ns,
+            )
             if i % 10 == 0:
                 w.write("/evt/vendor", cdr.encode_joint_state(ns, [float(i)]), ns)
     return path, t, topics
@@ -49,7 +54,8 @@ def recording(tmp_path_factory) -> tuple[Path, np.ndarray, list[str]]:
 def _check_timing(dev: np.ndarray) -> None:
     a = np.abs(dev)
     assert np.quantile(a, 0.95) < P95_TOLERANCE_S and a.max() < MAX_TOLERANCE_S, (
-        f"timing: p95 {np.quantile(a, 0.95) * 1e3:.1f} ms, max {a.max() * 1e3:.1f} ms")
+        f"timing: p95 {np.quantile(a, 0.95) * 1e3:.1f} ms, max {a.max() * 1e3:.1f} ms"
+    )
 
 
 def _rx(info: dict) -> float:
@@ -66,16 +72,47 @@ def _play(ros_node, spin_until, path: Path, *args: str, clock: bool = False) -> 
     got: list[tuple[float, int, str]] = []
     ticks: list[tuple[float, float]] = []
     subs = [
-        ros_node.create_subscription(JointState, "/evt/joints", lambda m, i: got.append((_rx(i), int(m.position[0]), "/evt/joints")), QoSProfile(depth=200)),
-        ros_node.create_subscription(String, "/evt/text", lambda m, i: got.append((_rx(i), int(m.data[1:]), "/evt/text")), QoSProfile(depth=200)),
+        ros_node.create_subscription(
+            JointState,
+            "/evt/joints",
+            lambda m, i: got.append((_rx(i), int(m.position[0]), "/evt/joints")),
+            QoSProfile(depth=200),
+        ),
+        ros_node.create_subscription(
+            String, "/evt/text", lambda m, i: got.append((_rx(i), int(m.data[1:]), "/evt/text")), QoSProfile(depth=200)
+        ),
         # best effort like the vendor topic (its messages are not counted: best effort may drop)
-        ros_node.create_subscription(JointState, "/evt/vendor", lambda m: None, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)),
+        ros_node.create_subscription(
+            JointState, "/evt/vendor", lambda m: None, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        ),
     ]
     if clock:
-        subs.append(ros_node.create_subscription(Clock, "/clock", lambda m, i: ticks.append((_rx(i), m.clock.sec + m.clock.nanosec * 1e-9)), QoSProfile(depth=200)))
-    proc = subprocess.Popen([sys.executable, "-m", "atomvla_core.cli", "bag", "play", str(path), "--wait-for-subscribers", "15",
-                             "--no-progress", *args, *(["--clock", "--clock-hz", "50"] if clock else [])],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        subs.append(
+            ros_node.create_subscription(
+                Clock,
+                "/clock",
+                lambda m, i: ticks.append((_rx(i), m.clock.sec + m.clock.nanosec * 1e-9)),
+                QoSProfile(depth=200),
+            )
+        )
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "atomvla_core.cli",
+            "bag",
+            "play",
+            str(path),
+            "--wait-for-subscribers",
+            "15",
+            "--no-progress",
+            *args,
+            *(["--clock", "--clock-hz", "50"] if clock else []),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     qos: dict = {}
 
     def done() -> bool:
@@ -140,8 +177,15 @@ def test_rate_and_topic_selection(ros_node, spin_until, recording):
 
 def test_bad_input_is_one_line(tmp_path, recording):
     path, _, _ = recording
-    for args, expect in (([str(tmp_path / "none.mcap")], "no such file"), ([str(path), "--topics", "/nope"], "/nope"),
-                         ([str(path), "--rate", "0"], "--rate")):
-        p = subprocess.run([sys.executable, "-m", "atomvla_core.cli", "bag", "play", *args, "--no-progress"],
-                           capture_output=True, text=True, timeout=60)
+    for args, expect in (
+        ([str(tmp_path / "none.mcap")], "no such file"),
+        ([str(path), "--topics", "/nope"], "/nope"),
+        ([str(path), "--rate", "0"], "--rate"),
+    ):
+        p = subprocess.run(
+            [sys.executable, "-m", "atomvla_core.cli", "bag", "play", *args, "--no-progress"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert p.returncode == 2 and "Traceback" not in p.stderr and expect in p.stderr, p.stderr

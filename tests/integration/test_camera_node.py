@@ -1,4 +1,5 @@
 """camera_node on loopback: JPEGs in, synchronised model-size RGB out; corrupt input counted."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,10 +16,14 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 def test_sets_share_the_head_stamp_and_bad_frames_are_counted(ros_node, start_node, spin_until):
     proc = start_node("camera_node", width=64, height=48)
-    pubs = {c: ros_node.create_publisher(CompressedImage, t, topics.VENDOR_QOS) for c, t in topics.CAMERA_TOPICS.items()}
+    pubs = {
+        c: ros_node.create_publisher(CompressedImage, t, topics.VENDOR_QOS) for c, t in topics.CAMERA_TOPICS.items()
+    }
     got: dict[str, list[Image]] = {c: [] for c in topics.CAMERAS}
     for c in topics.CAMERAS:
-        ros_node.create_subscription(Image, topics.camera_image(c), lambda m, c=c: got[c].append(m), topics.RELIABLE_QOS)
+        ros_node.create_subscription(
+            Image, topics.camera_image(c), lambda m, c=c: got[c].append(m), topics.RELIABLE_QOS
+        )
     diags: list[DiagnosticArray] = []
     ros_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, diags.append, topics.DIAGNOSTICS_QOS)
     jpg = simplejpeg.encode_jpeg(np.full((360, 640, 3), (200, 30, 30), np.uint8), colorspace="RGB")
@@ -36,8 +41,11 @@ def test_sets_share_the_head_stamp_and_bad_frames_are_counted(ros_node, start_no
             pub.publish(compressed_jpeg(data, t + 0.003 * i))
         sent += 1
 
-    assert spin_until(ros_node, lambda: (burst(), ros_node.count_subscribers(topics.CAMERA_TOPICS["head"]) > 0 and len(got["head"]) > 0)[1], 20), \
-        "camera_node published nothing"
+    assert spin_until(
+        ros_node,
+        lambda: (burst(), ros_node.count_subscribers(topics.CAMERA_TOPICS["head"]) > 0 and len(got["head"]) > 0)[1],
+        20,
+    ), "camera_node published nothing"
     n0 = len(got["head"])
     for _ in range(5):
         burst(corrupt=True)

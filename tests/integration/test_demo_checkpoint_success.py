@@ -6,6 +6,7 @@ checkpoint does not meet it (its closing note gives the 50-seed figures), so the
 *strict* expected failure: it runs every time, and the day the checkpoint passes, `strict` turns
 the unexpected pass into a failure that makes someone remove the mark and claim the result.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -22,13 +23,19 @@ class TooFewSuccesses(Exception):
     """The only failure the xfail mark expects: anything else (no chunks, a crash) fails the test."""
 
 
-@pytest.mark.xfail(strict=True, raises=TooFewSuccesses, reason="issue 12: the demo checkpoint does not yet complete cube_to_bowl on held-out "
-                                       "layouts (see the issue's closing note for the measured rate)")
+@pytest.mark.xfail(
+    strict=True,
+    raises=TooFewSuccesses,
+    reason="issue 12: the demo checkpoint does not yet complete cube_to_bowl on held-out "
+    "layouts (see the issue's closing note for the measured rate)",
+)
 def test_demo_checkpoint_succeeds_on_held_out_layouts():
     ckpt: Path = default_checkpoint()
     policy = load_checkpoint(ckpt, "cpu", 1)
-    result = evaluate_in_sim(policy, SimEvalConfig(episodes=10, seed=1000, camera_size=(320, 180),
-                                                   inference_delay_s=0.05, max_duration_s=25.0))
+    result = evaluate_in_sim(
+        policy,
+        SimEvalConfig(episodes=10, seed=1000, camera_size=(320, 180), inference_delay_s=0.05, max_duration_s=25.0),
+    )
     assert all(e.chunks_accepted > 0 for e in result.episodes)  # the runs exercised the policy
     successes = sum(e.success for e in result.episodes)
     if successes < 7:

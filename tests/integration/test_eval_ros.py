@@ -3,6 +3,7 @@
 Uses the demo checkpoint (checkpoints/demo); what is checked is the plumbing (reset, chunks,
 motion, report), not the policy's skill. The command isolates itself (own namespace as root).
 """
+
 from __future__ import annotations
 
 import json
@@ -28,9 +29,33 @@ def test_eval_ros_resets_the_shim_between_episodes_and_writes_the_eval_sim_repor
     out = tmp_path / "report"
     seed = 1000
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    r = subprocess.run([sys.executable, "-P", "-m", "atomvla_core.cli", "eval", "ros", "--episodes", "2", "--seed", str(seed),
-                        "--max-duration", "6", "--camera-size", "160x90", "--out", str(out), "--checkpoint", str(CKPT)],
-                       capture_output=True, text=True, timeout=400, env=env, cwd=tmp_path)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-P",
+            "-m",
+            "atomvla_core.cli",
+            "eval",
+            "ros",
+            "--episodes",
+            "2",
+            "--seed",
+            str(seed),
+            "--max-duration",
+            "6",
+            "--camera-size",
+            "160x90",
+            "--out",
+            str(out),
+            "--checkpoint",
+            str(CKPT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=400,
+        env=env,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "none: " in r.stdout and "95 % Wilson" in r.stdout
 

@@ -4,6 +4,7 @@ A "policy" that replays the scripted expert's plan must succeed (the success pre
 streamer and the sim agree); one that holds still must time out; the inference delay passes in
 sim time; the command runs end to end on an untrained tiny checkpoint (pipeline, not skill).
 """
+
 from __future__ import annotations
 
 import json
@@ -52,8 +53,13 @@ class ExpertReplayPolicy:
         sim = self.sim
         if self.plan is None or sim.time < 1e-9:
             task, lay, poses = get_task(sim.layout.task), sim.layout, sim.object_poses()
-            self.plan = self.expert.plan(state, lay.arm, _pose_matrix(poses[task.moved_object]), _pose_matrix(poses[task.target_object]),
-                                         torso=sim.torso_position())
+            self.plan = self.expert.plan(
+                state,
+                lay.arm,
+                _pose_matrix(poses[task.moved_object]),
+                _pose_matrix(poses[task.target_object]),
+                torso=sim.torso_position(),
+            )
         k = int(round(sim.time * RATE))
         return self.plan.targets[np.minimum(np.arange(k, k + self.chunk_size), len(self.plan.targets) - 1)]
 
@@ -92,17 +98,30 @@ def test_hold_times_out_and_the_delay_passes_in_sim_time(tmp_path):
     from atomvla_core.eval.report import write_sim_report
 
     pol = HoldPolicy()
-    cfg = SimEvalConfig(episodes=2, perturbations=("none", "paraphrase"), max_duration_s=0.8, camera_size=(40, 30),
-                        inference_delay_s=0.3, warmup=False)
+    cfg = SimEvalConfig(
+        episodes=2,
+        perturbations=("none", "paraphrase"),
+        max_duration_s=0.8,
+        camera_size=(40, 30),
+        inference_delay_s=0.3,
+        warmup=False,
+    )
     res = evaluate_in_sim(pol, cfg)
-    assert [(e.perturbation, e.seed) for e in res.episodes] == [("none", 0), ("none", 1), ("paraphrase", 0), ("paraphrase", 1)]
+    assert [(e.perturbation, e.seed) for e in res.episodes] == [
+        ("none", 0),
+        ("none", 1),
+        ("paraphrase", 0),
+        ("paraphrase", 1),
+    ]
     for e in res.episodes:
         assert not e.success and e.end_reason == "timeout" and e.duration_s == pytest.approx(0.8, abs=0.011)
         # first inference at t = 0, its chunk reaches the streamer 0.3 s of sim time later
         assert e.chunk_times_s[0] == pytest.approx(0.3, abs=0.011)
         assert e.rejections == {} and e.chunks_accepted >= 1
         # holding the measured pose: the arm stays where it started
-        assert np.max(np.abs(e.trace_measured[-1] - e.trace_measured[0])[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]]) < 0.02
+        assert (
+            np.max(np.abs(e.trace_measured[-1] - e.trace_measured[0])[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]]) < 0.02
+        )
     assert pol.seen[0][:2] == (["head", "wrist_left"], (30, 40, 3))
     assert res.episodes[2].instruction != res.episodes[0].instruction  # paraphrased
     rows = res.per_perturbation()
@@ -142,9 +161,29 @@ def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
     out = tmp_path / "report"
     n = torch.get_num_threads()
     try:
-        res = CliRunner().invoke(app, ["eval", "sim", "--checkpoint", str(tiny_checkpoint), "--episodes", "1", "--perturbation", "none,position",
-                                       "--max-duration", "0.6", "--camera-size", "64x48", "--inference-delay", "0.05", "--threads", "1",
-                                       "--out", str(out)])
+        res = CliRunner().invoke(
+            app,
+            [
+                "eval",
+                "sim",
+                "--checkpoint",
+                str(tiny_checkpoint),
+                "--episodes",
+                "1",
+                "--perturbation",
+                "none,position",
+                "--max-duration",
+                "0.6",
+                "--camera-size",
+                "64x48",
+                "--inference-delay",
+                "0.05",
+                "--threads",
+                "1",
+                "--out",
+                str(out),
+            ],
+        )
     finally:
         torch.set_num_threads(n)
     assert res.exit_code == 0, res.output
@@ -159,6 +198,22 @@ def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
         assert e["inferences"] - 1 <= e["chunks_accepted"] + sum(e["rejections"].values()) <= e["inferences"]
     assert doc["overall"]["latency"]["count"] == sum(e["inferences"] for e in doc["episodes"])
     html = (out / "index.html").read_text()
-    assert "plots/success.png" in html and (out / "plots/latency.png").is_file() and (out / "plots/episode00_tracks.png").is_file()
-    bad = CliRunner().invoke(app, ["eval", "sim", "--checkpoint", str(tiny_checkpoint), "--out", str(tmp_path / "r2"), "--inference-delay", "soon"])
+    assert (
+        "plots/success.png" in html
+        and (out / "plots/latency.png").is_file()
+        and (out / "plots/episode00_tracks.png").is_file()
+    )
+    bad = CliRunner().invoke(
+        app,
+        [
+            "eval",
+            "sim",
+            "--checkpoint",
+            str(tiny_checkpoint),
+            "--out",
+            str(tmp_path / "r2"),
+            "--inference-delay",
+            "soon",
+        ],
+    )
     assert bad.exit_code != 0 and "--inference-delay" in str(bad.exception)

@@ -1,5 +1,6 @@
 """`atomvla train world-model` and `atomvla train grpo` as a user runs them, including torchrun
 DDP (2 gloo processes on loopback train what one process does with the same global batch)."""
+
 from __future__ import annotations
 
 import json
@@ -24,13 +25,31 @@ from atomvla_core.world_model.synthetic import synthetic_episodes
 
 pytestmark = pytest.mark.slow
 ENV = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo", PYTHONUNBUFFERED="1")
-GRPO_ARGS = ["--synthetic", "--episodes", "2", "--steps", "2", "--state-stride", "8", "--candidates", "4",
-             "--flow-steps", "4", "--lr", "1e-3", "--device", "cpu", "--seed", "0"]
+GRPO_ARGS = [
+    "--synthetic",
+    "--episodes",
+    "2",
+    "--steps",
+    "2",
+    "--state-stride",
+    "8",
+    "--candidates",
+    "4",
+    "--flow-steps",
+    "4",
+    "--lr",
+    "1e-3",
+    "--device",
+    "cpu",
+    "--seed",
+    "0",
+]
 
 
 def _atomvla(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "atomvla_core.cli", *args], env=ENV, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "atomvla_core.cli", *args], env=ENV, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def _free_port() -> int:
@@ -42,14 +61,29 @@ def _free_port() -> int:
 @pytest.fixture(scope="module")
 def ckpts(tmp_path_factory):
     root = tmp_path_factory.mktemp("stage2")
-    proc = _atomvla("train", "world-model", "--config", "tiny", "--synthetic", "--episodes", "4", "--steps", "3",
-                    "--out", str(root / "wm"), "--device", "cpu")
+    proc = _atomvla(
+        "train",
+        "world-model",
+        "--config",
+        "tiny",
+        "--synthetic",
+        "--episodes",
+        "4",
+        "--steps",
+        "3",
+        "--out",
+        str(root / "wm"),
+        "--device",
+        "cpu",
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "ranking accuracy" in proc.stdout
     eps = synthetic_episodes(2, seed=1000, frames=12)
     torch.manual_seed(0)
-    policy = AtomVLAPolicy.build(get_policy_config("tiny"), normalizer=Normalizer.fit(
-        np.concatenate([e.state for e in eps]), np.concatenate([e.action for e in eps])))
+    policy = AtomVLAPolicy.build(
+        get_policy_config("tiny"),
+        normalizer=Normalizer.fit(np.concatenate([e.state for e in eps]), np.concatenate([e.action for e in eps])),
+    )
     save_policy(policy, root / "sft")
     return root
 
@@ -57,8 +91,17 @@ def ckpts(tmp_path_factory):
 def test_user_errors_are_one_line(ckpts):
     wm = LatentWorldModel.load(ckpts / "wm")
     LatentWorldModel(wm.config.with_overrides(horizon=4), wm.norm, encoder=wm.encoder).save(ckpts / "wm4")
-    proc = _atomvla("train", "grpo", "--init", str(ckpts / "sft"), "--world-model", str(ckpts / "wm4"),
-                    "--out", str(ckpts / "bad"), *GRPO_ARGS)
+    proc = _atomvla(
+        "train",
+        "grpo",
+        "--init",
+        str(ckpts / "sft"),
+        "--world-model",
+        str(ckpts / "wm4"),
+        "--out",
+        str(ckpts / "bad"),
+        *GRPO_ARGS,
+    )
     assert proc.returncode == 2 and "train the world model with --horizon 10" in proc.stderr
     assert "Traceback" not in proc.stderr and not (ckpts / "bad").exists()
     # the other mistakes, in process (the CLI turns these ValueErrors into the same one-line errors)
@@ -72,10 +115,32 @@ def test_user_errors_are_one_line(ckpts):
 
 def test_two_gloo_processes_match_one_process(ckpts):
     out2 = ckpts / "ddp2"
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", "2",
-           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()), "-m", "atomvla_core.cli",
-           "train", "grpo", "--init", str(ckpts / "sft"), "--world-model", str(ckpts / "wm"), "--out", str(out2),
-           "--states-per-step", "1", *GRPO_ARGS]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nnodes",
+        "1",
+        "--nproc_per_node",
+        "2",
+        "--master_addr",
+        "127.0.0.1",
+        "--master_port",
+        str(_free_port()),
+        "-m",
+        "atomvla_core.cli",
+        "train",
+        "grpo",
+        "--init",
+        str(ckpts / "sft"),
+        "--world-model",
+        str(ckpts / "wm"),
+        "--out",
+        str(out2),
+        "--states-per-step",
+        "1",
+        *GRPO_ARGS,
+    ]
     proc = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert proc.stdout.count("grpo -> ") == 1 and "mean reward" in proc.stdout  # only rank 0 reports
@@ -84,9 +149,22 @@ def test_two_gloo_processes_match_one_process(ckpts):
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        run_grpo_training(ckpts / "sft", ckpts / "wm", ckpts / "one", steps=2, synthetic=True, synthetic_episodes=2,
-                          state_stride=8, num_candidates=4, num_flow_steps=4, lr=1e-3, device="cpu", seed=0,
-                          states_per_step=2, progress=False)
+        run_grpo_training(
+            ckpts / "sft",
+            ckpts / "wm",
+            ckpts / "one",
+            steps=2,
+            synthetic=True,
+            synthetic_episodes=2,
+            state_stride=8,
+            num_candidates=4,
+            num_flow_steps=4,
+            lr=1e-3,
+            device="cpu",
+            seed=0,
+            states_per_step=2,
+            progress=False,
+        )
     finally:
         torch.set_num_threads(n)
     assert json.loads((out2 / "config.json").read_text())["world_size"] == 2
@@ -113,8 +191,18 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
     ds = write_dataset(tmp_path / "ds", synthetic_episodes(3, seed=7, frames=10, n_subtasks=2))
     final = run_world_model_training("tiny", tmp_path / "wm", steps=2, dataset=ds, progress=False, device="cpu")
     assert final["train_episodes"] + final["val_episodes"] == 3 and 0.0 <= final["ranking_acc_latent"] <= 1.0
-    res = run_grpo_training(ckpts / "sft", tmp_path / "wm", tmp_path / "grpo", steps=1, dataset=ds, state_stride=5,
-                            num_candidates=4, num_flow_steps=2, device="cpu", progress=False)
+    res = run_grpo_training(
+        ckpts / "sft",
+        tmp_path / "wm",
+        tmp_path / "grpo",
+        steps=1,
+        dataset=ds,
+        state_stride=5,
+        num_candidates=4,
+        num_flow_steps=2,
+        device="cpu",
+        progress=False,
+    )
     assert res.history[0]["reward_mean"] < 0 and (tmp_path / "grpo" / "model.safetensors").is_file()
     with pytest.raises(FileNotFoundError, match="atomvla dataset export"):
         run_world_model_training("tiny", tmp_path / "x", steps=1, dataset=tmp_path / "missing")

@@ -1,4 +1,5 @@
 """`atomvla record` drives a recorder it starts itself, keys scripted through stdin."""
+
 from __future__ import annotations
 
 import signal
@@ -17,18 +18,49 @@ HERE = Path(__file__).parent
 
 def test_record_cli_start_stop_discard(tmp_path):
     pub = subprocess.Popen(
-        [sys.executable, str(HERE / "data_publisher.py"), "--duration", "60", "--width", "160", "--height", "120",
-         "--joint-hz", "200", "--camera-hz", "15", "--wait-subscribers", "0",
-         "--instruction", "stack the red cup on the blue cup"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            str(HERE / "data_publisher.py"),
+            "--duration",
+            "60",
+            "--width",
+            "160",
+            "--height",
+            "120",
+            "--joint-hz",
+            "200",
+            "--camera-hz",
+            "15",
+            "--wait-subscribers",
+            "0",
+            "--instruction",
+            "stack the red cup on the blue cup",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     out = tmp_path / "demos"
     cli = subprocess.Popen(
-        [sys.executable, "-m", "atomvla_core.cli", "record", "--out", str(out), "--instruction", "stack the red cup on the blue cup",
-         "--notes", "first session", "--node-name", "recorder_cli_test"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "atomvla_core.cli",
+            "record",
+            "--out",
+            str(out),
+            "--instruction",
+            "stack the red cup on the blue cup",
+            "--notes",
+            "first session",
+            "--node-name",
+            "recorder_cli_test",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
     )
     try:
+
         def send(keys: str, wait: float) -> None:
             cli.stdin.write(keys.encode())
             cli.stdin.flush()
@@ -73,21 +105,60 @@ def test_record_cli_start_stop_discard(tmp_path):
 def test_record_cli_attaches_to_a_running_recorder(tmp_path):
     out = tmp_path / "episodes"
     rec = subprocess.Popen(
-        [sys.executable, "-m", "atomvla_ros.recorder_node", "--ros-args", "-r", "__node:=recorder_attach", "-p", f"out_dir:={out}"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "atomvla_ros.recorder_node",
+            "--ros-args",
+            "-r",
+            "__node:=recorder_attach",
+            "-p",
+            f"out_dir:={out}",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     try:
         # no recorder under that name: a clear error, exit code 2
         r = subprocess.run(
-            [sys.executable, "-m", "atomvla_core.cli", "record", "--out", str(tmp_path / "x"), "--instruction", "open the drawer",
-             "--node-name", "nobody_here", "--attach-only"],
-            stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60,
+            [
+                sys.executable,
+                "-m",
+                "atomvla_core.cli",
+                "record",
+                "--out",
+                str(tmp_path / "x"),
+                "--instruction",
+                "open the drawer",
+                "--node-name",
+                "nobody_here",
+                "--attach-only",
+            ],
+            stdin=subprocess.DEVNULL,
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
         assert r.returncode == 2 and "no recorder node /nobody_here is running" in r.stderr + r.stdout
         cli = subprocess.Popen(
-            [sys.executable, "-m", "atomvla_core.cli", "record", "--out", str(tmp_path / "unused"), "--instruction", "open the drawer",
-             "--notes", "attached run", "--node-name", "recorder_attach", "--attach-only"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            [
+                sys.executable,
+                "-m",
+                "atomvla_core.cli",
+                "record",
+                "--out",
+                str(tmp_path / "unused"),
+                "--instruction",
+                "open the drawer",
+                "--notes",
+                "attached run",
+                "--node-name",
+                "recorder_attach",
+                "--attach-only",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
         )
         deadline = time.monotonic() + 30
         while "attached to the running" not in _peek(cli) and time.monotonic() < deadline:
@@ -108,7 +179,11 @@ def test_record_cli_attaches_to_a_running_recorder(tmp_path):
     assert len(files) == 1
     meta = BagReader(files[0]).metadata("atomvla")
     # the console set the recorder's parameters before the episode
-    assert meta["instruction"] == "open the drawer" and meta["operator_notes"] == "attached run" and meta["outcome"] == "success"
+    assert (
+        meta["instruction"] == "open the drawer"
+        and meta["operator_notes"] == "attached run"
+        and meta["outcome"] == "success"
+    )
 
 
 _seen: dict[int, str] = {}

@@ -3,6 +3,7 @@
 One publisher process (tests/integration/data_publisher.py: 3 JPEG cameras at 30 Hz, joints at
 500 Hz, commands at 30 Hz, the latched instruction) feeds every test of this module.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,9 +30,24 @@ def publisher(tmp_path_factory):
     log_dir = tmp_path_factory.mktemp("pub")
     log = open(log_dir / "publisher.log", "wb")
     p = subprocess.Popen(
-        [sys.executable, str(HERE / "data_publisher.py"), "--duration", "120", "--width", "320", "--height", "240",
-         "--joint-hz", "500", "--camera-hz", "30", "--wait-subscribers", "0"],
-        stdout=log, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            str(HERE / "data_publisher.py"),
+            "--duration",
+            "120",
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--joint-hz",
+            "500",
+            "--camera-hz",
+            "30",
+            "--wait-subscribers",
+            "0",
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
     )
     yield p
     p.send_signal(signal.SIGINT)
@@ -43,7 +59,16 @@ def publisher(tmp_path_factory):
 
 
 def _start_recorder(tmp_path: Path, name: str, **params) -> subprocess.Popen:
-    args = [sys.executable, "-m", "atomvla_ros.recorder_node", "--ros-args", "-r", f"__node:={name}", "-p", f"out_dir:={tmp_path / 'episodes'}"]
+    args = [
+        sys.executable,
+        "-m",
+        "atomvla_ros.recorder_node",
+        "--ros-args",
+        "-r",
+        f"__node:={name}",
+        "-p",
+        f"out_dir:={tmp_path / 'episodes'}",
+    ]
     for k, v in params.items():
         args += ["-p", f"{k}:={v}"]
     log = open(tmp_path / f"{name}.log", "wb")
@@ -72,7 +97,9 @@ class Console:
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on, 10)
         # Clients made once, up front: a client created just before its call can lose the
         # response while DDS is still matching the reply reader (a known ROS 2 race).
-        self.clients = {s: node.create_client(Trigger, f"/{name}/{s}") for s in ("start", "stop_success", "stop_failure", "discard")}
+        self.clients = {
+            s: node.create_client(Trigger, f"/{name}/{s}") for s in ("start", "stop_success", "stop_failure", "discard")
+        }
         for s, c in self.clients.items():
             assert c.wait_for_service(timeout_sec=20.0), f"/{name}/{s} never appeared"
         self.spin_for(0.5)
@@ -145,7 +172,11 @@ def test_recorded_episode_opens_in_rosbags(publisher, tmp_path, ros_node):
         t: n for t, (_ty, n) in theirs.items()
     }
     ep = ours.metadata("atomvla")
-    assert ep["outcome"] == "success" and ep["instruction"] == "put the red cube into the bowl" and ep["source"] == "teleop"
+    assert (
+        ep["outcome"] == "success"
+        and ep["instruction"] == "put the red cube into the bowl"
+        and ep["source"] == "teleop"
+    )
 
 
 def test_sigkill_mid_episode_then_recover(publisher, tmp_path, ros_node):

@@ -1,5 +1,6 @@
 """`colcon build` of ros2_ws, then every node resolves the way `ros2 run` resolves it:
 ament index -> <prefix>/lib/atomvla_ros/<node>, an executable that starts the node."""
+
 from __future__ import annotations
 
 import os
@@ -25,8 +26,14 @@ def ws(tmp_path_factory) -> Path:
         (ws / "src" / link.name).symlink_to(link.resolve())
     venv_bin = Path(sys.executable).parent
     env = {**os.environ, "PATH": f"{venv_bin}{os.pathsep}{os.environ['PATH']}"}
-    r = subprocess.run([str(venv_bin / "colcon"), "build", "--event-handlers", "console_direct-"],
-                       cwd=ws, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [str(venv_bin / "colcon"), "build", "--event-handlers", "console_direct-"],
+        cwd=ws,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return ws
 
@@ -41,13 +48,22 @@ def test_every_node_is_an_executable_found_through_the_ament_index(ws):
     finally:
         os.environ["AMENT_PREFIX_PATH"] = os.environ["AMENT_PREFIX_PATH"].split(os.pathsep, 3)[-1]
     assert prefix == ws / "install" / "atomvla_ros"
-    assert set(NODES) >= {"camera_node", "policy_node", "streamer_node", "subtask_monitor_node", "sim_robot_node", "recorder_node"}
+    assert set(NODES) >= {
+        "camera_node",
+        "policy_node",
+        "streamer_node",
+        "subtask_monitor_node",
+        "sim_robot_node",
+        "recorder_node",
+    }
     for node in NODES:
         exe = prefix / "lib" / "atomvla_ros" / node
         assert exe.is_file() and os.access(exe, os.X_OK), f"{exe} missing: ros2 run atomvla_ros {node} would fail"
     for share in ("launch/atomvla_sim.launch.py", "config/policy_node.yaml"):
         assert (prefix / "share" / "atomvla_ros" / share).is_file()
-    assert (ws / "install" / "robot_description" / "share" / "robot_description" / "config" / "joint_limits.yaml").is_file()
+    assert (
+        ws / "install" / "robot_description" / "share" / "robot_description" / "config" / "joint_limits.yaml"
+    ).is_file()
 
 
 def test_an_installed_executable_starts_its_node(ws):
@@ -55,6 +71,7 @@ def test_an_installed_executable_starts_its_node(ws):
     env = {**os.environ}
     # --help-like check without a ROS graph: the entry point imports and reaches rclpy.init;
     # a bad parameter makes the node raise, which proves the executable runs our code.
-    r = subprocess.run([str(exe), "--ros-args", "-p", "cameras:=[nonexistent]"], env=env,
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [str(exe), "--ros-args", "-p", "cameras:=[nonexistent]"], env=env, capture_output=True, text=True, timeout=60
+    )
     assert "unknown cameras ['nonexistent']" in (r.stdout + r.stderr)

@@ -3,6 +3,7 @@
 Uses the project's demo checkpoint (checkpoints/demo, trained on its own scripted sim demos:
 scripts/train_demo_checkpoint.sh). What is checked is the runtime, not the policy's skill.
 """
+
 from __future__ import annotations
 
 import subprocess
@@ -43,8 +44,14 @@ class Probe:
         for side in SIDES:
             for topic in (topics.command_arm(side), topics.command_gripper(side)):
                 self.cmds[topic] = []
-                node.create_subscription(JointState, topic, lambda m, t=topic: self.cmds[t].append(
-                    (time.monotonic(), stamp_to_sec(m.header.stamp), list(m.position))), topics.VENDOR_QOS)
+                node.create_subscription(
+                    JointState,
+                    topic,
+                    lambda m, t=topic: self.cmds[t].append(
+                        (time.monotonic(), stamp_to_sec(m.header.stamp), list(m.position))
+                    ),
+                    topics.VENDOR_QOS,
+                )
         node.create_subscription(String, topics.SUBTASK, lambda m: self.subtasks.append(m.data), topics.LATCHED_QOS)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS_QOS)
 
@@ -66,10 +73,18 @@ def _input_size(ckpt: Path) -> tuple[int, int]:
 def _stack(start_node, ckpt: Path, *, policy: dict | None = None, sim: dict | None = None, monitor: dict | None = None):
     procs = {
         # the head at the demos' 320x180, resized by camera_node to the checkpoint's input size
-        "sim_robot_node": start_node("sim_robot_node", **{"cameras.head.width": 320, "cameras.head.height": 180,
-                                                          "cameras.wrist_left.width": 160, "cameras.wrist_left.height": 90,
-                                                          "cameras.wrist_right.width": 160, "cameras.wrist_right.height": 90,
-                                                          **(sim or {})}),
+        "sim_robot_node": start_node(
+            "sim_robot_node",
+            **{
+                "cameras.head.width": 320,
+                "cameras.head.height": 180,
+                "cameras.wrist_left.width": 160,
+                "cameras.wrist_left.height": 90,
+                "cameras.wrist_right.width": 160,
+                "cameras.wrist_right.height": 90,
+                **(sim or {}),
+            },
+        ),
         "camera_node": start_node("camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0]),
         "policy_node": start_node("policy_node", checkpoint=str(ckpt), **(policy or {})),
         "subtask_monitor_node": start_node("subtask_monitor_node", **(monitor or {})),
@@ -79,15 +94,18 @@ def _stack(start_node, ckpt: Path, *, policy: dict | None = None, sim: dict | No
 
 
 def _instruct(node) -> None:
-    node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS).publish(String(data="put the red cube into the bowl"))
+    node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS).publish(
+        String(data="put the red cube into the bowl")
+    )
 
 
 def test_stack_streams_within_limits_without_starvation(ros_node, start_node, spin_until, demo_checkpoint):
     probe = Probe(ros_node)
     procs = _stack(start_node, demo_checkpoint, monitor={"subtask_timeout_s": 8.0})
     _instruct(ros_node)
-    assert spin_until(ros_node, lambda: int(probe.value("policy_node", "chunks", "0") or 0) > 0, 60), \
+    assert spin_until(ros_node, lambda: int(probe.value("policy_node", "chunks", "0") or 0) > 0, 60), (
         f"no chunk within 60 s; diagnostics: {probe.diag.get('policy_node')}"
+    )
     for v in probe.cmds.values():
         v.clear()
     spin_until(ros_node, lambda: False, 2.0)  # let the start-up transient pass (first chunks, warm caches)
@@ -113,7 +131,7 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
         off = 0 if side == "left" else 7
         arm = np.array([m[2] for m in probe.cmds[topics.command_arm(side)]])
         stamps = np.array([m[1] for m in probe.cmds[topics.command_arm(side)]])
-        lo, hi = lim.lower[off:off + 6], lim.upper[off:off + 6]
+        lo, hi = lim.lower[off : off + 6], lim.upper[off : off + 6]
         assert np.all(arm >= lo - 1e-9) and np.all(arm <= hi + 1e-9)
         # speed over spans of >= 5 cycles: a header stamp carries the publish time's jitter (a few
         # ms), the streamer's own property tests check v/a/j per cycle on a synthetic clock
@@ -121,7 +139,7 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
         dt = stamps[k:] - stamps[:-k]
         ok = dt > 0.03
         speed = np.abs(arm[k:] - arm[:-k])[ok] / dt[ok, None]
-        assert np.all(speed <= lim.max_velocity[off:off + 6] * 1.05 + 1e-6), f"{side}: peak {speed.max(0)}"
+        assert np.all(speed <= lim.max_velocity[off : off + 6] * 1.05 + 1e-6), f"{side}: peak {speed.max(0)}"
         grip = np.array([m[2][0] for m in probe.cmds[topics.command_gripper(side)]])
         assert np.all((grip >= 0) & (grip <= 100))
     # chunks kept coming before the previous one ran out; the streamer followed them
@@ -141,7 +159,9 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
     print(f"window: {chunks} chunks, {starved} late (policy count), {stops} watchdog stops; {detail}")
     assert int(probe.value("streamer_node", "accepted", "0")) > 0, probe.diag.get("streamer_node")
     # the subtask advanced (grasp detected, or the per-subtask timeout of 8 s)
-    assert probe.subtasks[:1] == ["Pick up the red cube"] and "Place the red cube into the bowl" in probe.subtasks, probe.subtasks
+    assert probe.subtasks[:1] == ["Pick up the red cube"] and "Place the red cube into the bowl" in probe.subtasks, (
+        probe.subtasks
+    )
 
 
 @pytest.mark.parametrize("fault", ["model_error", "missing_cameras", "stale_frames"])
@@ -156,8 +176,15 @@ def test_faults_leave_the_stack_up_and_the_robot_holding(ros_node, start_node, s
     probe = Probe(ros_node)
     procs = _stack(start_node, demo_checkpoint, policy=policy, sim=sim)
     _instruct(ros_node)
-    assert spin_until(ros_node, lambda: "policy_node" in probe.diag and "streamer_node" in probe.diag
-                      and len(probe.cmds[topics.command_arm("left")]) > 100, 60), probe.diag
+    assert spin_until(
+        ros_node,
+        lambda: (
+            "policy_node" in probe.diag
+            and "streamer_node" in probe.diag
+            and len(probe.cmds[topics.command_arm("left")]) > 100
+        ),
+        60,
+    ), probe.diag
     spin_until(ros_node, lambda: False, 5.0)
     for name, p in procs.items():
         assert p.poll() is None, f"{name} exited with {p.returncode} under {fault}"
@@ -174,9 +201,26 @@ def test_faults_leave_the_stack_up_and_the_robot_holding(ros_node, start_node, s
 
 def test_atomvla_run_sim_starts_and_stops_the_stack(demo_checkpoint, tmp_path):
     """The launcher as a user runs it: summary printed, every node shut down, an MCAP recorded."""
-    r = subprocess.run([sys.executable, "-m", "atomvla_core.cli", "run", "sim", "--checkpoint", str(demo_checkpoint),
-                        "--duration", "15", "--record", str(tmp_path / "rec"), "--log-dir", str(tmp_path / "logs")],
-                       capture_output=True, text=True, timeout=180)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "atomvla_core.cli",
+            "run",
+            "sim",
+            "--checkpoint",
+            str(demo_checkpoint),
+            "--duration",
+            "15",
+            "--record",
+            str(tmp_path / "rec"),
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
     assert "=== AtomVLA sim run ===" in out and "instruction: 'put the red cube into the bowl'" in out, out[-3000:]

@@ -1,5 +1,6 @@
 """`atomvla sim collect` end to end: scripted expert in MuJoCo -> MCAP episodes -> extract_episode ->
 subtask sidecars -> heuristic annotator. Small images (64x36) keep it to about a minute on 2 cores."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,8 +34,24 @@ MIN_SUCCESSES = 4
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
     out = tmp_path_factory.mktemp("demos")
-    res = CliRunner().invoke(app, ["sim", "collect", "--task", "cube_to_bowl", "--episodes", str(N_EPISODES), "--seed", "0",
-                                   "--out", str(out), "--image-size", f"{SIZE[0]}x{SIZE[1]}", "--keep-failures"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "sim",
+            "collect",
+            "--task",
+            "cube_to_bowl",
+            "--episodes",
+            str(N_EPISODES),
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+            "--image-size",
+            f"{SIZE[0]}x{SIZE[1]}",
+            "--keep-failures",
+        ],
+    )
     assert res.exit_code == 0, res.output
     files = sorted(out.glob("*.mcap"))
     assert [f.name for f in files] == [f"cube_to_bowl_seed{s:04d}.mcap" for s in range(N_EPISODES)]
@@ -130,8 +147,10 @@ def test_heuristic_annotator_boundaries_against_the_expert_ground_truth(demos) -
         lift_len.append(phases["lift"]["end_frame"] - phases["lift"]["start_frame"] + 1)
     assert len(err_truth) >= MIN_SUCCESSES
     med_truth, med_same = float(np.median(err_truth)), float(np.median(err_same_def))
-    print(f"heuristic vs scripted ground truth: median boundary error {med_truth:.0f} frames "
-          f"(lift phase {np.median(lift_len):.0f} frames); vs the lift start: median {med_same:.0f}, max {max(err_same_def)}")
+    print(
+        f"heuristic vs scripted ground truth: median boundary error {med_truth:.0f} frames "
+        f"(lift phase {np.median(lift_len):.0f} frames); vs the lift start: median {med_same:.0f}, max {max(err_same_def)}"
+    )
     assert med_truth <= np.median(lift_len) + 3  # the definition gap (the lift) plus 3 frames (0.2 s)
     assert med_same <= 2 and max(err_same_def) <= 4
 
@@ -160,12 +179,21 @@ def test_a_planning_failure_is_reported_and_recorded_as_a_short_hold(tmp_path, m
         raise PlanningError("the left arm cannot grasp the object at [1.5, 0.2, 0.74]")
 
     monkeypatch.setattr(PickPlaceExpert, "plan", unreachable)
-    dropped = collect_demos("cube_to_bowl", 1, tmp_path / "only", seed=0, config=CollectConfig(image_size=SIZE), progress=False)
+    dropped = collect_demos(
+        "cube_to_bowl", 1, tmp_path / "only", seed=0, config=CollectConfig(image_size=SIZE), progress=False
+    )
     assert dropped.results[0].outcome == "failure" and not dropped.results[0].kept
     assert "planning failed" in dropped.results[0].reason
     assert list((tmp_path / "only").iterdir()) == []  # --only-success: nothing left behind
 
-    kept = collect_demos("cube_to_bowl", 1, tmp_path / "keep", seed=0, config=CollectConfig(image_size=SIZE, only_success=False), progress=False)
+    kept = collect_demos(
+        "cube_to_bowl",
+        1,
+        tmp_path / "keep",
+        seed=0,
+        config=CollectConfig(image_size=SIZE, only_success=False),
+        progress=False,
+    )
     (r,) = kept.results
     assert r.kept and r.frames == 15 and not sidecar_path(r.path).exists()  # no plan, no ground truth
     ep = extract_episode(r.path)

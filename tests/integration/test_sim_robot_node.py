@@ -1,5 +1,6 @@
 """The hardware shim as a process: `python -m atomvla_ros.sim_robot_node`, spoken to over real
 rclpy on loopback in this run's own ROS_DOMAIN_ID (tests/conftest.py)."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,26 @@ SIZES = {"head": (320, 180), "wrist_left": (160, 120), "wrist_right": (200, 112)
 
 
 def _node_cmd() -> list[str]:
-    args = [sys.executable, "-P", "-m", "atomvla_ros.sim_robot_node", "--ros-args", "-p", "seed:=3", "-p", "feedback_rate_hz:=250"]
+    args = [
+        sys.executable,
+        "-P",
+        "-m",
+        "atomvla_ros.sim_robot_node",
+        "--ros-args",
+        "-p",
+        "seed:=3",
+        "-p",
+        "feedback_rate_hz:=250",
+    ]
     for cam, (w, h) in SIZES.items():
-        args += ["-p", f"cameras.{cam}.width:={w}", "-p", f"cameras.{cam}.height:={h}", "-p", f"cameras.{cam}.rate_hz:=10"]
+        args += [
+            "-p",
+            f"cameras.{cam}.width:={w}",
+            "-p",
+            f"cameras.{cam}.height:={h}",
+            "-p",
+            f"cameras.{cam}.rate_hz:=10",
+        ]
     return args
 
 
@@ -66,7 +84,9 @@ class Probe:
         self._sub(Bool, topics.SIM_TASK_SUCCESS, "success", topics.RELIABLE_QOS)
         self._sub(PoseArray, topics.SIM_OBJECT_POSES, "poses", topics.RELIABLE_QOS)
         self.arm_cmd = {s: self.node.create_publisher(JointState, topics.command_arm(s), q) for s in ("left", "right")}
-        self.grip_cmd = {s: self.node.create_publisher(JointState, topics.command_gripper(s), q) for s in ("left", "right")}
+        self.grip_cmd = {
+            s: self.node.create_publisher(JointState, topics.command_gripper(s), q) for s in ("left", "right")
+        }
         self.reset = self.node.create_client(Trigger, "/sim/reset")
 
     def _sub(self, typ, topic, key, qos) -> None:
@@ -113,7 +133,9 @@ class Probe:
 def shim(tmp_path_factory):
     log = Path(tmp_path_factory.mktemp("shim")) / "node.log"
     with open(log, "w") as out:
-        proc = subprocess.Popen(_node_cmd(), stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ), cwd=str(log.parent))
+        proc = subprocess.Popen(
+            _node_cmd(), stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ), cwd=str(log.parent)
+        )
     probe = Probe()
     try:
         yield proc, probe, log
@@ -134,18 +156,27 @@ def _arm(probe: Probe, side: str) -> np.ndarray:
 
 def test_feedback_and_task_info_arrive(shim):
     proc, probe, log = shim
-    ok = probe.spin_until(lambda: all(k in probe.last for k in ("arm_left", "arm_right", "gripper_left", "gripper_right", "torso", "info")), 30.0)
+    ok = probe.spin_until(
+        lambda: all(
+            k in probe.last for k in ("arm_left", "arm_right", "gripper_left", "gripper_right", "torso", "info")
+        ),
+        30.0,
+    )
     assert ok, f"no feedback from the shim; log:\n{log.read_text()}"
     assert proc.poll() is None
     info = json.loads(probe.last["info"].data)
-    assert info["task"] == "cube_to_bowl" and info["seed"] == 3 and info["instruction"] == "put the red cube into the bowl"
+    assert (
+        info["task"] == "cube_to_bowl" and info["seed"] == 3 and info["instruction"] == "put the red cube into the bowl"
+    )
     assert len(probe.last["arm_left"].position) == 6 and len(probe.last["arm_left"].velocity) == 6
     assert np.allclose(_arm(probe, "left"), home_position()[:6], atol=0.01)
     assert 99.0 <= probe.last["gripper_left"].position[0] <= 100.0
     assert len(probe.last["torso"].position) == 3
     # feedback rate (the node is paced at 250 Hz): as the node measures it, and as received
     n0, t0 = probe.count["arm_left"], time.monotonic()
-    assert probe.spin_until(lambda: float(probe.diag_values().get("feedback_rate_hz", 0)) > 0 and time.monotonic() > t0 + 2.5, 6.0)
+    assert probe.spin_until(
+        lambda: float(probe.diag_values().get("feedback_rate_hz", 0)) > 0 and time.monotonic() > t0 + 2.5, 6.0
+    )
     rate = (probe.count["arm_left"] - n0) / (time.monotonic() - t0)
     assert float(probe.diag_values()["feedback_rate_hz"]) >= 200, probe.diag_values()
     assert rate > 100, f"feedback received at {rate:.0f} Hz"
@@ -158,7 +189,10 @@ def test_joint_and_gripper_targets_converge(shim):
     proc, probe, _ = shim
     target = np.array([0.4, 1.0, -1.1, 0.3, -0.2, 0.5])
     ok = probe.spin_until(
-        lambda: np.abs(_arm(probe, "right") - target).max() < 0.01 and abs(probe.last["gripper_right"].position[0] - 40.0) < 1.5,
+        lambda: (
+            np.abs(_arm(probe, "right") - target).max() < 0.01
+            and abs(probe.last["gripper_right"].position[0] - 40.0) < 1.5
+        ),
         10.0,
         publish=lambda: (probe.send_arm("right", target), probe.send_gripper("right", [40.0])),
     )

@@ -7,6 +7,7 @@ the arms to the target within the limits, a bad chunk is counted and ignored, th
 holds when chunks stop, the e-stop latches (False does not release it) and the reset service
 releases it; /diagnostics reports all of it.
 """
+
 from __future__ import annotations
 
 import threading
@@ -24,7 +25,16 @@ from std_msgs.msg import Bool  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory  # noqa: E402
 
-from atomvla_core.robot import ARM_INDICES, LEFT_GRIPPER, RIGHT_GRIPPER, SIDES, arm_slice, gripper_index, home_position, load_joint_limits  # noqa: E402
+from atomvla_core.robot import (
+    ARM_INDICES,
+    LEFT_GRIPPER,
+    RIGHT_GRIPPER,
+    SIDES,
+    arm_slice,
+    gripper_index,
+    home_position,
+    load_joint_limits,
+)  # noqa: E402
 from atomvla_ros import topics  # noqa: E402
 from atomvla_ros.conversions import chunk_to_msg, stamp_to_sec  # noqa: E402
 
@@ -53,8 +63,12 @@ class Robot:
         self.pub_arm = {s: self.node.create_publisher(JointState, topics.feedback_arm(s), q) for s in SIDES}
         self.pub_grip = {s: self.node.create_publisher(JointState, topics.feedback_gripper(s), q) for s in SIDES}
         for s in SIDES:
-            self.node.create_subscription(JointState, topics.command_arm(s), lambda m, s=s: self._on_cmd(arm_slice(s), m), q)
-            self.node.create_subscription(JointState, topics.command_gripper(s), lambda m, s=s: self._on_cmd(gripper_index(s), m), q)
+            self.node.create_subscription(
+                JointState, topics.command_arm(s), lambda m, s=s: self._on_cmd(arm_slice(s), m), q
+            )
+            self.node.create_subscription(
+                JointState, topics.command_gripper(s), lambda m, s=s: self._on_cmd(gripper_index(s), m), q
+            )
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, topics.DIAGNOSTICS_QOS)
         self.pub_chunk = self.node.create_publisher(JointTrajectory, topics.ACTION_CHUNK, topics.RELIABLE_QOS)
         self.pub_estop = self.node.create_publisher(Bool, topics.ESTOP, topics.ESTOP_QOS)
@@ -134,7 +148,9 @@ def reference(q_from: np.ndarray, q_to: np.ndarray, t0: float, T: float, t: floa
     return q_from + np.clip((t - t0) / T, 0.0, 1.0) * (q_to - q_from)
 
 
-def ramp_chunk(q_from: np.ndarray, q_to: np.ndarray, t0: float, T: float, stamp: float, n: int = 10, dt: float = 1 / 15):
+def ramp_chunk(
+    q_from: np.ndarray, q_to: np.ndarray, t0: float, T: float, stamp: float, n: int = 10, dt: float = 1 / 15
+):
     """A chunk of the reference that goes from q_from (at t0) to q_to (at t0 + T) in a straight line."""
     rows = [reference(q_from, q_to, t0, T, stamp + i * dt) for i in range(n)]
     return chunk_to_msg(np.array(rows), stamp, dt)
@@ -156,7 +172,9 @@ def test_streamer_node_follows_chunks_holds_and_latches_estop(tmp_path, start_no
     proc = start_node("streamer_node", control_rate_hz=RATE, chunk_timeout=0.3)
     try:
         # 1. No feedback yet: the node publishes nothing and says why.
-        assert robot.wait(lambda: robot.diag.get("state") == "waiting_for_feedback", 20.0), "no diagnostics from streamer_node"
+        assert robot.wait(lambda: robot.diag.get("state") == "waiting_for_feedback", 20.0), (
+            "no diagnostics from streamer_node"
+        )
         time.sleep(0.3)
         assert robot.commands == []
         # 2. Feedback: it holds the measured pose exactly, and does not move without a chunk.

@@ -4,6 +4,7 @@ A stream of chunks (10 Hz, 10 steps at 15 Hz, 50 ms latency) moves both arms and
 target; the shim's joint feedback must track the streamer's commands within TRACK_TOL during
 the motion and settle on the target within SETTLE_TOL.
 """
+
 from __future__ import annotations
 
 import threading
@@ -44,10 +45,18 @@ class Observer:
         self.pairs: list[tuple[float, np.ndarray, np.ndarray]] = []  # (time, feedback, latest command)
         q = topics.VENDOR_QOS
         for s in SIDES:
-            self.node.create_subscription(JointState, topics.feedback_arm(s), lambda m, s=s: self._fb(arm_slice(s), m.position[:6]), q)
-            self.node.create_subscription(JointState, topics.feedback_gripper(s), lambda m, s=s: self._fb(gripper_index(s), m.position[0]), q)
-            self.node.create_subscription(JointState, topics.command_arm(s), lambda m, s=s: self._cmd(arm_slice(s), m.position), q)
-            self.node.create_subscription(JointState, topics.command_gripper(s), lambda m, s=s: self._cmd(gripper_index(s), m.position[0]), q)
+            self.node.create_subscription(
+                JointState, topics.feedback_arm(s), lambda m, s=s: self._fb(arm_slice(s), m.position[:6]), q
+            )
+            self.node.create_subscription(
+                JointState, topics.feedback_gripper(s), lambda m, s=s: self._fb(gripper_index(s), m.position[0]), q
+            )
+            self.node.create_subscription(
+                JointState, topics.command_arm(s), lambda m, s=s: self._cmd(arm_slice(s), m.position), q
+            )
+            self.node.create_subscription(
+                JointState, topics.command_gripper(s), lambda m, s=s: self._cmd(gripper_index(s), m.position[0]), q
+            )
         self.pub_chunk = self.node.create_publisher(JointTrajectory, topics.ACTION_CHUNK, topics.RELIABLE_QOS)
         self.exec = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
         self.exec.add_node(self.node)
@@ -115,8 +124,10 @@ def test_chunks_drive_the_simulated_arms_to_the_target(start_node, tmp_path):
         moving = [(fb, cmd) for _, fb, cmd in pairs if np.all(np.isfinite(cmd))]
         track = max(np.max(np.abs(fb - cmd)[ARM]) for fb, cmd in moving)
         settle = np.abs(final - target)
-        print(f"shim feedback vs command while moving: max {track:.4f} rad (arm); "
-              f"final error arm {settle[ARM].max():.4f} rad, grippers {settle[list(GRIPPER_INDICES)].max():.2f}")
+        print(
+            f"shim feedback vs command while moving: max {track:.4f} rad (arm); "
+            f"final error arm {settle[ARM].max():.4f} rad, grippers {settle[list(GRIPPER_INDICES)].max():.2f}"
+        )
         assert track < TRACK_TOL_ARM
         assert settle[ARM].max() < SETTLE_TOL_ARM
         assert settle[list(GRIPPER_INDICES)].max() < SETTLE_TOL_GRIPPER

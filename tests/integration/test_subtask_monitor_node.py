@@ -1,4 +1,5 @@
 """subtask_monitor_node on loopback: a scripted grasp/release advances /atomvla/subtask."""
+
 from __future__ import annotations
 
 import pytest
@@ -13,13 +14,16 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 
 def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, start_node, spin_until):
-    proc = start_node("subtask_monitor_node", grasp_hold_s=0.3, pick_lift_s=0.4, release_hold_s=0.2,
-                      subtask_timeout_s=0.0)
+    proc = start_node(
+        "subtask_monitor_node", grasp_hold_s=0.3, pick_lift_s=0.4, release_hold_s=0.2, subtask_timeout_s=0.0
+    )
     got: list[str] = []
     ros_node.create_subscription(String, topics.SUBTASK, lambda m: got.append(m.data), topics.LATCHED_QOS)
     instr = ros_node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS)
     arm = {s: ros_node.create_publisher(JointState, topics.feedback_arm(s), topics.VENDOR_QOS) for s in topics.SIDES}
-    grip = {s: ros_node.create_publisher(JointState, topics.feedback_gripper(s), topics.VENDOR_QOS) for s in topics.SIDES}
+    grip = {
+        s: ros_node.create_publisher(JointState, topics.feedback_gripper(s), topics.VENDOR_QOS) for s in topics.SIDES
+    }
     instr.publish(String(data="put the red cube into the bowl"))
     assert spin_until(ros_node, lambda: bool(got), 20), "no subtask published"
     assert got[-1] == "Pick up the red cube"
@@ -33,6 +37,7 @@ def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, star
                 arm[s].publish(m)
                 grip[s].publish(joint_state([g_left if s == "left" else 100.0], t))
             return False
+
         spin_until(ros_node, once, seconds)
 
     feed(100.0, True, 0.5)

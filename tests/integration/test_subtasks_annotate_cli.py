@@ -1,5 +1,6 @@
 """`atomvla annotate DIR` end to end: sidecars, summary table, rejected/failed episodes, LLM mode
 against a loopback server. The MCAP -> Episode loader is injected (the data area owns it)."""
+
 from __future__ import annotations
 
 import json
@@ -107,17 +108,38 @@ def test_llm_annotate_directory(episode_dir: Path, monkeypatch, tmp_path: Path) 
     for n in ("ep_nograsp.mcap", "ep_corrupt.mcap"):
         (episode_dir / n).unlink()
     monkeypatch.setenv("ATOMVLA_LLM_API_KEY", KEY)
-    good = {"tasks": [{"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": 40},
-                      {"instruction": "Place the red cube into the bowl", "start_frame": 40, "end_frame": 95}]}
-    mug = {"tasks": [{"instruction": "Pick up the white mug", "start_frame": 0, "end_frame": 39},
-                     {"instruction": "Place the white mug on the left plate", "start_frame": 40, "end_frame": 89}]}
+    good = {
+        "tasks": [
+            {"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": 40},
+            {"instruction": "Place the red cube into the bowl", "start_frame": 40, "end_frame": 95},
+        ]
+    }
+    mug = {
+        "tasks": [
+            {"instruction": "Pick up the white mug", "start_frame": 0, "end_frame": 39},
+            {"instruction": "Place the white mug on the left plate", "start_frame": 40, "end_frame": 89},
+        ]
+    }
     _Chat.answers = ["```json\n" + json.dumps(good) + "\n```", json.dumps(mug)]  # files are sorted: ep_good, ep_mug
     srv = ThreadingHTTPServer(("127.0.0.1", 0), _Chat)
     th = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     th.start()
     try:
-        r = CliRunner().invoke(app, ["annotate", str(episode_dir), "--annotator", "llm", "--model", "local-vlm",
-                                     "--base-url", f"http://127.0.0.1:{srv.server_address[1]}/v1", "--cache-dir", str(tmp_path / "c")])
+        r = CliRunner().invoke(
+            app,
+            [
+                "annotate",
+                str(episode_dir),
+                "--annotator",
+                "llm",
+                "--model",
+                "local-vlm",
+                "--base-url",
+                f"http://127.0.0.1:{srv.server_address[1]}/v1",
+                "--cache-dir",
+                str(tmp_path / "c"),
+            ],
+        )
     finally:
         srv.shutdown()
         srv.server_close()
@@ -146,14 +168,34 @@ def test_real_mcap_episodes_through_the_data_loader(tmp_path: Path, monkeypatch)
     assert "1 episodes:" in out and "0 failed" in out, r.output  # loaded; annotated or rejected with a reason
     monkeypatch.setenv("ATOMVLA_LLM_API_KEY", KEY)
     cut = T // 2
-    _Chat.answers = [json.dumps({"tasks": [{"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": cut},
-                                           {"instruction": "Place the red cube into the bowl", "start_frame": cut + 1, "end_frame": T - 1}]})]
+    _Chat.answers = [
+        json.dumps(
+            {
+                "tasks": [
+                    {"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": cut},
+                    {"instruction": "Place the red cube into the bowl", "start_frame": cut + 1, "end_frame": T - 1},
+                ]
+            }
+        )
+    ]
     srv = ThreadingHTTPServer(("127.0.0.1", 0), _Chat)
     th = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     th.start()
     try:
-        r = CliRunner().invoke(app, ["annotate", str(tmp_path), "--annotator", "llm", "--overwrite", "--cache-dir", str(tmp_path / "c"),
-                                     "--base-url", f"http://127.0.0.1:{srv.server_address[1]}/v1"])
+        r = CliRunner().invoke(
+            app,
+            [
+                "annotate",
+                str(tmp_path),
+                "--annotator",
+                "llm",
+                "--overwrite",
+                "--cache-dir",
+                str(tmp_path / "c"),
+                "--base-url",
+                f"http://127.0.0.1:{srv.server_address[1]}/v1",
+            ],
+        )
     finally:
         srv.shutdown()
         srv.server_close()
@@ -161,4 +203,6 @@ def test_real_mcap_episodes_through_the_data_loader(tmp_path: Path, monkeypatch)
     subs, problem = load_subtasks(mcap, T, ep.fps)
     assert problem is None
     assert [(s.instruction, s.start_frame, s.end_frame) for s in subs] == [
-        ("Pick up the red cube", 0, cut), ("Place the red cube into the bowl", cut + 1, T - 1)]
+        ("Pick up the red cube", 0, cut),
+        ("Place the red cube into the bowl", cut + 1, T - 1),
+    ]

@@ -3,6 +3,7 @@
 Covers good, malformed, partial, overlapping answers, 5xx/429/timeouts with retry, the cache,
 and that the API key never shows in logs or output.
 """
+
 from __future__ import annotations
 
 import base64
@@ -59,11 +60,21 @@ class _Handler(BaseHTTPRequestHandler):
     def do_POST(self) -> None:
         body = self.rfile.read(int(self.headers["Content-Length"]))
         self.server.requests.append({"path": self.path, "headers": dict(self.headers), "json": json.loads(body)})
-        status, content, delay, headers = self.server.script.pop(0) if self.server.script else (500, "script exhausted", 0, {})
+        status, content, delay, headers = (
+            self.server.script.pop(0) if self.server.script else (500, "script exhausted", 0, {})
+        )
         if delay:
             time.sleep(delay)
         if status == 200:
-            payload = json.dumps({"id": "c1", "object": "chat.completion", "choices": [{"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": "stop"}]})
+            payload = json.dumps(
+                {
+                    "id": "c1",
+                    "object": "chat.completion",
+                    "choices": [
+                        {"index": 0, "message": {"role": "assistant", "content": content}, "finish_reason": "stop"}
+                    ],
+                }
+            )
         else:
             payload = json.dumps({"error": {"message": content}})
         data = payload.encode()
@@ -111,7 +122,13 @@ def make_annotator(server, tmp_path, monkeypatch, sleeps):
     def make(cache_dir=None, **cfg) -> LLMAnnotator:
         # A fresh cache per annotator unless the test shares one (the cache would answer instead).
         cache_dir = cache_dir or tmp_path / f"cache{next(fresh)}"
-        client_cfg = LLMClientConfig(base_url=server.base_url, model=cfg.pop("model", "test-vlm"), backoff_s=0.5, timeout_s=cfg.pop("timeout_s", 10.0), max_retries=cfg.pop("max_retries", 3))
+        client_cfg = LLMClientConfig(
+            base_url=server.base_url,
+            model=cfg.pop("model", "test-vlm"),
+            backoff_s=0.5,
+            timeout_s=cfg.pop("timeout_s", 10.0),
+            max_retries=cfg.pop("max_retries", 3),
+        )
         client = OpenAIChatClient(client_cfg, sleep=sleeps.append)
         return LLMAnnotator(client, LLMAnnotatorConfig(num_frames=6, **cfg), cache_dir=cache_dir)
 
@@ -130,19 +147,29 @@ def test_good_answer_and_request_shape(server, make_annotator, episode) -> None:
     server.answer(GOOD)
     ann = make_annotator().annotate(episode)
     assert [(s.instruction, s.start_frame, s.end_frame) for s in ann.subtasks] == [
-        ("Pick up the red cube", 0, 39), ("Place the red cube into the bowl", 40, 89)]
+        ("Pick up the red cube", 0, 39),
+        ("Place the red cube into the bowl", 40, 89),
+    ]
     assert ann.repairs == () and ann.annotator == "llm" and ann.model == "test-vlm" and not ann.cached
     (req,) = server.requests
     assert req["path"] == "/v1/chat/completions" and req["headers"]["Authorization"] == f"Bearer {KEY}"
     body = req["json"]
     assert body["model"] == "test-vlm"
     system, user = body["messages"]
-    assert system["role"] == "system" and "JSON only" in system["content"] and '"Pick up the <object>"' in system["content"]
+    assert (
+        system["role"] == "system"
+        and "JSON only" in system["content"]
+        and '"Pick up the <object>"' in system["content"]
+    )
     assert "Approaching an object and grasping it are ONE subtask" in system["content"]
     parts = user["content"]
     idx = sample_frame_indices(T, 6)
     assert idx[0] == 0 and idx[-1] == T - 1 and len(idx) == 6
-    assert INSTR in parts[0]["text"] and f"indices 0 to {T - 1}" in parts[0]["text"] and '"red cube", "bowl"' in parts[0]["text"]
+    assert (
+        INSTR in parts[0]["text"]
+        and f"indices 0 to {T - 1}" in parts[0]["text"]
+        and '"red cube", "bowl"' in parts[0]["text"]
+    )
     labels = [p["text"] for p in parts[1::2]]
     images = [p["image_url"]["url"] for p in parts[2::2]]
     assert labels == [f"Frame {i}:" for i in idx]
@@ -156,7 +183,10 @@ def test_malformed_answer_is_reasked_then_rejected(server, make_annotator, episo
     with pytest.raises(SubtaskParseError, match=r"the answer is not JSON .* \(after 1 re-ask\)"):
         make_annotator().annotate(episode)
     second = server.requests[1]["json"]["messages"]
-    assert second[-2]["role"] == "assistant" and "Your answer was rejected: the answer is not JSON" in second[-1]["content"]
+    assert (
+        second[-2]["role"] == "assistant"
+        and "Your answer was rejected: the answer is not JSON" in second[-1]["content"]
+    )
 
 
 def test_malformed_then_fenced_good_answer_is_accepted(server, make_annotator, episode) -> None:
@@ -170,7 +200,9 @@ def test_partial_answers(server, make_annotator, episode) -> None:
     server.answer(_tasks(("Pick up the red cube", 0, 39), ("Place the red cube into the bowl", 40, 50)))
     with pytest.raises(SubtaskValidationError, match=r"frames 51..89 are not covered"):
         make_annotator(max_reasks=0).annotate(episode)
-    server.answer('{"tasks": [{"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": 39}, {"instruction": "Place the red cube into the bowl", "start_frame": 40}]}')
+    server.answer(
+        '{"tasks": [{"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": 39}, {"instruction": "Place the red cube into the bowl", "start_frame": 40}]}'
+    )
     ann = make_annotator(max_reasks=0).annotate(episode)
     assert ann.subtasks[-1].end_frame == T - 1 and "end_frame missing: set to 89" in ann.repairs[0]
     server.answer(GOOD[: len(GOOD) // 2])  # cut off mid-answer
@@ -181,9 +213,13 @@ def test_partial_answers(server, make_annotator, episode) -> None:
 def test_overlapping_answers(server, make_annotator, episode) -> None:
     server.answer(_tasks(("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 40, 89)))
     ann = make_annotator(max_reasks=0).annotate(episode)
-    assert ann.subtasks[0].end_frame == 39 and ann.subtasks[1].start_frame == 40 and "overlap of 1 frame" in ann.repairs[0]
+    assert (
+        ann.subtasks[0].end_frame == 39 and ann.subtasks[1].start_frame == 40 and "overlap of 1 frame" in ann.repairs[0]
+    )
     server.answer(_tasks(("Pick up the red cube", 0, 60), ("Place the red cube into the bowl", 30, 89)))
-    with pytest.raises(SubtaskValidationError, match=r"overlap of 31 frames between subtask 1 \(ends 60\) and subtask 2 \(starts 30\)"):
+    with pytest.raises(
+        SubtaskValidationError, match=r"overlap of 31 frames between subtask 1 \(ends 60\) and subtask 2 \(starts 30\)"
+    ):
         make_annotator(max_reasks=0).annotate(episode)
 
 
@@ -192,7 +228,10 @@ def test_vocabulary_repairs_and_rejections(server, make_annotator, episode) -> N
     ann = make_annotator(max_reasks=0).annotate(episode)
     assert [s.instruction for s in ann.subtasks] == ["Pick up the red cube", "Place the red cube into the bowl"]
     server.answer(_tasks(("Pick up the red cube", 0, 39), ("Toss the red cube into the bowl", 40, 89)))
-    with pytest.raises(SubtaskValidationError, match="subtask 2 'Toss the red cube into the bowl' uses verb 'Toss' not in the vocabulary"):
+    with pytest.raises(
+        SubtaskValidationError,
+        match="subtask 2 'Toss the red cube into the bowl' uses verb 'Toss' not in the vocabulary",
+    ):
         make_annotator(max_reasks=0).annotate(episode)
 
 
@@ -253,7 +292,9 @@ def test_local_server_without_key_and_public_default_needs_one(server, monkeypat
     client = OpenAIChatClient(LLMClientConfig(base_url=server.base_url, model="local"))
     LLMAnnotator(client, cache_dir=tmp_path).annotate(episode)
     assert "Authorization" not in server.requests[0]["headers"]
-    with pytest.raises(ValueError, match="no API key for https://api.openai.com/v1: set one of ATOMVLA_LLM_API_KEY, OPENAI_API_KEY"):
+    with pytest.raises(
+        ValueError, match="no API key for https://api.openai.com/v1: set one of ATOMVLA_LLM_API_KEY, OPENAI_API_KEY"
+    ):
         OpenAIChatClient(LLMClientConfig())
     assert KEY not in repr(OpenAIChatClient(LLMClientConfig(base_url=server.base_url), env={"OPENAI_API_KEY": KEY}))
 

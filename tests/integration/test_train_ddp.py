@@ -1,5 +1,6 @@
 """DDP is real: `torchrun --nproc_per_node 2` (gloo, loopback) trains the same parameters as one
 process with the same global batch."""
+
 from __future__ import annotations
 
 import os
@@ -31,8 +32,9 @@ def _single_process(out, batch_size):
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        cfg = SFTConfig(steps=STEPS, batch_size=batch_size, diffusion_repeats=2, lr=1e-3, device="cpu",
-                        progress=False, seed=0)
+        cfg = SFTConfig(
+            steps=STEPS, batch_size=batch_size, diffusion_repeats=2, lr=1e-3, device="cpu", progress=False, seed=0
+        )
         return train_sft(get_policy_config("tiny"), synthetic_episodes(2, length=8, seed=0), out, cfg)
     finally:
         torch.set_num_threads(n)
@@ -41,11 +43,45 @@ def _single_process(out, batch_size):
 def test_two_gloo_processes_match_one_process_with_the_same_global_batch(tmp_path):
     out2 = tmp_path / "ddp2"
     env = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo", PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", "2",
-           "--master_addr", "127.0.0.1", "--master_port", str(_free_port()),
-           "-m", "atomvla_core.cli", "train", "sft", "--config", "tiny", "--synthetic", "--episodes", "2",
-           "--episode-length", "8", "--steps", str(STEPS), "--batch-size", str(GLOBAL_BATCH // 2), "--repeats", "2",
-           "--lr", "1e-3", "--out", str(out2), "--device", "cpu", "--no-progress", "--seed", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nnodes",
+        "1",
+        "--nproc_per_node",
+        "2",
+        "--master_addr",
+        "127.0.0.1",
+        "--master_port",
+        str(_free_port()),
+        "-m",
+        "atomvla_core.cli",
+        "train",
+        "sft",
+        "--config",
+        "tiny",
+        "--synthetic",
+        "--episodes",
+        "2",
+        "--episode-length",
+        "8",
+        "--steps",
+        str(STEPS),
+        "--batch-size",
+        str(GLOBAL_BATCH // 2),
+        "--repeats",
+        "2",
+        "--lr",
+        "1e-3",
+        "--out",
+        str(out2),
+        "--device",
+        "cpu",
+        "--no-progress",
+        "--seed",
+        "0",
+    ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert proc.stdout.count("sft -> ") == 1  # only rank 0 reports

@@ -8,6 +8,7 @@ stream sampled at the control period:
     (1 + REL_TOL): the scaled limits while no e-stop happened, the full limits otherwise.
 Tolerances are numeric round-off only: REL_TOL = 1e-6 of the limit, POS_TOL = 1e-9 rad.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,13 +33,33 @@ N_DOF = len(JOINT_NAMES)
 ARM = np.array(ARM_INDICES)
 
 CHUNK_KINDS = (
-    "smooth", "smooth", "smooth", "random", "edge", "nan", "inf", "huge", "empty", "shape",
-    "names", "out_of_order", "duplicate", "late", "future", "single", "reverse",
+    "smooth",
+    "smooth",
+    "smooth",
+    "random",
+    "edge",
+    "nan",
+    "inf",
+    "huge",
+    "empty",
+    "shape",
+    "names",
+    "out_of_order",
+    "duplicate",
+    "late",
+    "future",
+    "single",
+    "reverse",
 )
 
 
 def make_chunk(
-    kind: str, rng: np.random.Generator, now: float, command: np.ndarray, last_stamp: float | None, latency: float | None = None
+    kind: str,
+    rng: np.random.Generator,
+    now: float,
+    command: np.ndarray,
+    last_stamp: float | None,
+    latency: float | None = None,
 ) -> ActionChunk:
     n = int(rng.integers(2, 17))
     dt = float(rng.choice([1 / 15, 1 / 30, 0.1]))
@@ -126,7 +147,11 @@ def check_invariants(s: ChunkStreamer, cmds: np.ndarray, estopped: bool, start: 
     assert np.all(cmds <= hi + POS_TOL), f"above limit by {np.max(cmds - hi):.3g}"
     lim = env.stopping if estopped else env.following
     v, a, j = finite_differences(cmds, DT)
-    for name, d, m in (("velocity", v, lim.max_velocity), ("acceleration", a, lim.max_acceleration), ("jerk", j, lim.max_jerk)):
+    for name, d, m in (
+        ("velocity", v, lim.max_velocity),
+        ("acceleration", a, lim.max_acceleration),
+        ("jerk", j, lim.max_jerk),
+    ):
         ratio = np.max(np.abs(d) / m)
         assert ratio <= 1 + REL_TOL, f"finite-difference {name} at {ratio:.6f} x its limit"
     assert s.status().planner.get("hard_clips", 0) == 0

@@ -1,5 +1,6 @@
 """Invariants: CDR round trips against rclpy, QoS YAML round trips, and a cut anywhere in a file
 loses at most the chunk being written."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,8 +20,14 @@ floats = st.lists(st.floats(allow_nan=False, width=64), max_size=8)
 
 
 @settings(max_examples=60, deadline=None)
-@given(stamp=st.integers(0, 2**31 * 10**9 - 1), frame=st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=10),
-       name=names, pos=floats, vel=floats, eff=floats)
+@given(
+    stamp=st.integers(0, 2**31 * 10**9 - 1),
+    frame=st.text(st.characters(codec="utf-8", exclude_characters="\x00"), max_size=10),
+    name=names,
+    pos=floats,
+    vel=floats,
+    eff=floats,
+)
 def test_joint_state_matches_rclpy(stamp, frame, name, pos, vel, eff):
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
@@ -28,7 +35,13 @@ def test_joint_state_matches_rclpy(stamp, frame, name, pos, vel, eff):
     data = cdr.encode_joint_state(stamp, pos, vel, eff, name, frame)
     m = deserialize_message(data, JointState)
     assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == stamp
-    assert (m.header.frame_id, list(m.name), list(m.position), list(m.velocity), list(m.effort)) == (frame, name, pos, vel, eff)
+    assert (m.header.frame_id, list(m.name), list(m.position), list(m.velocity), list(m.effort)) == (
+        frame,
+        name,
+        pos,
+        vel,
+        eff,
+    )
     back = cdr.decode_joint_state(serialize_message(m))
     assert back.stamp_ns == stamp and back.name == name and back.frame_id == frame
     assert list(back.position) == pos and list(back.velocity) == vel and list(back.effort) == eff
@@ -38,17 +51,23 @@ durations = st.builds(Duration, st.integers(0, 2**33), st.integers(0, 999_999_99
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.builds(
-    QosProfile,
-    reliability=st.sampled_from(["reliable", "best_effort", "system_default"]),
-    history=st.sampled_from(["keep_last", "keep_all", "unknown"]),
-    depth=st.integers(0, 1000),
-    durability=st.sampled_from(["volatile", "transient_local"]),
-    deadline=durations, lifespan=durations,
-    liveliness=st.sampled_from(["automatic", "manual_by_topic"]),
-    liveliness_lease_duration=durations,
-    avoid_ros_namespace_conventions=st.booleans(),
-), max_size=3))
+@given(
+    st.lists(
+        st.builds(
+            QosProfile,
+            reliability=st.sampled_from(["reliable", "best_effort", "system_default"]),
+            history=st.sampled_from(["keep_last", "keep_all", "unknown"]),
+            depth=st.integers(0, 1000),
+            durability=st.sampled_from(["volatile", "transient_local"]),
+            deadline=durations,
+            lifespan=durations,
+            liveliness=st.sampled_from(["automatic", "manual_by_topic"]),
+            liveliness_lease_duration=durations,
+            avoid_ros_namespace_conventions=st.booleans(),
+        ),
+        max_size=3,
+    )
+)
 def test_qos_yaml_round_trip(profiles):
     text = dump_qos_profiles(profiles)
     assert parse_qos_profiles(text) == profiles
@@ -64,8 +83,16 @@ _FILE: list[Path] = []
 
 def _episode(tmp: Path) -> Path:
     if not _FILE:
-        _FILE.append(write_synthetic_episode(tmp / "p.mcap", duration_s=2.0, camera_hz=30, joint_hz=200, image_size=(32, 24),
-                                             chunking=ChunkPolicy(chunk_bytes=32 * 1024, max_chunk_duration_s=0.2)).path)
+        _FILE.append(
+            write_synthetic_episode(
+                tmp / "p.mcap",
+                duration_s=2.0,
+                camera_hz=30,
+                joint_hz=200,
+                image_size=(32, 24),
+                chunking=ChunkPolicy(chunk_bytes=32 * 1024, max_chunk_duration_s=0.2),
+            ).path
+        )
     return _FILE[0]
 
 

@@ -1,4 +1,5 @@
 """Gripper units: vendor 0..100 <-> finger metres, in the spec and in the MJCF actuator."""
+
 from __future__ import annotations
 
 import mujoco
@@ -21,7 +22,9 @@ def test_unit_metre_round_trip(g: float) -> None:
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.floats(min_value=-1e3, max_value=1e3, allow_nan=False), st.floats(min_value=-1e3, max_value=1e3, allow_nan=False))
+@given(
+    st.floats(min_value=-1e3, max_value=1e3, allow_nan=False), st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
+)
 def test_out_of_range_is_clipped_and_monotone(a: float, b: float) -> None:
     ma, mb = gripper_to_finger_m(a), gripper_to_finger_m(b)
     assert 0.0 <= ma <= FINGER_STROKE_M

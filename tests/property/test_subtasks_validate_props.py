@@ -1,4 +1,5 @@
 """Invariants of subtask validation/repair, checked on generated segmentations (hypothesis)."""
+
 from __future__ import annotations
 
 import json
@@ -79,7 +80,12 @@ _VERB_NOISE = st.sampled_from(["", "upper", "lower", "spaces", "period"])
 
 
 def _noisy(text: str, how: str) -> str:
-    return {"upper": text.upper(), "lower": text.lower(), "spaces": "  " + text.replace(" ", "   ") + " ", "period": text + "."}.get(how, text)
+    return {
+        "upper": text.upper(),
+        "lower": text.lower(),
+        "spaces": "  " + text.replace(" ", "   ") + " ",
+        "period": text + ".",
+    }.get(how, text)
 
 
 @SETTINGS
@@ -96,7 +102,9 @@ def test_any_repaired_result_satisfies_every_invariant(case, data) -> None:
             }
         )
     if data.draw(st.booleans()):
-        rows.insert(0, {"instruction": "Move arm to the " + object_mentions(instruction)[0], "start_frame": 0, "end_frame": 0})
+        rows.insert(
+            0, {"instruction": "Move arm to the " + object_mentions(instruction)[0], "start_frame": 0, "end_frame": 0}
+        )
     try:
         res = validate_subtasks(data.draw(st.permutations(rows)), T, instruction)
     except SubtaskValidationError as e:
@@ -106,8 +114,35 @@ def test_any_repaired_result_satisfies_every_invariant(case, data) -> None:
 
 
 _WORDS = st.sampled_from(
-    ["pick", "up", "Place", "the", "red", "cube", "into", "bowl", "grasp", "it", "Move", "arm", "to", "push", "box",
-     "Open", "drawer", "on", "release", "lift", "banana", "Rotate", "blue", "white", "mug", "left", "plate"]
+    [
+        "pick",
+        "up",
+        "Place",
+        "the",
+        "red",
+        "cube",
+        "into",
+        "bowl",
+        "grasp",
+        "it",
+        "Move",
+        "arm",
+        "to",
+        "push",
+        "box",
+        "Open",
+        "drawer",
+        "on",
+        "release",
+        "lift",
+        "banana",
+        "Rotate",
+        "blue",
+        "white",
+        "mug",
+        "left",
+        "plate",
+    ]
 )
 
 
@@ -137,7 +172,11 @@ def test_arbitrary_answers_are_repaired_or_rejected_never_crash(instruction, row
 
 
 @SETTINGS
-@given(valid_segmentations(), st.text(st.characters(blacklist_characters="{}[]`"), max_size=40), st.text(st.characters(blacklist_characters="{}[]`"), max_size=40))
+@given(
+    valid_segmentations(),
+    st.text(st.characters(blacklist_characters="{}[]`"), max_size=40),
+    st.text(st.characters(blacklist_characters="{}[]`"), max_size=40),
+)
 def test_json_is_found_in_any_surrounding_prose(case, before, after) -> None:
     _instruction, _T, subs = case
     tasks = [s.to_json() for s in subs]

@@ -1,4 +1,5 @@
 """SafetyEnvelope: each kind of bad chunk is refused as a whole, with its own reason and message."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -69,10 +70,22 @@ def _bad_times() -> ActionChunk:
 
 
 CASES = {
-    "names_order": (lambda: with_positions(good().positions, names=tuple(reversed(JOINT_NAMES))), RejectReason.JOINT_NAMES, "index 0"),
-    "names_missing": (lambda: with_positions(good().positions[:, :13], names=JOINT_NAMES[:13]), RejectReason.JOINT_NAMES, "got 13"),
+    "names_order": (
+        lambda: with_positions(good().positions, names=tuple(reversed(JOINT_NAMES))),
+        RejectReason.JOINT_NAMES,
+        "index 0",
+    ),
+    "names_missing": (
+        lambda: with_positions(good().positions[:, :13], names=JOINT_NAMES[:13]),
+        RejectReason.JOINT_NAMES,
+        "got 13",
+    ),
     "shape": (lambda: with_positions(good().positions[:, :13]), RejectReason.SHAPE, "N x 14"),
-    "times_mismatch": (lambda: ActionChunk(good().positions, NOW, np.arange(3) * DT), RejectReason.SHAPE, "10 points but 3"),
+    "times_mismatch": (
+        lambda: ActionChunk(good().positions, NOW, np.arange(3) * DT),
+        RejectReason.SHAPE,
+        "10 points but 3",
+    ),
     "empty": (lambda: with_positions(np.zeros((0, 14))), RejectReason.EMPTY, "no points"),
     "nan": (_nan, RejectReason.NON_FINITE, "step 4 joint 'right_arm_joint3'"),
     "inf": (_inf, RejectReason.NON_FINITE, "left_arm_joint1"),
@@ -161,7 +174,8 @@ def test_margin_too_large_for_a_joint_is_refused():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"control_period": 0.0}, {"lookahead": -0.1}, {"chunk_timeout": 0.0}, {"gripper_binarize_threshold": 100.0}]
+    "kwargs",
+    [{"control_period": 0.0}, {"lookahead": -0.1}, {"chunk_timeout": 0.0}, {"gripper_binarize_threshold": 100.0}],
 )
 def test_bad_streamer_config_is_refused(kwargs):
     with pytest.raises(ValueError):

@@ -1,10 +1,18 @@
 """Finite-difference metrics, cycle timing and the watchdog clock logic."""
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from atomvla_core.control import ChunkWatchdog, CycleTiming, KinematicLimits, count_violations, finite_differences, limit_ratios
+from atomvla_core.control import (
+    ChunkWatchdog,
+    CycleTiming,
+    KinematicLimits,
+    count_violations,
+    finite_differences,
+    limit_ratios,
+)
 
 
 def test_finite_differences_of_a_cubic():

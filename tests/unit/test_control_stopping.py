@@ -1,4 +1,5 @@
 """The closed-form jerk-limited stop agrees with what Ruckig's velocity interface executes."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -85,4 +86,6 @@ def test_closed_form_stop_step_matches_ruckig(v, a_frac, dt):
     otg.calculate(inp, traj)
     p_r, v_r, a_r = (x[0] for x in traj.at_time(dt))
     x, v2, a2 = stop_step(v, a, A, J, dt)
-    assert x == pytest.approx(p_r, abs=1e-9) and v2 == pytest.approx(v_r, abs=1e-9) and a2 == pytest.approx(a_r, abs=1e-8)
+    assert (
+        x == pytest.approx(p_r, abs=1e-9) and v2 == pytest.approx(v_r, abs=1e-9) and a2 == pytest.approx(a_r, abs=1e-8)
+    )

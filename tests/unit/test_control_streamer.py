@@ -1,4 +1,5 @@
 """ChunkStreamer behaviour on a synthetic clock: hold, follow, switch, watchdog, e-stop, faults."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -317,8 +318,14 @@ class _FailingPlanner:
 
 @pytest.mark.parametrize(
     "result",
-    [Result.Error, Result.ErrorInvalidInput, Result.ErrorPositionalLimits, Result.ErrorExecutionTimeCalculation,
-     Result.ErrorSynchronizationCalculation, None],
+    [
+        Result.Error,
+        Result.ErrorInvalidInput,
+        Result.ErrorPositionalLimits,
+        Result.ErrorExecutionTimeCalculation,
+        Result.ErrorSynchronizationCalculation,
+        None,
+    ],
     ids=lambda r: getattr(r, "name", "RuckigError"),
 )
 def test_every_ruckig_failure_falls_back_to_a_limit_safe_stop(result):

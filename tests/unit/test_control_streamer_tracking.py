@@ -1,6 +1,7 @@
 """ChunkStreamer tracking (issue 14 part 1): chunk ends carry the motion on, chunk switches blend,
 and the command follows the intended motion about as closely as linear interpolation, within
 the limits. Synthetic clock only."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -145,7 +146,7 @@ def test_reference_is_continuous_at_the_chunk_end_and_rests_where_the_coast_says
     r = SmoothReference(ChunkReference(q, t + 3.0, 3.0), smooth, coast)
     end = 3.0 + t[-1]
     before, after = r.state(end - 1e-9), r.state(end + 1e-9)
-    for x, y in zip(before, after):
+    for x, y in zip(before, after, strict=True):
         if coast > 0:
             np.testing.assert_allclose(x[smooth], y[smooth], atol=1e-5)
     p, v, a = r.state(end + coast + 1e-6)

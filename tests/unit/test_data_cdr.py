@@ -1,4 +1,5 @@
 """CDR codecs and ros2msg schemas agree with rclpy / the installed ROS, without rclpy in core."""
+
 from __future__ import annotations
 
 import subprocess
@@ -18,7 +19,12 @@ def test_joint_state_round_trips_both_ways_with_rclpy():
     data = cdr.encode_joint_state(12_000_000_345, [1.0, -2.5, 3.25], velocity=[4.0], name=["a", "bcd"], frame_id="base")
     m = deserialize_message(data, JointState)
     assert (m.header.stamp.sec, m.header.stamp.nanosec, m.header.frame_id) == (12, 345, "base")
-    assert list(m.name) == ["a", "bcd"] and list(m.position) == [1.0, -2.5, 3.25] and list(m.velocity) == [4.0] and list(m.effort) == []
+    assert (
+        list(m.name) == ["a", "bcd"]
+        and list(m.position) == [1.0, -2.5, 3.25]
+        and list(m.velocity) == [4.0]
+        and list(m.effort) == []
+    )
 
     ref = JointState()
     ref.header.stamp.sec, ref.header.stamp.nanosec = 7, 999_999_999

@@ -1,4 +1,5 @@
 """`atomvla bag info|recover`, `atomvla dataset export`, `atomvla record` without ROS; topic names."""
+
 from __future__ import annotations
 
 import sys
@@ -8,7 +9,14 @@ from typer.testing import CliRunner
 
 from atomvla_core.cli import app
 from atomvla_core.data.mcap_reader import BagReader
-from atomvla_core.data.recording_topics import CAMERA_TOPICS, INSTRUCTION, command_arm, command_gripper, feedback_arm, feedback_gripper
+from atomvla_core.data.recording_topics import (
+    CAMERA_TOPICS,
+    INSTRUCTION,
+    command_arm,
+    command_gripper,
+    feedback_arm,
+    feedback_gripper,
+)
 from atomvla_core.data.synthetic import write_synthetic_episode
 
 runner = CliRunner()

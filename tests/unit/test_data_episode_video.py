@@ -1,4 +1,5 @@
 """Contact sheet and mp4 of a recorded camera, read from a small synthetic MCAP."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -35,7 +36,9 @@ def _episode(path: Path, n: int = 30, hz: float = 10.0, size=(96, 64)) -> Path:
             img = np.zeros((h, w, 3), np.uint8)
             img[..., 0] = i * 8
             t = T0 + int(i / hz * NS)
-            wr.write(CAMERA_TOPICS["head"], cdr.encode_compressed_image(t, simplejpeg.encode_jpeg(img, quality=95)), t + 1000)
+            wr.write(
+                CAMERA_TOPICS["head"], cdr.encode_compressed_image(t, simplejpeg.encode_jpeg(img, quality=95)), t + 1000
+            )
             if i == 15:
                 wr.write(SUBTASK_TOPIC, cdr.encode_string("place it in the bowl"), t + 2000)
     return path

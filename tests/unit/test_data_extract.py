@@ -1,4 +1,5 @@
 """MCAP -> Episode: resampling, head-stamp sync, 14-D state/action, and every kind of bad input."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,7 +9,14 @@ import pytest
 
 from atomvla_core.data.extract import ExtractionConfig, ExtractionError, extract_episode, plan_episode
 from atomvla_core.data.recording_topics import CAMERA_TOPICS, command_arm, feedback_gripper
-from atomvla_core.data.synthetic import NS, T0_NS, Defects, decode_frame_index, joint_trajectory, write_synthetic_episode
+from atomvla_core.data.synthetic import (
+    NS,
+    T0_NS,
+    Defects,
+    decode_frame_index,
+    joint_trajectory,
+    write_synthetic_episode,
+)
 
 SMALL = dict(duration_s=3.0, camera_hz=30.0, joint_hz=200.0, image_size=(64, 48))
 
@@ -68,7 +76,9 @@ def test_missing_topic_is_a_clear_error(tmp_path):
     p = write_synthetic_episode(tmp_path / "m.mcap", defects=Defects(omit_topics=(command_arm("left"),)), **SMALL).path
     with pytest.raises(ExtractionError, match="required topic.*target_joint_state_arm_left"):
         plan_episode(p)
-    q = write_synthetic_episode(tmp_path / "w.mcap", defects=Defects(omit_topics=(CAMERA_TOPICS["wrist_left"],)), **SMALL).path
+    q = write_synthetic_episode(
+        tmp_path / "w.mcap", defects=Defects(omit_topics=(CAMERA_TOPICS["wrist_left"],)), **SMALL
+    ).path
     with pytest.raises(ExtractionError, match="--cameras"):
         plan_episode(q)
     assert len(plan_episode(q, ExtractionConfig(cameras=("head", "wrist_right")))) > 40
@@ -76,7 +86,9 @@ def test_missing_topic_is_a_clear_error(tmp_path):
 
 def test_out_of_order_and_zero_stamps_are_repaired_and_counted(tmp_path, clean):
     _, ref = clean
-    p = write_synthetic_episode(tmp_path / "o.mcap", defects=Defects(shuffle_feedback=True, zero_stamps=3), **SMALL).path
+    p = write_synthetic_episode(
+        tmp_path / "o.mcap", defects=Defects(shuffle_feedback=True, zero_stamps=3), **SMALL
+    ).path
     ep = extract_episode(p)
     c = ep.meta["extraction_report"]["counters"]
     assert c["out_of_order_stamps:/hdas/feedback_arm_right"] > 100

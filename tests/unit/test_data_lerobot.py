@@ -1,4 +1,5 @@
 """LeRobot v3 export -> reader round trip, the v3 layout, and subtask sidecars."""
+
 from __future__ import annotations
 
 import json
@@ -26,10 +27,17 @@ def exported(tmp_path_factory):
     write_synthetic_episode(src / "ep_002.mcap", **SMALL, seed=3, outcome="failure")
     write_synthetic_episode(src / "ep_003.mcap", **SMALL, defects=Defects(omit_topics=("/hdas/feedback_arm_left",)))
     T = len(extract_episode(src / "ep_000.mcap"))
-    (src / "ep_000.subtasks.json").write_text(json.dumps({"tasks": [
-        {"instruction": "Pick up red cube", "start_frame": 0, "end_frame": 11},
-        {"instruction": "Place red cube into bowl", "start_frame": 12, "end_frame": T - 1},
-    ], "num_frames": T}))
+    (src / "ep_000.subtasks.json").write_text(
+        json.dumps(
+            {
+                "tasks": [
+                    {"instruction": "Pick up red cube", "start_frame": 0, "end_frame": 11},
+                    {"instruction": "Place red cube into bowl", "start_frame": 12, "end_frame": T - 1},
+                ],
+                "num_frames": T,
+            }
+        )
+    )
     out = tmp_path_factory.mktemp("ds") / "dataset"
     report = export_dataset(src, out, progress=False)
     return src, out, report
@@ -79,8 +87,14 @@ def test_v3_layout(exported):
     assert f["observation.state"]["names"] == list(JOINT_NAMES) and f["action"]["shape"] == [14]
     assert f["observation.images.head"]["dtype"] == "video" and f["observation.images.head"]["shape"] == [48, 64, 3]
     assert f["observation.images.head"]["info"]["video.codec"] == "h264"
-    for p in ("meta/stats.json", "meta/tasks.parquet", "meta/subtasks.parquet", "meta/episodes/chunk-000/file-000.parquet",
-              "data/chunk-000/file-000.parquet", "videos/observation.images.wrist_right/chunk-000/file-000.mp4"):
+    for p in (
+        "meta/stats.json",
+        "meta/tasks.parquet",
+        "meta/subtasks.parquet",
+        "meta/episodes/chunk-000/file-000.parquet",
+        "data/chunk-000/file-000.parquet",
+        "videos/observation.images.wrist_right/chunk-000/file-000.mp4",
+    ):
         assert (out / p).is_file(), p
     # several episodes per video file, placed back to back by from/to timestamps
     eps = pq.read_table(out / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
@@ -92,9 +106,11 @@ def test_v3_layout(exported):
     data = pq.read_table(out / "data/chunk-000/file-000.parquet").to_pydict()
     assert data["index"] == list(range(info["total_frames"]))
     sub = data["subtask_index"][: eps[0]["length"]]
-    assert sub[0] == sub[11] != sub[12] and set(data["subtask_index"][eps[0]["length"]:]) == {-1}
+    assert sub[0] == sub[11] != sub[12] and set(data["subtask_index"][eps[0]["length"] :]) == {-1}
     tasks = pq.read_table(out / "meta/tasks.parquet").to_pydict()
-    assert tasks["task"] == ["put the red cube into the bowl", "put the green cube into the bowl"] and tasks["task_index"] == [0, 1]
+    assert tasks["task"] == ["put the red cube into the bowl", "put the green cube into the bowl"] and tasks[
+        "task_index"
+    ] == [0, 1]
     stats = json.loads((out / "meta/stats.json").read_text())
     assert stats["observation.state"]["count"] == [info["total_frames"]] and len(stats["action"]["mean"]) == 14
     assert np.array(stats["observation.images.head"]["mean"]).shape == (3, 1, 1)
@@ -115,13 +131,30 @@ def test_sidecar_rules(tmp_path):
     mcap = tmp_path / "e.mcap"
     assert load_subtasks(mcap, 30, 15.0) == ([], "no subtask annotation (exported without subtasks)")
     side = tmp_path / "e.subtasks.json"
-    side.write_text(json.dumps({"tasks": [{"instruction": "Pick up cup", "start_frame": 0, "end_frame": 9},
-                                          {"instruction": "Place cup on plate", "start_frame": 12, "end_frame": 29}]}))
+    side.write_text(
+        json.dumps(
+            {
+                "tasks": [
+                    {"instruction": "Pick up cup", "start_frame": 0, "end_frame": 9},
+                    {"instruction": "Place cup on plate", "start_frame": 12, "end_frame": 29},
+                ]
+            }
+        )
+    )
     subs, problem = load_subtasks(mcap, 30, 15.0)
     assert subs == [] and "rejected" in problem and "starts at 12" in problem
     # annotated at 30 Hz (60 frames), exported at 15 Hz: boundaries rescale
-    side.write_text(json.dumps({"fps": 30.0, "tasks": [{"instruction": "Pick up cup", "start_frame": 0, "end_frame": 19},
-                                                       {"instruction": "Place cup on plate", "start_frame": 20, "end_frame": 59}]}))
+    side.write_text(
+        json.dumps(
+            {
+                "fps": 30.0,
+                "tasks": [
+                    {"instruction": "Pick up cup", "start_frame": 0, "end_frame": 19},
+                    {"instruction": "Place cup on plate", "start_frame": 20, "end_frame": 59},
+                ],
+            }
+        )
+    )
     subs, problem = load_subtasks(mcap, 30, 15.0)
     assert problem is None and subs == [Subtask("Pick up cup", 0, 9), Subtask("Place cup on plate", 10, 29)]
     side.write_text("{not json")

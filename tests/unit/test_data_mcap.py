@@ -1,4 +1,5 @@
 """MCAP episode files: rosbag2-compatible content, crash-bounded chunks, damaged-file reading, recovery."""
+
 from __future__ import annotations
 
 import warnings
@@ -21,7 +22,9 @@ NS = 1_000_000_000
 
 @pytest.fixture(scope="module")
 def episode(tmp_path_factory) -> Path:
-    return write_synthetic_episode(tmp_path_factory.mktemp("mcap") / "ep.mcap", duration_s=2.0, camera_hz=30, joint_hz=200).path
+    return write_synthetic_episode(
+        tmp_path_factory.mktemp("mcap") / "ep.mcap", duration_s=2.0, camera_hz=30, joint_hz=200
+    ).path
 
 
 def _rosbags_view(path: Path) -> dict[str, tuple[str, int, list]]:
@@ -43,7 +46,9 @@ def test_file_reads_the_same_in_rosbags(episode):
     assert ours.indexed and ours.damage is None and ours.profile == "ros2"
     counts = {ch.topic: ours.message_counts[cid] for cid, ch in ours.channels.items()}
     theirs, n = _rosbags_view(episode)
-    assert {t: (v[0], v[1]) for t, v in theirs.items()} == {ch.topic: (ch.type_name, counts[ch.topic]) for ch in ours.channels.values()}
+    assert {t: (v[0], v[1]) for t, v in theirs.items()} == {
+        ch.topic: (ch.type_name, counts[ch.topic]) for ch in ours.channels.values()
+    }
     assert n == sum(counts.values()) > 1000
     assert {t.topic for t in recording_topics()} == set(theirs)
     for topic, (_type, _n, qos) in theirs.items():
@@ -200,7 +205,9 @@ def test_bag_info_counts_rates_and_metadata(episode):
     info = bag_info(episode)
     assert info.indexed and info.has_rosbag2_record and info.channels_with_qos == len(info.topics) == 12
     by = {t.topic: t for t in info.topics}
-    assert by["/hdas/feedback_arm_left"].count == 400 and by["/hdas/feedback_arm_left"].rate_hz == pytest.approx(200, rel=0.01)
+    assert by["/hdas/feedback_arm_left"].count == 400 and by["/hdas/feedback_arm_left"].rate_hz == pytest.approx(
+        200, rel=0.01
+    )
     assert by["/hdas/camera_head/left_raw/image_raw_color/compressed"].rate_hz == pytest.approx(30, rel=0.05)
     assert info.metadata["atomvla"]["outcome"] == "success" and 1.9 < info.duration_s < 2.1
 

@@ -1,4 +1,5 @@
 """The recorder's core (no ROS): episodes, bounded queue with counted drops, latched replay, status."""
+
 from __future__ import annotations
 
 import threading
@@ -49,7 +50,11 @@ def test_episode_files_counts_and_latched_instruction(rec):
     counts = {ch.topic: r.message_counts.get(cid, 0) for cid, ch in r.channels.items()}
     assert counts[feedback_arm("left")] == 30 and counts[INSTRUCTION] == 1
     meta = r.metadata("atomvla")
-    assert meta["instruction"] == "stack the cups" and meta["outcome"] == "success" and meta["operator_notes"] == "clean run"
+    assert (
+        meta["instruction"] == "stack the cups"
+        and meta["outcome"] == "success"
+        and meta["operator_notes"] == "clean run"
+    )
     assert meta["operator"] == "ana"
     assert not rec.stop("success")[0] and not rec.discard()[0]  # nothing to stop
 

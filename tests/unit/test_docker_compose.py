@@ -1,6 +1,7 @@
 """docker/compose.yaml: `docker compose config` validates it (Docker Compose v2 from the compose-go
 package; no engine needed), it has the deployment properties the README promises, and it names
 only images, mounts and variables that the Dockerfiles and docker/README.md define."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -33,8 +34,14 @@ def compose_binary() -> Path:
 def compose(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
     # A clean environment, so the defaults in the file are what is checked (plus `env`).
     base = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": "/home/robot"}
-    return subprocess.run([str(compose_binary()), "-f", str(COMPOSE), *args], capture_output=True, text=True,
-                          timeout=60, env={**base, **(env or {})}, cwd=str(REPO))
+    return subprocess.run(
+        [str(compose_binary()), "-f", str(COMPOSE), *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**base, **(env or {})},
+        cwd=str(REPO),
+    )
 
 
 def resolved(*profiles: str, env: dict[str, str] | None = None) -> dict:
@@ -45,8 +52,11 @@ def resolved(*profiles: str, env: dict[str, str] | None = None) -> dict:
 
 
 def test_compose_config_validates_for_each_side():
-    for profiles, services in ((("robot",), ROBOT_SERVICES), (("gpu",), GPU_SERVICES),
-                               (("robot", "gpu"), ROBOT_SERVICES | GPU_SERVICES)):
+    for profiles, services in (
+        (("robot",), ROBOT_SERVICES),
+        (("gpu",), GPU_SERVICES),
+        (("robot", "gpu"), ROBOT_SERVICES | GPU_SERVICES),
+    ):
         assert set(resolved(*profiles)["services"]) == services, profiles
 
 
@@ -54,7 +64,9 @@ def test_compose_config_rejects_a_broken_file(tmp_path):
     """The validation above can fail: an unknown service key is refused."""
     bad = tmp_path / "compose.yaml"
     bad.write_text(COMPOSE.read_text().replace("stop_signal: SIGINT", "stop_signall: SIGINT"))
-    r = subprocess.run([str(compose_binary()), "-f", str(bad), "config", "-q"], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [str(compose_binary()), "-f", str(bad), "config", "-q"], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode != 0 and "stop_signall" in r.stderr
 
 
@@ -79,8 +91,12 @@ def test_deployment_properties():
 
 
 def test_domain_discovery_and_peers_are_configurable():
-    env = {"ROS_DOMAIN_ID": "42", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-           "ROS_STATIC_PEERS": "192.168.1.20", "ATOMVLA_CHECKPOINT_DIR": "/srv/ckpt/run7"}
+    env = {
+        "ROS_DOMAIN_ID": "42",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_STATIC_PEERS": "192.168.1.20",
+        "ATOMVLA_CHECKPOINT_DIR": "/srv/ckpt/run7",
+    }
     services = resolved("robot", "gpu", env=env)["services"]
     for svc in services.values():
         assert svc["environment"]["ROS_DOMAIN_ID"] == "42"
@@ -146,9 +162,12 @@ def test_node_parameters_given_in_compose_are_declared_by_the_node():
         if not params or not config.exists():
             continue
         doc = yaml.safe_load(config.read_text()) or {}
-        declared = {k for section in doc.values() if isinstance(section, dict)
-                    for k in (section.get("ros__parameters") or {})}
+        declared = {
+            k for section in doc.values() if isinstance(section, dict) for k in (section.get("ros__parameters") or {})
+        }
         for p in params:
-            assert p in declared, f"{name}: compose passes -p {p}, not in {config.relative_to(REPO)}: {sorted(declared)}"
+            assert p in declared, (
+                f"{name}: compose passes -p {p}, not in {config.relative_to(REPO)}: {sorted(declared)}"
+            )
         checked += 1
     assert checked >= 2, "compose passes parameters to nodes whose atomvla_ros/config/<node>.yaml is missing"

@@ -1,5 +1,6 @@
 """docker/entrypoint.sh and docker/healthcheck.sh outside a container: how a command becomes the
 process that runs (dry run), what is recorded for the HEALTHCHECK, and the errors."""
+
 from __future__ import annotations
 
 import os
@@ -38,14 +39,20 @@ def final_command(r: subprocess.CompletedProcess) -> list[str]:
     return shlex.split(r.stdout.strip())
 
 
-@pytest.mark.parametrize("form", [
-    ["camera_node", "--ros-args", "-p", "a:=1"],
-    ["ros2", "run", "atomvla_ros", "camera_node", "--ros-args", "-p", "a:=1"],
-    ["python", "-m", "atomvla_ros.camera_node", "--ros-args", "-p", "a:=1"],
-])
+@pytest.mark.parametrize(
+    "form",
+    [
+        ["camera_node", "--ros-args", "-p", "a:=1"],
+        ["ros2", "run", "atomvla_ros", "camera_node", "--ros-args", "-p", "a:=1"],
+        ["python", "-m", "atomvla_ros.camera_node", "--ros-args", "-p", "a:=1"],
+    ],
+)
 def test_node_forms_exec_the_executable_ros2_run_would_find(form, ament_prefix, tmp_path):
-    env = {"AMENT_PREFIX_PATH": f"/nonexistent:{ament_prefix}", "ATOMVLA_STATE_DIR": str(tmp_path / "state"),
-           "ROS_HOME": str(tmp_path / "ros")}
+    env = {
+        "AMENT_PREFIX_PATH": f"/nonexistent:{ament_prefix}",
+        "ATOMVLA_STATE_DIR": str(tmp_path / "state"),
+        "ROS_HOME": str(tmp_path / "ros"),
+    }
     cmd = final_command(run(ENTRYPOINT, *form, env=env))
     assert cmd == [str(ament_prefix / "lib" / "atomvla_ros" / "camera_node"), "--ros-args", "-p", "a:=1"]
     assert (tmp_path / "state" / "node").read_text() == "camera_node\n"
@@ -79,8 +86,9 @@ def test_unwritable_ros_home_falls_back_to_a_private_one(tmp_path):
     blocker = tmp_path / "blocker"  # a file where ROS_HOME's parent should be: mkdir fails, even as root
     blocker.write_text("")
     env = {"PATH": "/usr/bin:/bin", "ROS_HOME": str(blocker / "sub"), "ATOMVLA_STATE_DIR": str(tmp_path / "s")}
-    r = subprocess.run(["bash", str(ENTRYPOINT), "bash", "-c", 'echo "$ROS_HOME"'], capture_output=True,
-                       text=True, timeout=30, env=env)
+    r = subprocess.run(
+        ["bash", str(ENTRYPOINT), "bash", "-c", 'echo "$ROS_HOME"'], capture_output=True, text=True, timeout=30, env=env
+    )
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"/tmp/ros_home_{os.getuid()}"
 
@@ -92,7 +100,9 @@ def test_healthcheck_script_checks_the_recorded_node(tmp_path):
     env = {"ATOMVLA_STATE_DIR": str(state), "ROS_HOME": str(tmp_path / "ros")}
     cmd = final_command(run(HEALTHCHECK, env=env))
     assert cmd == ["python", "-m", "atomvla_ros.healthcheck", "streamer_node", "--timeout", "10", "--settle", "1"]
-    cmd = final_command(run(HEALTHCHECK, env={**env, "ATOMVLA_NODE": "camera_node", "ATOMVLA_HEALTHCHECK_TIMEOUT": "4"}))
+    cmd = final_command(
+        run(HEALTHCHECK, env={**env, "ATOMVLA_NODE": "camera_node", "ATOMVLA_HEALTHCHECK_TIMEOUT": "4"})
+    )
     assert cmd[3:6] == ["camera_node", "--timeout", "4"]
 
 

@@ -1,6 +1,7 @@
 """docker/fastdds_shm.xml, loaded by real Fast DDS (rclpy's rmw_fastrtps) the way the images load
 it: it parses without XMLPARSER errors, gives the process its 32 MiB shared-memory segment, and a
 1280x720 rgb8 frame gets through. A run without the profile is the control."""
+
 from __future__ import annotations
 
 import os

@@ -1,5 +1,6 @@
 """The container health check (atomvla_ros.healthcheck): verdict logic on a synthetic clock, then
 against a fake /diagnostics publisher in real rclpy on loopback (no Docker needed)."""
+
 from __future__ import annotations
 
 import os
@@ -127,7 +128,10 @@ def test_healthy_node_in_process(fake_diagnostics):
 def test_error_and_missing_node_in_process(fake_diagnostics):
     from atomvla_ros.healthcheck import run
 
-    fake_diagnostics.statuses = [("hc_streamer_node: watchdog", WARN, "late chunk"), ("hc_streamer_node: envelope", ERROR, "limit hit")]
+    fake_diagnostics.statuses = [
+        ("hc_streamer_node: watchdog", WARN, "late chunk"),
+        ("hc_streamer_node: envelope", ERROR, "limit hit"),
+    ]
     healthy, line = run("hc_streamer_node", timeout_s=10.0, settle_s=0.3)
     assert not healthy and "hc_streamer_node: envelope: ERROR 'limit hit'" in line
     t0 = time.monotonic()
@@ -141,7 +145,16 @@ def test_cli_exit_codes_against_best_effort_publisher():
     """The command the Docker HEALTHCHECK runs, as a subprocess: exit 0 healthy, 1 unhealthy."""
     fake = FakeDiagnostics(reliable=False)
     try:
-        cmd = [sys.executable, "-m", "atomvla_ros.healthcheck", "hc_subtask_monitor_node", "--timeout", "10", "--settle", "0.3"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "atomvla_ros.healthcheck",
+            "hc_subtask_monitor_node",
+            "--timeout",
+            "10",
+            "--settle",
+            "0.3",
+        ]
         fake.statuses = [("hc_subtask_monitor_node", OK, "subtask 2/3")]
         ok = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=os.environ.copy())
         assert ok.returncode == 0, ok.stderr
@@ -157,8 +170,12 @@ def test_cli_exit_codes_against_best_effort_publisher():
 
 
 def test_cli_rejects_bad_arguments():
-    r = subprocess.run([sys.executable, "-m", "atomvla_ros.healthcheck", "x", "--timeout", "0"],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "atomvla_ros.healthcheck", "x", "--timeout", "0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "--timeout must be > 0" in r.stderr
 
 
@@ -168,8 +185,9 @@ def test_real_camera_node_without_cameras_is_unhealthy():
     """Against the real node: camera_node with no camera input reports ERROR, the check says so."""
     from atomvla_ros.healthcheck import run
 
-    proc = subprocess.Popen([sys.executable, "-m", "atomvla_ros.camera_node"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "atomvla_ros.camera_node"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     try:
         deadline = time.monotonic() + 30
         healthy, line = False, ""

@@ -1,6 +1,7 @@
 """`atomvla eval bag`: metrics on hand-built recordings with policies whose output is known, the
 subtask timeline, damaged bags, bad input, and the command end to end (real tiny checkpoint) on a
 bag from our writer and the same content written by the `rosbags` library."""
+
 from __future__ import annotations
 
 import json
@@ -16,7 +17,15 @@ from typer.testing import CliRunner
 from atomvla_core.data import cdr
 from atomvla_core.data.mcap_reader import BagReader
 from atomvla_core.data.mcap_writer import EpisodeMetadata, McapEpisodeWriter
-from atomvla_core.data.recording_topics import CAMERA_TOPICS, INSTRUCTION, command_arm, command_gripper, feedback_arm, feedback_gripper, recording_topics
+from atomvla_core.data.recording_topics import (
+    CAMERA_TOPICS,
+    INSTRUCTION,
+    command_arm,
+    command_gripper,
+    feedback_arm,
+    feedback_gripper,
+    recording_topics,
+)
 from atomvla_core.data.synthetic import Defects, write_synthetic_episode
 from atomvla_core.eval.bag_eval import BagEvalConfig, evaluate_bag, evaluate_bags
 from atomvla_core.eval.errors import EvalInputError
@@ -31,8 +40,13 @@ INSTR = "put the red cube into the bowl"
 N = 5
 
 
-def write_constant_bag(path: Path, duration_s: float, command: np.ndarray, feedback: np.ndarray,
-                       cameras=("head", "wrist_left", "wrist_right")) -> Path:
+def write_constant_bag(
+    path: Path,
+    duration_s: float,
+    command: np.ndarray,
+    feedback: np.ndarray,
+    cameras=("head", "wrist_left", "wrist_right"),
+) -> Path:
     """Constant commands and feedback, cameras at 30 Hz, joints at 100 Hz: every recorded target is `command`."""
     import simplejpeg
 
@@ -65,14 +79,29 @@ class OffsetPolicy:
 
     chunk_size = N
 
-    def __init__(self, command: np.ndarray, arm_offset: np.ndarray, grippers=(70.0, 60.0), cameras=("head", "wrist_left", "wrist_right"),
-                 clock=None, costs=None) -> None:
+    def __init__(
+        self,
+        command: np.ndarray,
+        arm_offset: np.ndarray,
+        grippers=(70.0, 60.0),
+        cameras=("head", "wrist_left", "wrist_right"),
+        clock=None,
+        costs=None,
+    ) -> None:
         self.command, self.arm_offset, self.grippers, self.cameras = command, arm_offset, grippers, cameras
         self.calls: list[dict] = []
         self.clock, self.costs = clock, costs
 
     def predict_chunk(self, images, state, instruction, subtask="", *, seed=None):
-        self.calls.append({"cams": sorted(images), "state": np.array(state), "instruction": instruction, "subtask": subtask, "seed": seed})
+        self.calls.append(
+            {
+                "cams": sorted(images),
+                "state": np.array(state),
+                "instruction": instruction,
+                "subtask": subtask,
+                "seed": seed,
+            }
+        )
         if self.clock is not None:
             self.clock.t += self.costs[(len(self.calls) - 1) % len(self.costs)]
         chunk = np.tile(self.command, (N, 1)) + np.arange(1, N + 1)[:, None] * self.arm_offset[None, :]
@@ -127,8 +156,12 @@ def test_errors_against_horizon_by_hand(constant_bag):
     mae = np.array(m["mae_per_step_joint"], dtype=float)
     rmse = np.array(m["rmse_per_step_joint"], dtype=float)
     for i in range(N):
-        np.testing.assert_allclose(mae[i, list(range(6)) + list(range(7, 13))],
-                                   np.abs(np.r_[offsets[:6], offsets[7:13]]) * (i + 1), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            mae[i, list(range(6)) + list(range(7, 13))],
+            np.abs(np.r_[offsets[:6], offsets[7:13]]) * (i + 1),
+            rtol=1e-9,
+            atol=1e-12,
+        )
         np.testing.assert_allclose(rmse[i], mae[i], rtol=1e-9, atol=1e-12)  # constant error: RMSE = MAE
     assert mae[:, 6] == pytest.approx([30.0] * N) and mae[:, 13] == pytest.approx([60.0] * N)
     # steps past the end of the recording have no target: chunk t, step i counts while t + i < T
@@ -175,9 +208,18 @@ def test_stride_smoothness_and_latency_by_hand(constant_bag):
 
 
 def _write_sidecar(bag: Path, frames: int, split: int) -> None:
-    doc = {"tasks": [{"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": split - 1},
-                     {"instruction": "Place the red cube into the bowl", "start_frame": split, "end_frame": frames - 1}],
-           "annotator": "heuristic", "model": None, "repairs": [], "num_frames": frames, "fps": FPS, "instruction": INSTR}
+    doc = {
+        "tasks": [
+            {"instruction": "Pick up the red cube", "start_frame": 0, "end_frame": split - 1},
+            {"instruction": "Place the red cube into the bowl", "start_frame": split, "end_frame": frames - 1},
+        ],
+        "annotator": "heuristic",
+        "model": None,
+        "repairs": [],
+        "num_frames": frames,
+        "fps": FPS,
+        "instruction": INSTR,
+    }
     sidecar_path(bag).write_text(json.dumps(doc))
 
 
@@ -200,9 +242,15 @@ def test_subtask_timeline_annotated_vs_monitor(tmp_path, monkeypatch):
     pol = OffsetPolicy(np.zeros(14), np.zeros(14))
     ev = evaluate_bag(ep.path, pol, BagEvalConfig(fps=FPS))  # auto: the annotation feeds the policy
     assert ev.policy_subtask_source == "annotated"
-    assert [c["subtask"] for c in pol.calls] == ["Pick up the red cube"] * 20 + ["Place the red cube into the bowl"] * (T - 20)
+    assert [c["subtask"] for c in pol.calls] == ["Pick up the red cube"] * 20 + ["Place the red cube into the bowl"] * (
+        T - 20
+    )
     m = ev.metrics()["subtasks"]
-    assert m["annotated"]["spans"][1] == {"instruction": "Place the red cube into the bowl", "start_frame": 20, "end_frame": T - 1}
+    assert m["annotated"]["spans"][1] == {
+        "instruction": "Place the red cube into the bowl",
+        "start_frame": 20,
+        "end_frame": T - 1,
+    }
     # the monitor (template plan, same two steps) advances when a gripper closes and holds; its
     # index per frame vs the annotation gives the agreement and the boundary offset
     mon = ev.monitor.index
@@ -248,7 +296,9 @@ def test_truncated_bag_is_evaluated_on_its_readable_part(tmp_path):
 
 def test_bag_without_needed_topics_says_which(tmp_path):
     wrist = CAMERA_TOPICS["wrist_left"]
-    ep = write_synthetic_episode(tmp_path / "nowrist.mcap", duration_s=1.0, image_size=(32, 24), defects=Defects(omit_topics=(wrist,)))
+    ep = write_synthetic_episode(
+        tmp_path / "nowrist.mcap", duration_s=1.0, image_size=(32, 24), defects=Defects(omit_topics=(wrist,))
+    )
     with pytest.raises(EvalInputError, match="wrist_left"):
         evaluate_bag(ep.path, OffsetPolicy(np.zeros(14), np.zeros(14)), BagEvalConfig(fps=FPS))
     # a policy that only looks at the head camera can use the same bag
@@ -315,8 +365,21 @@ def test_eval_bag_command_same_metrics_for_ours_and_rosbags(tmp_path, tiny_check
     rb = copy_with_rosbags(ep.path, tmp_path / "rosbags_copy")
     assert (tmp_path / "rosbags_copy" / "metadata.yaml").is_file()  # a real rosbag2 folder
     out = tmp_path / "report"
-    res = CliRunner().invoke(app, ["eval", "bag", str(ep.path), str(tmp_path / "rosbags_copy"), "--checkpoint", str(tiny_checkpoint),
-                                   "--out", str(out), "--threads", "1"])
+    res = CliRunner().invoke(
+        app,
+        [
+            "eval",
+            "bag",
+            str(ep.path),
+            str(tmp_path / "rosbags_copy"),
+            "--checkpoint",
+            str(tiny_checkpoint),
+            "--out",
+            str(out),
+            "--threads",
+            "1",
+        ],
+    )
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "metrics.json").read_text())  # strict JSON (no NaN)
     ours, theirs = doc["bags"]
@@ -327,21 +390,31 @@ def test_eval_bag_command_same_metrics_for_ours_and_rosbags(tmp_path, tiny_check
     assert ours["horizon_errors"]["arm_mae_rad"] > 0  # an untrained policy is not the recording
     assert doc["overall"]["chunks"] == 2 * probe.frames
     html = (out / "index.html").read_text()
-    for name in ("error_vs_horizon.png", "latency.png", "bag00_ep_tracks.png", "bag00_ep_subtasks.png", "bag01_rosbags_copy_error.png"):
+    for name in (
+        "error_vs_horizon.png",
+        "latency.png",
+        "bag00_ep_tracks.png",
+        "bag00_ep_subtasks.png",
+        "bag01_rosbags_copy_error.png",
+    ):
         assert f"plots/{name}" in html
         from PIL import Image
 
         with Image.open(out / "plots" / name) as im:
             assert im.size[0] > 500 and im.size[1] > 250
     # a second run into the same folder needs --overwrite
-    res = CliRunner().invoke(app, ["eval", "bag", str(ep.path), "--checkpoint", str(tiny_checkpoint), "--out", str(out)])
+    res = CliRunner().invoke(
+        app, ["eval", "bag", str(ep.path), "--checkpoint", str(tiny_checkpoint), "--out", str(out)]
+    )
     assert res.exit_code != 0 and "--overwrite" in str(res.exception)
 
 
 @pytest.mark.slow
 def test_cli_user_mistakes_give_one_line_and_no_traceback(tmp_path, tiny_checkpoint):
     wrist = CAMERA_TOPICS["wrist_right"]
-    ep = write_synthetic_episode(tmp_path / "nowrist.mcap", duration_s=1.0, image_size=(32, 24), defects=Defects(omit_topics=(wrist,)))
+    ep = write_synthetic_episode(
+        tmp_path / "nowrist.mcap", duration_s=1.0, image_size=(32, 24), defects=Defects(omit_topics=(wrist,))
+    )
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     cases = [
         ([str(ep.path)], wrist),  # the checkpoint's policy looks at the wrist cameras
@@ -349,8 +422,24 @@ def test_cli_user_mistakes_give_one_line_and_no_traceback(tmp_path, tiny_checkpo
         ([str(ep.path), "--subtask-source", "sometimes"], "--subtask-source"),
     ]
     for args, expect in cases:
-        p = subprocess.run([sys.executable, "-m", "atomvla_core.cli", "eval", "bag", *args, "--checkpoint", str(tiny_checkpoint),
-                            "--out", str(tmp_path / "r")], capture_output=True, text=True, env=env, timeout=120)
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "atomvla_core.cli",
+                "eval",
+                "bag",
+                *args,
+                "--checkpoint",
+                str(tiny_checkpoint),
+                "--out",
+                str(tmp_path / "r"),
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=120,
+        )
         assert p.returncode == 2, p.stderr
         assert "Traceback" not in p.stderr and expect in p.stderr and p.stderr.startswith("error: ")
         assert not (tmp_path / "r" / "metrics.json").exists()

@@ -1,4 +1,5 @@
 """Evaluation metrics on hand-built inputs: every expected number is worked out in the test."""
+
 from __future__ import annotations
 
 import math

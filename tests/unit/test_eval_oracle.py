@@ -1,5 +1,6 @@
 """The oracle policy (`eval sim --policy oracle`): the expert's plan served as chunks through the
 eval's scheduler, ChunkStreamer and success check."""
+
 from __future__ import annotations
 
 import numpy as np

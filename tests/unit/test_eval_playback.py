@@ -1,4 +1,5 @@
 """Replay schedule of `atomvla bag play` (ROS-free): order, due times, rate, topic filter, loop, /clock."""
+
 from __future__ import annotations
 
 import itertools
@@ -33,12 +34,18 @@ def bag(tmp_path: Path) -> tuple[Path, np.ndarray, list[str]]:
         w.add_topic("/b", "std_msgs/msg/String", QosProfile(reliability="best_effort", depth=1))
         for i in order:
             ns = T0 + int(t[i] * NS)
-            w.write(topics[i], cdr.encode_joint_state(ns, [float(i)]) if topics[i] == "/a" else cdr.encode_string(str(i)), ns)
+            w.write(
+                topics[i],
+                cdr.encode_joint_state(ns, [float(i)]) if topics[i] == "/a" else cdr.encode_string(str(i)),
+                ns,
+            )
     return path, t, topics
 
 
 def _index(item) -> int:
-    return int(cdr.decode_joint_state(item.data).position[0]) if item.topic == "/a" else int(cdr.decode_string(item.data))
+    return (
+        int(cdr.decode_joint_state(item.data).position[0]) if item.topic == "/a" else int(cdr.decode_string(item.data))
+    )
 
 
 def test_every_message_in_log_time_order_at_its_recorded_offset(bag):

@@ -1,5 +1,6 @@
 """The privileged baseline: expert data from the sim without rendering, flow-matching training of
 the DiT head on ground-truth tokens, a pickle-free checkpoint that reloads to identical chunks."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,9 @@ from atomvla_core.eval.privileged import (
 )
 from atomvla_core.model.config import ActionHeadConfig
 
-SMALL = PrivilegedModelConfig(head=ActionHeadConfig(width=32, depth=1, num_heads=2, chunk_size=10, time_embed_dim=32),
-                              token_width=32, num_steps=4)
+SMALL = PrivilegedModelConfig(
+    head=ActionHeadConfig(width=32, depth=1, num_heads=2, chunk_size=10, time_embed_dim=32), token_width=32, num_steps=4
+)
 
 
 @pytest.fixture(autouse=True)
@@ -36,7 +38,10 @@ def data():
 
 def test_expert_data_has_ground_truth_features_and_chunks(data):
     assert data.seeds == [0, 1] and data.failed_seeds == []
-    assert data.features.shape == (len(data), len(FEATURE_NAMES)) and data.state.shape == data.action.shape == (len(data), 14)
+    assert data.features.shape == (len(data), len(FEATURE_NAMES)) and data.state.shape == data.action.shape == (
+        len(data),
+        14,
+    )
     f = data.features
     np.testing.assert_allclose(f[:, 3] ** 2 + f[:, 4] ** 2, 1.0)  # sin/cos of 4 yaw
     assert set(np.unique(f[:, 8] + f[:, 9])) == {1.0}  # exactly one arm
@@ -53,8 +58,13 @@ def test_training_reduces_the_loss_and_the_checkpoint_round_trips(tmp_path, data
     from atomvla_core.eval.sim_eval import SimEvalConfig
     from atomvla_core.model.checkpoint import PickleRefusedError, read_training_data
 
-    res = train_privileged(data, tmp_path / "priv", PrivilegedTrainConfig(steps=200, batch_size=32, log_every=25, warmup_steps=20),
-                           SMALL, progress=False)
+    res = train_privileged(
+        data,
+        tmp_path / "priv",
+        PrivilegedTrainConfig(steps=200, batch_size=32, log_every=25, warmup_steps=20),
+        SMALL,
+        progress=False,
+    )
     assert np.mean(res.losses[-2:]) < 0.6 * res.losses[0], res.losses
     loaded = PrivilegedPolicy.load(tmp_path / "priv")
     f, q = data.features[40], data.state[40]

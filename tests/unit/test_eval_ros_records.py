@@ -1,4 +1,5 @@
 """`atomvla eval ros` bookkeeping (ROS-free): episode end rules, records, eval-sim-compatible metrics."""
+
 from __future__ import annotations
 
 import json
@@ -19,8 +20,16 @@ class Clock:
 
 
 def _log(clock, **kw) -> RosEpisodeLog:
-    return RosEpisodeLog("none", 1000, "put the red cube into the bowl", 2, {"seed": 1000}, kw.get("max_duration_s", 5.0),
-                         kw.get("stall_timeout_s", 3.0), wall_clock=clock)
+    return RosEpisodeLog(
+        "none",
+        1000,
+        "put the red cube into the bowl",
+        2,
+        {"seed": 1000},
+        kw.get("max_duration_s", 5.0),
+        kw.get("stall_timeout_s", 3.0),
+        wall_clock=clock,
+    )
 
 
 def test_end_rules_success_timeout_latch_and_stall():
@@ -81,7 +90,10 @@ def test_metrics_are_eval_sim_format_plus_runner(tmp_path):
     index = write_ros_report(res, tmp_path)
     doc = json.loads((tmp_path / "metrics.json").read_text())
     assert doc["format"] == "atomvla-eval-sim/1" and doc["runner"] == "ros"
-    assert doc["per_perturbation"][0]["successes"] == 1 and doc["overall"]["end_reasons"] == {"success": 1, "timeout": 1}
+    assert doc["per_perturbation"][0]["successes"] == 1 and doc["overall"]["end_reasons"] == {
+        "success": 1,
+        "timeout": 1,
+    }
     assert "ROS graph" in index.read_text()
 
 

@@ -1,5 +1,6 @@
 """`eval sim` refuses to evaluate on layout seeds the checkpoint trained on (unless
 --allow-train-seeds) and warns about seeds below the held-out range."""
+
 from __future__ import annotations
 
 import json
@@ -56,8 +57,22 @@ def test_eval_sim_cli_refuses_then_allows_with_the_flag(tmp_path, seeded_checkpo
 
     from atomvla_core.cli import UserError, app
 
-    base = ["eval", "sim", "--checkpoint", str(seeded_checkpoint), "--episodes", "1", "--max-duration", "0.2",
-            "--camera-size", "32x24", "--inference-delay", "0.05", "--threads", "1"]
+    base = [
+        "eval",
+        "sim",
+        "--checkpoint",
+        str(seeded_checkpoint),
+        "--episodes",
+        "1",
+        "--max-duration",
+        "0.2",
+        "--camera-size",
+        "32x24",
+        "--inference-delay",
+        "0.05",
+        "--threads",
+        "1",
+    ]
     with pytest.raises(UserError, match=r"19.*--allow-train-seeds"):
         CliRunner().invoke(app, [*base, "--seed", "19", "--out", str(tmp_path / "a")], catch_exceptions=False)
     assert not (tmp_path / "a").exists()  # refused before anything was written
@@ -94,6 +109,20 @@ def test_eval_ros_cli_refuses_training_seeds_before_starting_any_node(tmp_path, 
     from atomvla_core.cli import UserError, app
 
     with pytest.raises(UserError, match=r"19.*--allow-train-seeds"):
-        CliRunner().invoke(app, ["eval", "ros", "--checkpoint", str(seeded_checkpoint), "--episodes", "2", "--seed", "18",
-                                 "--out", str(tmp_path / "r")], catch_exceptions=False)
+        CliRunner().invoke(
+            app,
+            [
+                "eval",
+                "ros",
+                "--checkpoint",
+                str(seeded_checkpoint),
+                "--episodes",
+                "2",
+                "--seed",
+                "18",
+                "--out",
+                str(tmp_path / "r"),
+            ],
+            catch_exceptions=False,
+        )
     assert not (tmp_path / "r").exists()

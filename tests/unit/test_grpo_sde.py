@@ -1,4 +1,5 @@
 """The Flow-SDE sampler of GRPO: Gaussian step log-probs, preserved marginals, KL, advantages."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,15 @@ from scipy import stats
 
 from atomvla_core.model.flow import EulerSampler
 from atomvla_core.train.grpo_sde import (
-    FlowSDESampler, chain_log_probs, chain_step_means, gaussian_step_kl, group_advantages, grpo_loss, sde_mean,
-    sde_std, step_stds,
+    FlowSDESampler,
+    chain_log_probs,
+    chain_step_means,
+    gaussian_step_kl,
+    group_advantages,
+    grpo_loss,
+    sde_mean,
+    sde_std,
+    step_stds,
 )
 
 # A 1-D flow whose exact velocity is known: data a ~ 0.4 N(-1.5, 0.3^2) + 0.6 N(1.0, 0.3^2).
@@ -70,8 +78,12 @@ def test_noise_schedule_is_finite_and_vanishes_at_the_data_end():
 def test_sde_marginals_match_the_ode_on_a_toy_flow():
     n, K = 4000, 50
     ode = EulerSampler()(exact_velocity, torch.randn(n, 1, generator=torch.Generator().manual_seed(0)), K).actions
-    sde = FlowSDESampler(0.7)(exact_velocity, torch.randn(n, 1, generator=torch.Generator().manual_seed(1)), K,
-                              generator=torch.Generator().manual_seed(2)).actions
+    sde = FlowSDESampler(0.7)(
+        exact_velocity,
+        torch.randn(n, 1, generator=torch.Generator().manual_seed(1)),
+        K,
+        generator=torch.Generator().manual_seed(2),
+    ).actions
     rng = np.random.default_rng(3)
     data = MEANS.numpy()[rng.choice(2, n, p=WEIGHTS.numpy())] + SD * rng.normal(size=n)
     ode, sde = ode.flatten().numpy(), sde.flatten().numpy()
@@ -96,8 +108,13 @@ def test_kl_closed_form():
     # it is the KL of the Gaussian transitions: check one step against torch.distributions
     k = 1
     std = float(step_stds(4, 0.7)[k])
-    kl_t = torch.distributions.kl_divergence(torch.distributions.Normal(means[:, k], std),
-                                             torch.distributions.Normal(ref[:, k], std)).flatten(1).sum(1)
+    kl_t = (
+        torch.distributions.kl_divergence(
+            torch.distributions.Normal(means[:, k], std), torch.distributions.Normal(ref[:, k], std)
+        )
+        .flatten(1)
+        .sum(1)
+    )
     assert torch.allclose(kl_t, torch.full((3,), float(0.1**2 * 10 / (2 * var[k]))), rtol=1e-4)
 
 

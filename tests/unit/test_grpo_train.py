@@ -1,4 +1,5 @@
 """GRPO on the tiny policy: KL to pi_ref, only the head changes, a known reward goes up."""
+
 from __future__ import annotations
 
 import json
@@ -51,8 +52,20 @@ def sft_and_wm(tmp_path_factory):
 
 def test_kl_zero_at_start_positive_after_update_and_only_head_changes(sft_and_wm):
     root = sft_and_wm
-    res = run_grpo_training(root / "sft", root / "wm", root / "grpo", steps=3, synthetic=True, synthetic_episodes=2,
-                            state_stride=4, states_per_step=2, num_candidates=4, lr=1e-3, device="cpu", progress=False)
+    res = run_grpo_training(
+        root / "sft",
+        root / "wm",
+        root / "grpo",
+        steps=3,
+        synthetic=True,
+        synthetic_episodes=2,
+        state_stride=4,
+        states_per_step=2,
+        num_candidates=4,
+        lr=1e-3,
+        device="cpu",
+        progress=False,
+    )
     h = res.history
     assert h[0]["kl"] == 0.0  # the first update is evaluated at pi = pi_ref
     assert h[1]["kl"] > 0 and h[2]["kl"] > 0
@@ -90,15 +103,27 @@ def test_grpo_raises_a_known_reward():
     def evaluate() -> float:  # mean reward of 64 SDE samples from fixed noise
         with torch.no_grad():
             ep = eps[0]
-            ctx = policy.encode_observations([{c: ep.images[c][0] for c in ep.images}], ep.state[:1],
-                                             [ep.instruction], [ep.subtask_at(0)]).repeat(64)
-            out = policy.sample(ctx, num_steps=5, generator=torch.Generator().manual_seed(0), sampler=FlowSDESampler(0.7))
+            ctx = policy.encode_observations(
+                [{c: ep.images[c][0] for c in ep.images}], ep.state[:1], [ep.instruction], [ep.subtask_at(0)]
+            ).repeat(64)
+            out = policy.sample(
+                ctx, num_steps=5, generator=torch.Generator().manual_seed(0), sampler=FlowSDESampler(0.7)
+            )
             chunks = norm.unnormalize_action(out.actions.double()).float()
         return float(reward_fn(None, chunks)["reward"].mean())
 
     before = evaluate()
-    cfg = GRPOConfig(steps=20, states_per_step=2, num_candidates=8, lr=3e-3, kl_weight=0.0, num_flow_steps=5,
-                     state_stride=2, progress=False, device="cpu")
+    cfg = GRPOConfig(
+        steps=20,
+        states_per_step=2,
+        num_candidates=8,
+        lr=3e-3,
+        kl_weight=0.0,
+        num_flow_steps=5,
+        state_stride=2,
+        progress=False,
+        device="cpu",
+    )
     res = train_grpo(policy, eps, cfg, None, reward_fn=reward_fn)
     after = evaluate()
     first = np.mean([h["reward_mean"] for h in res.history[:5]])
@@ -118,10 +143,15 @@ def test_batched_step_means_equal_the_sequential_ones():
         torch.nn.init.normal_(p, std=0.05)
     ep = eps[0]
     with torch.no_grad():
-        ctx = policy.encode_observations([{c: ep.images[c][t] for c in ep.images} for t in (0, 3)], ep.state[[0, 3]],
-                                         [ep.instruction] * 2, ["a", "a longer subtask text"])
-        chain = FlowSDESampler(0.7)(policy.velocity_fn(ctx), torch.randn(2, 10, 14), 4,
-                                    generator=torch.Generator().manual_seed(0)).chain
+        ctx = policy.encode_observations(
+            [{c: ep.images[c][t] for c in ep.images} for t in (0, 3)],
+            ep.state[[0, 3]],
+            [ep.instruction] * 2,
+            ["a", "a longer subtask text"],
+        )
+        chain = FlowSDESampler(0.7)(
+            policy.velocity_fn(ctx), torch.randn(2, 10, 14), 4, generator=torch.Generator().manual_seed(0)
+        ).chain
         seq = chain_step_means(policy.velocity_fn(ctx), chain, 0.7)
         bat = all_step_means(policy.head, ctx, chain, 0.7)
     assert float(seq.abs().mean()) > 0.1

@@ -1,5 +1,6 @@
 """The sim launcher's node list: the shim renders only the views the checkpoint's policy reads,
 unless the run records (then the MCAP has every camera)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,12 +18,15 @@ def _shim_params(cfg: SimRunConfig) -> dict[str, str]:
     return dict(argv[i + 1].split(":=", 1) for i, a in enumerate(argv) if a == "-p")
 
 
-@pytest.mark.parametrize("record,render_unused,off", [
-    (None, None, {"wrist_left", "wrist_right"}),  # not recording: unused views switched off
-    ("/tmp/x", None, set()),  # recording: every view rendered
-    (None, True, set()),
-    ("/tmp/x", False, {"wrist_left", "wrist_right"}),
-])
+@pytest.mark.parametrize(
+    "record,render_unused,off",
+    [
+        (None, None, {"wrist_left", "wrist_right"}),  # not recording: unused views switched off
+        ("/tmp/x", None, set()),  # recording: every view rendered
+        (None, True, set()),
+        ("/tmp/x", False, {"wrist_left", "wrist_right"}),
+    ],
+)
 def test_shim_renders_only_the_policys_cameras_unless_recording(record, render_unused, off) -> None:
     p = _shim_params(SimRunConfig(checkpoint=CKPT, record=record, render_unused_cameras=render_unused))
     assert {c for c in ("head", "wrist_left", "wrist_right") if p.get(f"cameras.{c}.rate_hz") == "0.0"} == off

@@ -1,4 +1,5 @@
 """What the Qwen3-VL backbone sees: prompts per input mode, placeholders, features, real-weights loading."""
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,11 @@ def test_task_text_per_mode():
     assert task_text(INSTR, SUB, "instruction_subtask") == f"Task: {INSTR}\nSubtask: {SUB}"
     assert task_text(INSTR, "", "instruction_subtask") == f"Task: {INSTR}"  # unannotated frame
     p = build_prompt(["head", "wrist_left"], 2, INSTR, SUB, "instruction")
-    assert p == ("<|im_start|>user\nhead: <|vision_start|><|image_pad|><|image_pad|><|vision_end|>\n"
-                 "wrist_left: <|vision_start|><|image_pad|><|image_pad|><|vision_end|>\n"
-                 f"Task: {INSTR}<|im_end|>\n<|im_start|>assistant\n")
+    assert p == (
+        "<|im_start|>user\nhead: <|vision_start|><|image_pad|><|image_pad|><|vision_end|>\n"
+        "wrist_left: <|vision_start|><|image_pad|><|image_pad|><|vision_end|>\n"
+        f"Task: {INSTR}<|im_end|>\n<|im_start|>assistant\n"
+    )
 
 
 def test_the_three_input_modes_feed_different_token_ids(policies):
@@ -52,7 +55,9 @@ def test_the_three_input_modes_feed_different_token_ids(policies):
         n_pad = ids[mode].count(p.processor.token_ids["<|image_pad|>"])
         assert n_pad == 3 * p.config.backbone.tokens_per_image == 48
         assert text.index("head:") < text.index("wrist_left:") < text.index("wrist_right:")
-        assert torch.equal(inputs["mm_token_type_ids"][0].bool(), inputs["input_ids"][0] == p.processor.token_ids["<|image_pad|>"])
+        assert torch.equal(
+            inputs["mm_token_type_ids"][0].bool(), inputs["input_ids"][0] == p.processor.token_ids["<|image_pad|>"]
+        )
         assert inputs["pixel_values"].shape == (3 * 64, 3 * 2 * 8 * 8)  # 3 images x 8x8 patches, resized to 64x64
     image_only, instr, full = ids["image_only"], ids["instruction"], ids["instruction_subtask"]
     assert len(image_only) < len(instr) < len(full)
@@ -64,6 +69,7 @@ def test_the_three_input_modes_feed_different_token_ids(policies):
 def test_features_follow_the_text_only_where_the_mode_shows_it(policies):
     """Changing the subtask changes H_t in instruction_subtask mode only; changing the instruction
     changes it in both text modes; image-only sees neither."""
+
     def feats(p, instr, sub):
         with torch.no_grad():
             ctx = p.encode_observations([_images()], np.zeros((1, 14)), [instr], [sub])
@@ -133,8 +139,9 @@ def test_real_weights_load_from_a_local_directory(tmp_path):
     hf = Qwen3VLForConditionalGeneration(hf_vlm_config(base.backbone, ids))
     hf.save_pretrained(tmp_path)
     tok.save_pretrained(tmp_path)
-    (tmp_path / "preprocessor_config.json").write_text(json.dumps(
-        {"image_processor_type": "Qwen2VLImageProcessorFast", **default_preprocessor(base.backbone)}))
+    (tmp_path / "preprocessor_config.json").write_text(
+        json.dumps({"image_processor_type": "Qwen2VLImageProcessorFast", **default_preprocessor(base.backbone)})
+    )
     assert not list(tmp_path.glob("*.bin")) and list(tmp_path.glob("*.safetensors"))
 
     policy = AtomVLAPolicy.build(base.replace(**{"backbone.weights_dir": str(tmp_path)}))

@@ -1,4 +1,5 @@
 """Checkpoints: self-contained, round-trip identical, pickle refused."""
+
 from __future__ import annotations
 
 import json
@@ -39,8 +40,14 @@ def saved(tmp_path_factory):
 def test_layout_is_self_contained(saved):
     _, path = saved
     names = sorted(str(f.relative_to(path)) for f in path.rglob("*") if f.is_file())
-    assert names == ["config.json", "model.safetensors", "normalization.json", "preprocessor_config.json",
-                     "tokenizer/tokenizer.json", "tokenizer/tokenizer_config.json"]
+    assert names == [
+        "config.json",
+        "model.safetensors",
+        "normalization.json",
+        "preprocessor_config.json",
+        "tokenizer/tokenizer.json",
+        "tokenizer/tokenizer_config.json",
+    ]
     meta = json.loads((path / "config.json").read_text())
     assert meta["format"] == "atomvla-policy" and meta["policy"]["name"] == "tiny"
     assert meta["policy"]["backbone"]["input_mode"] == "instruction"
@@ -145,7 +152,9 @@ def test_backbone_can_stay_in_the_weights_directory(saved, tmp_path):
     with safe_open(str(ck / "model.safetensors"), "pt") as f:
         assert all(k.startswith("head.") for k in f.keys())
     q = load_policy(ck)
-    np.testing.assert_array_equal(q.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0),
-                                  p.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0))
+    np.testing.assert_array_equal(
+        q.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0),
+        p.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0),
+    )
     with pytest.raises(CheckpointError, match="saved without its backbone"):
         load_policy(ck, weights_dir=tmp_path / "nowhere")

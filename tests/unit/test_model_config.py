@@ -1,11 +1,15 @@
 """Policy configs: the 4B backbone at its real size (meta device), the registry, serialisation."""
+
 from __future__ import annotations
 
 import pytest
 import torch
 
 from atomvla_core.model.config import (
-    QWEN3VL_4B_PARAMETERS, PolicyConfig, get_policy_config, qwen3vl_4b_vlm_config,
+    QWEN3VL_4B_PARAMETERS,
+    PolicyConfig,
+    get_policy_config,
+    qwen3vl_4b_vlm_config,
 )
 
 
@@ -50,12 +54,15 @@ def test_dict_round_trip_and_dotted_replace():
     assert again.backbone.input_mode == "instruction" and again.head.chunk_size == 4
 
 
-@pytest.mark.parametrize("change, message", [
-    ({"backbone.input_mode": "images"}, "input_mode must be one of"),
-    ({"backbone.image_size": (60, 64)}, "multiples of patch"),
-    ({"backbone.feature_layer": 3}, "feature_layer must be in 1..2"),
-    ({"head.num_heads": 5}, "divisible by num_heads"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ({"backbone.input_mode": "images"}, "input_mode must be one of"),
+        ({"backbone.image_size": (60, 64)}, "multiples of patch"),
+        ({"backbone.feature_layer": 3}, "feature_layer must be in 1..2"),
+        ({"head.num_heads": 5}, "divisible by num_heads"),
+    ],
+)
 def test_bad_configs_are_rejected_with_the_reason(change, message):
     with pytest.raises(ValueError, match=message):
         get_policy_config("tiny").replace(**change)

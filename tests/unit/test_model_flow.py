@@ -1,4 +1,5 @@
 """Flow matching as method.md states it: interpolation, target, loss, and the Euler sampler."""
+
 from __future__ import annotations
 
 import torch

@@ -1,4 +1,5 @@
 """Training, in-process inference and ROS camera ingest resize a frame to the same pixels."""
+
 import numpy as np
 import simplejpeg
 from hypothesis import given, settings
@@ -16,7 +17,7 @@ def _frame(seed: int, w: int = 320, h: int = 180) -> np.ndarray:
     img = np.zeros((h, w, 3), np.uint8)
     img[:] = rng.integers(0, 255, 3)
     x, y = rng.integers(0, w - 12), rng.integers(0, h - 12)
-    img[y:y + 10, x:x + 10] = (220, 20, 20)  # a small "cube": the detail a filter change would blur differently
+    img[y : y + 10, x : x + 10] = (220, 20, 20)  # a small "cube": the detail a filter change would blur differently
     return img
 
 

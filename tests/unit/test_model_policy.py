@@ -1,4 +1,5 @@
 """AtomVLAPolicy: the DiT head, normalisation, predict_chunk in robot units, cached contexts."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,7 +25,9 @@ def _images(seed: int = 0):
 
 def _head(seed=0) -> DiTActionHead:
     torch.manual_seed(seed)
-    head = DiTActionHead(ActionHeadConfig(width=32, depth=2, num_heads=4, chunk_size=6, time_embed_dim=16), context_dim=24)
+    head = DiTActionHead(
+        ActionHeadConfig(width=32, depth=2, num_heads=4, chunk_size=6, time_embed_dim=16), context_dim=24
+    )
     # leave the adaLN-Zero init so the output depends on its inputs
     for p in head.parameters():
         torch.nn.init.normal_(p, std=0.2)
@@ -135,8 +138,9 @@ def test_predict_chunk_in_robot_units_and_reproducible(policy):
 
 def test_noise_scale_shrinks_the_spread_of_chunks_and_zero_is_deterministic(policy):
     def spread(scale):
-        chunks = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, noise_scale=scale)
-                           for s in range(6)])
+        chunks = np.stack(
+            [policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, noise_scale=scale) for s in range(6)]
+        )
         return float(chunks.std(axis=0).mean()), chunks
 
     s1, c1 = spread(1.0)
@@ -158,8 +162,8 @@ def test_batched_prediction_matches_single(policy):
     noise = torch.randn((2, 10, 14), generator=gen)
     for i in range(2):
         with torch.no_grad():
-            ctx = policy.encode_observations([imgs[i]], states[i:i + 1], [[INSTR, INSTR + " now"][i]], [[SUB, ""][i]])
-            one = policy.sample(ctx, noise=noise[i:i + 1]).actions
+            ctx = policy.encode_observations([imgs[i]], states[i : i + 1], [[INSTR, INSTR + " now"][i]], [[SUB, ""][i]])
+            one = policy.sample(ctx, noise=noise[i : i + 1]).actions
         np.testing.assert_allclose(policy.normalizer.unnormalize_action(one.double().numpy())[0], batch[i], atol=1e-5)
 
 
@@ -171,7 +175,9 @@ def test_cached_context_runs_only_the_head(policy):
     hook = policy.backbone.register_forward_hook(lambda *a: calls.append(1))
     try:
         with torch.no_grad():
-            out = policy.sample(ctx.repeat(5), num_steps=4, generator=torch.Generator().manual_seed(0), return_chain=True)
+            out = policy.sample(
+                ctx.repeat(5), num_steps=4, generator=torch.Generator().manual_seed(0), return_chain=True
+            )
     finally:
         hook.remove()
     assert calls == [] and out.actions.shape == (5, 10, 14) and out.chain.shape == (5, 5, 10, 14)

@@ -1,4 +1,5 @@
 """The generated URDF/MJCF match the facts file and each other (frames to 1e-6 m)."""
+
 from __future__ import annotations
 
 import subprocess
@@ -29,18 +30,23 @@ def _facts() -> tuple[dict[str, dict], dict[str, dict]]:
             j2 = {k: (v.replace("S_", f"{side}_") if isinstance(v, str) else v) for k, v in j.items()}
             joints[j2["name"]] = j2
     for name, v in doc["links"].items():
-        for n in ([name.replace("S_", f"{s}_") for s in ("left", "right")] if name.startswith("S_") else [name]):
+        for n in [name.replace("S_", f"{s}_") for s in ("left", "right")] if name.startswith("S_") else [name]:
             links[n] = v
     return joints, links
 
 
 JOINTS, LINKS = _facts()
 MOVING = {n: j for n, j in JOINTS.items() if j["type"] != "fixed"}
-CAMERA_SITES = {"camera_head_left_link": "head_camera", "left_D405_link": "wrist_left_camera",
-                "right_D405_link": "wrist_right_camera"}
+CAMERA_SITES = {
+    "camera_head_left_link": "head_camera",
+    "left_D405_link": "wrist_left_camera",
+    "right_D405_link": "wrist_right_camera",
+}
 FRAME_SITES = {
-    "left_gripper_link": "left_gripper_link_site", "right_gripper_link": "right_gripper_link_site",
-    "left_grasp": "left_grasp_site", "right_grasp": "right_grasp_site",
+    "left_gripper_link": "left_gripper_link_site",
+    "right_gripper_link": "right_gripper_link_site",
+    "left_grasp": "left_grasp_site",
+    "right_grasp": "right_grasp_site",
     **{link: f"{link}_site" for link in CAMERA_SITES},
 }
 

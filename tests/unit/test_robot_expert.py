@@ -1,4 +1,5 @@
 """The scripted pick-and-place expert: kinematic checks and one closed-loop run in MuJoCo."""
+
 from __future__ import annotations
 
 import mujoco
@@ -48,7 +49,9 @@ def test_plan_reaches_the_object_and_respects_limits(expert, side, cube, bowl) -
     # phases in order, contiguous, covering the plan
     assert [p.name for p in plan.phases] == list(PHASES)
     assert plan.phases[0].start_frame == 0 and plan.phases[-1].end_frame == len(T) - 1
-    for a, b in zip(plan.phases, plan.phases[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
+    for a, b in zip(
+        plan.phases, plan.phases[1:], strict=False
+    ):  # strict=False: pairwise (the [1:] side is one shorter)
         assert b.start_frame == a.end_frame + 1
     # the grasp centre is on the object at the end of the descent, with the fingers across its faces
     g = plan.phase("descend").end_frame
@@ -111,7 +114,12 @@ def _world(cube: np.ndarray, bowl: np.ndarray) -> tuple[mujoco.MjModel, mujoco.M
     # a bowl stand-in: a tray 16 cm across, walls 4 cm high, bottom at the target origin
     tray = wb.add_body(name="tray", pos=bowl[:3, 3].tolist())
     tray.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, -0.0025], size=[0.08, 0.08, 0.0025])
-    for x, y, sx, sy in ((0.08, 0, 0.003, 0.08), (-0.08, 0, 0.003, 0.08), (0, 0.08, 0.08, 0.003), (0, -0.08, 0.08, 0.003)):
+    for x, y, sx, sy in (
+        (0.08, 0, 0.003, 0.08),
+        (-0.08, 0, 0.003, 0.08),
+        (0, 0.08, 0.08, 0.003),
+        (0, -0.08, 0.08, 0.003),
+    ):
         tray.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[x, y, 0.02], size=[sx, sy, 0.02])
     m = spec.compile()
     d = mujoco.MjData(m)
@@ -148,12 +156,17 @@ def test_plans_succeed_over_the_workspace_without_sagging(expert) -> None:
     for k in range(10):
         side = "left" if k % 2 == 0 else "right"
         sign = 1.0 if side == "left" else -1.0
-        cube = _T([rng.uniform(0.38, 0.58), sign * rng.uniform(0.0, 0.35), TABLE_TOP + CUBE_HALF], rng.uniform(-np.pi, np.pi))
+        cube = _T(
+            [rng.uniform(0.38, 0.58), sign * rng.uniform(0.0, 0.35), TABLE_TOP + CUBE_HALF], rng.uniform(-np.pi, np.pi)
+        )
         bowl = _T([rng.uniform(0.38, 0.58), sign * rng.uniform(0.0, 0.35), TABLE_TOP + 0.005])
         plan = expert.plan(home_position(), side, cube, bowl)
         for name in ("approach", "move"):
             p = plan.phase(name)
-            z = [expert.kin.pose(f"{side}_grasp", plan.targets[i])[2, 3] for i in range(max(p.start_frame - 1, 0), p.end_frame + 1)]
+            z = [
+                expert.kin.pose(f"{side}_grasp", plan.targets[i])[2, 3]
+                for i in range(max(p.start_frame - 1, 0), p.end_frame + 1)
+            ]
             assert min(z[0], z[-1]) - min(z) < 0.03, (k, name)
 
 

@@ -1,4 +1,5 @@
 """Pinocchio FK, Jacobians and the per-arm DLS IK."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -51,7 +52,9 @@ def test_fk_ignores_gripper_values_and_depends_on_torso(kin) -> None:
     q2 = q.copy()
     q2[[6, 13]] = 0.0
     np.testing.assert_allclose(kin.pose("left_grasp", q), kin.pose("left_grasp", q2))
-    assert np.linalg.norm(kin.pose("left_grasp", q, TORSO_DEFAULT + 0.2)[:3, 3] - kin.pose("left_grasp", q)[:3, 3]) > 0.05
+    assert (
+        np.linalg.norm(kin.pose("left_grasp", q, TORSO_DEFAULT + 0.2)[:3, 3] - kin.pose("left_grasp", q)[:3, 3]) > 0.05
+    )
 
 
 @pytest.mark.parametrize("side", ["left", "right"])

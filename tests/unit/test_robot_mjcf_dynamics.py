@@ -1,4 +1,5 @@
 """The MJCF's actuators: joint targets converge without oscillation; a closed gripper holds a cube."""
+
 from __future__ import annotations
 
 import mujoco

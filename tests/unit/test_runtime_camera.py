@@ -1,4 +1,5 @@
 """Camera ingest core: scaled JPEG decode + resize, and head-stamp synchronisation."""
+
 from __future__ import annotations
 
 import numpy as np

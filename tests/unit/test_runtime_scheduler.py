@@ -1,4 +1,5 @@
 """InferenceScheduler on a synthetic clock: no starvation when latency fits, recovery after a spike."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """Scripted-demo collection, the parts that need no physics: schedules, poses, options, messages."""
+
 from __future__ import annotations
 
 import io
@@ -10,7 +11,15 @@ import pytest
 from atomvla_core.data import cdr
 from atomvla_core.data.mcap_reader import BagReader
 from atomvla_core.data.mcap_writer import EpisodeMetadata
-from atomvla_core.data.recording_topics import CAMERA_TOPICS, INSTRUCTION, command_arm, command_gripper, feedback_arm, feedback_gripper, recording_topics
+from atomvla_core.data.recording_topics import (
+    CAMERA_TOPICS,
+    INSTRUCTION,
+    command_arm,
+    command_gripper,
+    feedback_arm,
+    feedback_gripper,
+    recording_topics,
+)
 from atomvla_core.robot import JOINT_NAMES
 from atomvla_core.sim.collect import (
     CollectConfig,
@@ -94,7 +103,9 @@ def test_unknown_task_and_existing_files_are_refused_before_anything_runs(tmp_pa
 
 def test_vendor_messages_round_trip_through_the_episode_file(tmp_path) -> None:
     path = tmp_path / "ep.mcap"
-    rec = VendorTopicRecorder(path, EpisodeMetadata(instruction="put the red cube into the bowl"), ("head", "wrist_left", "wrist_right"))
+    rec = VendorTopicRecorder(
+        path, EpisodeMetadata(instruction="put the red cube into the bowl"), ("head", "wrist_left", "wrist_right")
+    )
     q = np.arange(14, dtype=float) / 10.0
     v, f = q + 100.0, q + 200.0
     img = np.zeros((18, 32, 3), dtype=np.uint8)
@@ -135,9 +146,29 @@ def test_vendor_messages_round_trip_through_the_episode_file(tmp_path) -> None:
 def test_summary_counts_and_table(tmp_path) -> None:
     s = CollectSummary("cube_to_bowl", tmp_path)
     s.results = [
-        EpisodeResult("cube_to_bowl_seed0000", 0, "left", "success", frames=200, duration_s=200 / 15, wall_s=4.0, bytes=3_000_000, kept=True),
-        EpisodeResult("cube_to_bowl_seed0001", 1, "right", "failure", "the red cube was not lifted", frames=190,
-                      duration_s=190 / 15, wall_s=6.0, bytes=0, kept=False),
+        EpisodeResult(
+            "cube_to_bowl_seed0000",
+            0,
+            "left",
+            "success",
+            frames=200,
+            duration_s=200 / 15,
+            wall_s=4.0,
+            bytes=3_000_000,
+            kept=True,
+        ),
+        EpisodeResult(
+            "cube_to_bowl_seed0001",
+            1,
+            "right",
+            "failure",
+            "the red cube was not lifted",
+            frames=190,
+            duration_s=190 / 15,
+            wall_s=6.0,
+            bytes=0,
+            kept=False,
+        ),
     ]
     tot = s.totals()
     assert (tot["episodes"], tot["successes"], tot["kept"], tot["frames"]) == (2, 1, 1, 200)
@@ -157,7 +188,10 @@ def test_ground_truth_names_follow_a_paraphrased_instruction_and_cover_the_episo
     plan = (Subtask("Pick up the red cube", 0, 90), Subtask("Place the red cube into the bowl", 91, 180))
     subs, problems = ground_truth_subtasks(plan, 196, "grab the crimson cube and set it in the bowl")
     assert problems == []
-    assert subs == (Subtask("Pick up the crimson cube", 0, 90), Subtask("Place the crimson cube into the bowl", 91, 195))
+    assert subs == (
+        Subtask("Pick up the crimson cube", 0, 90),
+        Subtask("Place the crimson cube into the bowl", 91, 195),
+    )
     subs, problems = ground_truth_subtasks(plan, 196, "put the red cube into the bowl")
     assert problems == [] and [s.instruction for s in subs] == [s.instruction for s in plan]
     # An instruction that is no pick-and-place: the layout names are kept and the problem is reported.

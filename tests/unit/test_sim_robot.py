@@ -1,5 +1,6 @@
 """SimRobot: seeded resets are bit-reproducible, the success check follows the cube, targets drive
 the joints, perturbations show up in the physics scene."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -85,7 +86,7 @@ def test_reset_observation_contents():
     # objects rest on the table after the settle steps
     top = sim.layout.workspace.table.height
     assert obs.object_poses["red_cube"][2] == pytest.approx(top + 0.02, abs=2e-3)
-    assert np.linalg.norm(sim.data.qvel[sim.index.object_dof["red_cube"]:][:6]) < 0.05
+    assert np.linalg.norm(sim.data.qvel[sim.index.object_dof["red_cube"] :][:6]) < 0.05
 
 
 def test_targets_drive_joints_and_bad_targets_raise():
@@ -142,7 +143,9 @@ def test_success_follows_the_cube_pose():
     sim = SimRobot(NO_CAMERAS)
     obs = sim.reset("cube_to_bowl", seed=2, perturbation="height", render=False)
     bowl = obs.object_poses["bowl"]
-    assert bowl[2] == pytest.approx(sim.layout.workspace.table.height + sim.layout.platforms[0].height + 0.008, abs=2e-3)
+    assert bowl[2] == pytest.approx(
+        sim.layout.workspace.table.height + sim.layout.platforms[0].height + 0.008, abs=2e-3
+    )
     sim.set_object_pose("red_cube", bowl[:3] + [0.0, 0.0, 0.03])  # dropped into the raised bowl
     assert sim.in_target() and not sim.is_success()  # inside at once; success needs the 0.5 s rest
     for _ in range(30):  # 0.6 s

@@ -1,5 +1,6 @@
 """Shim logic without ROS: vendor command checks, warning throttle, pacing and schedules
 (synthetic clocks throughout)."""
+
 from __future__ import annotations
 
 import math

@@ -2,6 +2,7 @@
 
 Physics cases run real MuJoCo states through SimRobot; the monitor's timing logic is checked on
 synthetic streams against a brute-force definition."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -45,7 +46,7 @@ def test_cube_at_rest_in_the_bowl_succeeds_only_after_the_dwell():
     assert all(inside)  # the predicate held throughout: only the dwell separates it from success
     first = t[ok.index(True)]
     assert DWELL - 1e-6 <= first - t0 <= DWELL + 0.1, first - t0  # + the 1 mm drop settling, 100 Hz samples
-    assert all(ok[ok.index(True):])  # and it stays while the cube rests
+    assert all(ok[ok.index(True) :])  # and it stays while the cube rests
     assert sim.observe(render=False).success and sim.success_monitor.first_success_time == pytest.approx(first)
 
 
@@ -170,8 +171,11 @@ def test_success_iff_every_condition_held_for_a_dwell_window(stream, dwell):
         assert got == want == m.success, (i, conds, times)
         assert m.achieved == (m.first_success_time is not None)
     # latched: achieved iff success at some sample; first_success_time is the first such sample
-    ever = [j for j in range(len(times)) if any(all(conds[k : j + 1]) and times[j] - times[k] >= dwell - 1e-9
-                                                 for k in range(j + 1))]
+    ever = [
+        j
+        for j in range(len(times))
+        if any(all(conds[k : j + 1]) and times[j] - times[k] >= dwell - 1e-9 for k in range(j + 1))
+    ]
     assert m.achieved == bool(ever)
     if ever:
         assert m.first_success_time == times[ever[0]]

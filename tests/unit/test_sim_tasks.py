@@ -1,5 +1,6 @@
 """Task registry and perturbations: layouts are deterministic, valid, and each perturbation
 changes exactly what it claims to (no MuJoCo compile needed for most of these)."""
+
 from __future__ import annotations
 
 import math

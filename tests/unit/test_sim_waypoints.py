@@ -1,5 +1,6 @@
 """Waypoint motion used by `make demo`: respects the joint limits, ends on every waypoint, and
 the demo poses are reachable in the sim without touching the table."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,11 +16,15 @@ LIMITS = load_joint_limits()
 
 
 @settings(max_examples=15, deadline=None)
-@given(u=st.lists(st.lists(st.floats(0.0, 1.0), min_size=14, max_size=14), min_size=1, max_size=4),
-       frac=st.floats(0.2, 1.0))
+@given(
+    u=st.lists(st.lists(st.floats(0.0, 1.0), min_size=14, max_size=14), min_size=1, max_size=4),
+    frac=st.floats(0.2, 1.0),
+)
 def test_random_waypoints_stay_within_position_and_velocity_limits(u, frac):
     lo, hi = LIMITS.lower, LIMITS.upper
-    wps = [Waypoint(f"w{i}", tuple(np.clip(lo + np.asarray(x) * (hi - lo), lo, hi)), hold_s=0.1) for i, x in enumerate(u)]
+    wps = [
+        Waypoint(f"w{i}", tuple(np.clip(lo + np.asarray(x) * (hi - lo), lo, hi)), hold_s=0.1) for i, x in enumerate(u)
+    ]
     tr = WaypointTrajectory(home_position(), wps, LIMITS, speed_fraction=frac)
     dt = 4e-3
     ts = np.arange(0.0, tr.duration + 0.05, dt)

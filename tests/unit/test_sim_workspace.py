@@ -1,6 +1,7 @@
 """The sampling regions of the task workspace are reachable (pinocchio IK, default torso pose):
 gripper pointing down at grasp height with the yaw range a cube needs, and higher up for the lift
 and the release over a raised bowl."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """Grasp detection against MuJoCo ground truth: the scripted expert's real grasps are detected after
 they happen, and closes beside or above the cube (the expert aimed off it) are never called a grasp."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -11,7 +12,9 @@ from atomvla_core.sim.grasp_truth import expert_grasp_trace
 from atomvla_core.subtasks.plan import SubtaskPlan
 from atomvla_core.subtasks.progress import GraspDetector, ProgressConfig, SubtaskProgressTracker
 
-PICK_PLACE = SubtaskPlan("put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template")
+PICK_PLACE = SubtaskPlan(
+    "put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template"
+)
 CFG = ProgressConfig(subtask_timeout_s=None)
 
 
@@ -45,7 +48,10 @@ def test_expert_grasp_is_detected_after_it_happens(rig, seed):
     gt = trace.grasp_time
     assert gt is not None and trace.success, "the expert should grasp, lift and place the cube"
     t_det, t_adv, reason = _feed(trace)
-    assert t_det is not None and gt + CFG.grasp_hold_s - 0.05 <= t_det <= gt + 1.0, (gt, t_det)  # stops within the band ~20 ms before contact
+    assert t_det is not None and gt + CFG.grasp_hold_s - 0.05 <= t_det <= gt + 1.0, (
+        gt,
+        t_det,
+    )  # stops within the band ~20 ms before contact
     lift = float(trace.time[np.argmax(trace.held & trace.lifted)])
     assert t_det < lift + 0.5, "detected around the lift, before the transport is under way"
     # the tracker waits out the lift: its Pick -> Place switch lands where the demos' labels switch
@@ -53,11 +59,14 @@ def test_expert_grasp_is_detected_after_it_happens(rig, seed):
     assert abs(t_adv - trace.pick_end_time) < 0.25, (t_adv, trace.pick_end_time)
 
 
-@pytest.mark.parametrize("seed,offset,smooth", [
-    (502, (0.0, 0.0, 0.10), True),  # closes in the air above the cube
-    (2, (0.0, 0.04, 0.0), True),  # beside it
-    (3, (0.0, 0.05, 0.0), False),  # a finger lands on the cube, shoves it, then snaps shut
-])
+@pytest.mark.parametrize(
+    "seed,offset,smooth",
+    [
+        (502, (0.0, 0.0, 0.10), True),  # closes in the air above the cube
+        (2, (0.0, 0.04, 0.0), True),  # beside it
+        (3, (0.0, 0.05, 0.0), False),  # a finger lands on the cube, shoves it, then snaps shut
+    ],
+)
 def test_a_close_on_nothing_is_never_a_grasp(rig, seed, offset, smooth):
     sim, kin = rig
     trace = expert_grasp_trace(seed, grasp_offset=offset, sim=sim, kin=kin)

@@ -1,4 +1,5 @@
 """Heuristic annotator on synthetic scripted-like episodes: boundary error vs ground truth."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +7,13 @@ import pytest
 
 from atomvla_core.data.episode import Episode
 from atomvla_core.robot.spec import arm_slice, gripper_index
-from atomvla_core.subtasks.heuristic import HeuristicAnnotationError, HeuristicAnnotator, HeuristicConfig, boundary_errors, gripper_events
+from atomvla_core.subtasks.heuristic import (
+    HeuristicAnnotationError,
+    HeuristicAnnotator,
+    HeuristicConfig,
+    boundary_errors,
+    gripper_events,
+)
 from atomvla_core.subtasks.schema import Subtask
 from atomvla_core.subtasks.validate import check_invariants
 
@@ -117,7 +124,9 @@ def test_pick_place_boundaries_match_ground_truth() -> None:
 
 
 def test_two_object_sequence_boundaries() -> None:
-    errs = _boundary_errors(10, seed=1, instruction="put the red cube into the bowl, then put the blue cube on the plate", n_objects=2)
+    errs = _boundary_errors(
+        10, seed=1, instruction="put the red cube into the bowl, then put the blue cube on the plate", n_objects=2
+    )
     print(f"heuristic boundary error (2 objects, 10 eps): median {np.median(errs):.1f} frames, max {errs.max()}")
     assert len(errs) == 30
     assert np.median(errs) <= MEDIAN_BOUND_FRAMES
@@ -137,10 +146,14 @@ def test_measured_gripper_used_when_commands_are_flat() -> None:
 
 
 def test_names_come_from_the_instruction() -> None:
-    ep, _ = synthetic_episode(np.random.default_rng(3), instruction="Pick up the white mug and place it on the left plate.")
+    ep, _ = synthetic_episode(
+        np.random.default_rng(3), instruction="Pick up the white mug and place it on the left plate."
+    )
     res = HeuristicAnnotator().annotate(ep)
     assert [s.instruction for s in res.subtasks] == ["Pick up the white mug", "Place the white mug on the left plate"]
-    assert res.annotator == "heuristic" and res.subtasks[0].start_frame == 0 and res.subtasks[-1].end_frame == len(ep) - 1
+    assert (
+        res.annotator == "heuristic" and res.subtasks[0].start_frame == 0 and res.subtasks[-1].end_frame == len(ep) - 1
+    )
 
 
 def test_no_gripper_event_is_a_clear_error() -> None:

@@ -1,4 +1,5 @@
 """Object names and rule-based steps read from high-level instructions."""
+
 from __future__ import annotations
 
 import pytest
@@ -12,9 +13,18 @@ from atomvla_core.subtasks.vocabulary import VocabularyError, object_mentions, p
     [
         ("put the red cube into the bowl", ["Pick up the red cube", "Place the red cube into the bowl"]),
         ("Place the white mug on the left plate.", ["Pick up the white mug", "Place the white mug on the left plate"]),
-        ("pick up the white mug and place it on the left plate", ["Pick up the white mug", "Place the white mug on the left plate"]),
-        ("Please put the salt and pepper in the box", ["Pick up the salt and pepper", "Place the salt and pepper into the box"]),
-        ("stack the green block on top of the yellow block", ["Pick up the green block", "Place the green block on the yellow block"]),
+        (
+            "pick up the white mug and place it on the left plate",
+            ["Pick up the white mug", "Place the white mug on the left plate"],
+        ),
+        (
+            "Please put the salt and pepper in the box",
+            ["Pick up the salt and pepper", "Place the salt and pepper into the box"],
+        ),
+        (
+            "stack the green block on top of the yellow block",
+            ["Pick up the green block", "Place the green block on the yellow block"],
+        ),
         ("pick up the apple", ["Pick up the apple"]),
         ("open the drawer", ["Open the drawer"]),
         ("shut the top drawer", ["Close the top drawer"]),
@@ -22,9 +32,17 @@ from atomvla_core.subtasks.vocabulary import VocabularyError, object_mentions, p
         ("move the left arm to the bowl", ["Move arm to the bowl"]),
         (
             "put the red cube into the bowl, then put the blue cube on the plate",
-            ["Pick up the red cube", "Place the red cube into the bowl", "Pick up the blue cube", "Place the blue cube on the plate"],
+            [
+                "Pick up the red cube",
+                "Place the red cube into the bowl",
+                "Pick up the blue cube",
+                "Place the blue cube on the plate",
+            ],
         ),
-        ("open the drawer and put the cup in it", ["Open the drawer", "Pick up the cup", "Place the cup into the drawer"]),
+        (
+            "open the drawer and put the cup in it",
+            ["Open the drawer", "Pick up the cup", "Place the cup into the drawer"],
+        ),
     ],
 )
 def test_templates(instruction: str, steps: list[str]) -> None:
@@ -52,7 +70,11 @@ def test_object_mentions() -> None:
 
 
 def test_every_template_step_is_valid_vocabulary() -> None:
-    for instr in ("put the red cube into the bowl", "open the drawer and put the cup in it", "push the box to the left"):
+    for instr in (
+        "put the red cube into the bowl",
+        "open the drawer and put the cup in it",
+        "push the box to the left",
+    ):
         ms = object_mentions(instr)
         for s in instruction_steps(instr):
             ps = parse_step(s.text(), ms, instr)

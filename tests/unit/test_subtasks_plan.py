@@ -1,4 +1,5 @@
 """Runtime subtask plans: plan files, LLM planner (fake client), templates, fallback order."""
+
 from __future__ import annotations
 
 import json
@@ -6,7 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from atomvla_core.subtasks.plan import PlanError, SubtaskPlan, load_plan_file, make_plan, plan_from_template, plan_with_llm
+from atomvla_core.subtasks.plan import (
+    PlanError,
+    SubtaskPlan,
+    load_plan_file,
+    make_plan,
+    plan_from_template,
+    plan_with_llm,
+)
 
 INSTR = "put the red cube into the bowl"
 
@@ -61,7 +69,9 @@ def test_json_mapping_plan_file_and_bad_steps(tmp_path: Path) -> None:
 
 
 def test_llm_planner_is_text_only_and_normalized() -> None:
-    client = FakeClient('```json\n{"tasks": [{"instruction": "Approach the red cube"}, {"instruction": "pick up the red cube"}, {"instruction": "Place the red cube into the bowl"}]}\n```')
+    client = FakeClient(
+        '```json\n{"tasks": [{"instruction": "Approach the red cube"}, {"instruction": "pick up the red cube"}, {"instruction": "Place the red cube into the bowl"}]}\n```'
+    )
     plan = plan_with_llm(INSTR, client)
     assert plan.steps == ("Pick up the red cube", "Place the red cube into the bowl")  # approach + grasp merged
     assert plan.source == "llm:fake-planner"

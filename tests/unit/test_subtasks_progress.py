@@ -1,4 +1,5 @@
 """SubtaskProgressTracker driven by a synthetic clock and scripted robot signals."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,7 +9,9 @@ from atomvla_core.subtasks.plan import SubtaskPlan
 from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker
 
 DT = 0.02  # 50 Hz feed
-PICK_PLACE = SubtaskPlan("put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template")
+PICK_PLACE = SubtaskPlan(
+    "put the red cube into the bowl", ("Pick up the red cube", "Place the red cube into the bowl"), "template"
+)
 # "Pick up" done at the grasp itself (no lift wait): the tests that time the grasp detector and
 # the Place rules use it; test_pick_waits_for_the_lift covers the default pick_lift_s.
 AT_GRASP = ProgressConfig(pick_lift_s=0.0)
@@ -31,7 +34,9 @@ class Script:
         st = None
         for _ in range(int(round(seconds / DT))):
             self.t += DT
-            st = self.tr.update(self.t, grippers=(g_left, g_right), joint_velocities=None if speed is None else _vel(speed))
+            st = self.tr.update(
+                self.t, grippers=(g_left, g_right), joint_velocities=None if speed is None else _vel(speed)
+            )
             self.log.append(st)
         return st
 
@@ -217,8 +222,14 @@ def test_manual_advance_reset_and_diagnostics() -> None:
     assert st.index == 1 and st.last_advance_reason == "operator"
     d = tr.update(3.5, grippers=(100, 45)).to_diagnostics()
     assert d == {
-        "subtask_index": "1", "subtask_count": "2", "subtask": "Place the red cube into the bowl", "elapsed_s": "1.50",
-        "done": "false", "timed_out": "false", "last_advance_reason": "operator", "advances": "1",
+        "subtask_index": "1",
+        "subtask_count": "2",
+        "subtask": "Place the red cube into the bowl",
+        "elapsed_s": "1.50",
+        "done": "false",
+        "timed_out": "false",
+        "last_advance_reason": "operator",
+        "advances": "1",
     }
     tr.advance(4.0)
     assert tr.status(4.0).done

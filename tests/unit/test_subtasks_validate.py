@@ -1,4 +1,5 @@
 """Subtask schema validation and unambiguous repair (method.md "Atomic subtasks")."""
+
 from __future__ import annotations
 
 import json
@@ -106,7 +107,12 @@ def test_approach_and_grasp_merge_into_pick_up() -> None:
 
 
 def test_missing_bounds_follow_from_neighbours() -> None:
-    res = _v([{"instruction": "Pick up the red cube", "start_frame": 0}, {"instruction": "Place the red cube into the bowl", "start_frame": 41}])
+    res = _v(
+        [
+            {"instruction": "Pick up the red cube", "start_frame": 0},
+            {"instruction": "Place the red cube into the bowl", "start_frame": 41},
+        ]
+    )
     assert res.subtasks == GOOD_SUBS
     res = _v(_rows(("Pick up the red cube", "0", "40"), ("Place the red cube into the bowl", 41.0, 99)))
     assert res.subtasks == GOOD_SUBS
@@ -130,16 +136,44 @@ def test_missing_bounds_follow_from_neighbours() -> None:
             "put the red cube and the blue cube into the bowl",
             r"object 'cube' is ambiguous: the instruction names 'red cube' and 'blue cube'",
         ),
-        ((("Pick up the red cube", 0, 30), ("Place the red cube into the bowl", 41, 99)), INSTR, r"gap of 10 frames between subtask 1 \(ends 30\)"),
-        ((("Pick up the red cube", 0, 60), ("Place the red cube into the bowl", 41, 99)), INSTR, r"overlap of 20 frames"),
+        (
+            (("Pick up the red cube", 0, 30), ("Place the red cube into the bowl", 41, 99)),
+            INSTR,
+            r"gap of 10 frames between subtask 1 \(ends 30\)",
+        ),
+        (
+            (("Pick up the red cube", 0, 60), ("Place the red cube into the bowl", 41, 99)),
+            INSTR,
+            r"overlap of 20 frames",
+        ),
         ((("Pick up the red cube", 0, 99),), INSTR, r"1 subtask; method.md needs 2-5"),
         ((("Move arm to the red cube", 0, 50), ("Pick up the red cube", 51, 99)), INSTR, r"1 subtask after merging"),
-        ((("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 41, 60)), INSTR, r"frames 61..99 are not covered"),
-        ((("Pick up the red cube", 40, 10), ("Place the red cube into the bowl", 41, 99)), INSTR, r"ends \(frame 10\) before it starts"),
-        ((("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 140, 199)), INSTR, r"starts at frame 140 but the episode has only 100 frames"),
-        ((("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 0, 99)), INSTR, r"both start at frame 0"),
+        (
+            (("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 41, 60)),
+            INSTR,
+            r"frames 61..99 are not covered",
+        ),
+        (
+            (("Pick up the red cube", 40, 10), ("Place the red cube into the bowl", 41, 99)),
+            INSTR,
+            r"ends \(frame 10\) before it starts",
+        ),
+        (
+            (("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 140, 199)),
+            INSTR,
+            r"starts at frame 140 but the episode has only 100 frames",
+        ),
+        (
+            (("Pick up the red cube", 0, 40), ("Place the red cube into the bowl", 0, 99)),
+            INSTR,
+            r"both start at frame 0",
+        ),
         ((("Pick up the red cube", 0, 40), ("Place the red cube", 41, 99)), "pick up the red cube", r"has no target"),
-        ((("Place it into the bowl", 0, 40), ("Pick up the red cube", 41, 99)), INSTR, r"says 'it' before any object was picked"),
+        (
+            (("Place it into the bowl", 0, 40), ("Pick up the red cube", 41, 99)),
+            INSTR,
+            r"says 'it' before any object was picked",
+        ),
     ],
 )
 def test_rejections_carry_a_specific_reason(rows, instruction: str, match: str) -> None:
@@ -151,8 +185,12 @@ def test_rejections_carry_a_specific_reason(rows, instruction: str, match: str) 
 def test_too_many_subtasks_are_rejected() -> None:
     instr = "put the red cube into the bowl, then put the blue cube into the box, then push the plate"
     rows = _rows(
-        ("Pick up the red cube", 0, 9), ("Place the red cube into the bowl", 10, 19), ("Pick up the blue cube", 20, 29),
-        ("Place the blue cube into the box", 30, 39), ("Move arm to the plate", 40, 49), ("Push the plate", 50, 99),
+        ("Pick up the red cube", 0, 9),
+        ("Place the red cube into the bowl", 10, 19),
+        ("Pick up the blue cube", 20, 29),
+        ("Place the blue cube into the box", 30, 39),
+        ("Move arm to the plate", 40, 49),
+        ("Push the plate", 50, 99),
     )
     with pytest.raises(SubtaskValidationError, match="6 subtasks; method.md needs 2-5"):
         _v(rows, instruction=instr)

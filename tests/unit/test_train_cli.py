@@ -1,4 +1,5 @@
 """`atomvla train sft` and `atomvla model info` as a user runs them (in-process typer runner)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,8 +27,26 @@ def _run(*args: str):
 
 def test_train_sft_synthetic_then_resume_then_info(tmp_path):
     out = tmp_path / "ck"
-    base = ["train", "sft", "--config", "tiny", "--synthetic", "--episodes", "2", "--episode-length", "8",
-            "--batch-size", "2", "--repeats", "2", "--out", str(out), "--device", "cpu", "--no-progress"]
+    base = [
+        "train",
+        "sft",
+        "--config",
+        "tiny",
+        "--synthetic",
+        "--episodes",
+        "2",
+        "--episode-length",
+        "8",
+        "--batch-size",
+        "2",
+        "--repeats",
+        "2",
+        "--out",
+        str(out),
+        "--device",
+        "cpu",
+        "--no-progress",
+    ]
     r = _run(*base, "--steps", "2")
     assert r.exit_code == 0, r.output
     assert "steps 0..2 on 2 episodes (16 frames)" in r.output
@@ -48,8 +67,23 @@ def test_train_sft_on_a_lerobot_dataset(tmp_path):
     from atomvla_core.train.synthetic import synthetic_episodes
 
     write_dataset(tmp_path / "ds", synthetic_episodes(2, length=8))
-    r = _run("train", "sft", "--dataset", str(tmp_path / "ds"), "--steps", "1", "--batch-size", "2",
-             "--repeats", "1", "--out", str(tmp_path / "ck"), "--device", "cpu", "--no-progress")
+    r = _run(
+        "train",
+        "sft",
+        "--dataset",
+        str(tmp_path / "ds"),
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--repeats",
+        "1",
+        "--out",
+        str(tmp_path / "ck"),
+        "--device",
+        "cpu",
+        "--no-progress",
+    )
     assert r.exit_code == 0, r.output
     assert "on 2 episodes (16 frames)" in r.output
     from atomvla_core.model.checkpoint import load_policy
@@ -59,19 +93,23 @@ def test_train_sft_on_a_lerobot_dataset(tmp_path):
     assert np.all(np.isfinite(stats.action_offset)) and stats.action_scale[6] == 50.0
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--synthetic", "--dataset", "x"], "exactly one of --dataset"),
-    ([], "exactly one of --dataset"),
-    (["--dataset", "/nonexistent/ds"], "does not exist"),
-    (["--synthetic", "--config", "huge"], "unknown policy config 'huge'"),
-    (["--synthetic", "--input-mode", "audio"], "input_mode must be one of"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--synthetic", "--dataset", "x"], "exactly one of --dataset"),
+        ([], "exactly one of --dataset"),
+        (["--dataset", "/nonexistent/ds"], "does not exist"),
+        (["--synthetic", "--config", "huge"], "unknown policy config 'huge'"),
+        (["--synthetic", "--input-mode", "audio"], "input_mode must be one of"),
+    ],
+)
 def test_bad_options_are_one_line_errors(tmp_path, args, message):
     from atomvla_core.cli import UserError
 
     with pytest.raises(UserError, match=message):
-        runner.invoke(app, ["train", "sft", "--steps", "1", "--out", str(tmp_path / "o"), *args],
-                      catch_exceptions=False)
+        runner.invoke(
+            app, ["train", "sft", "--steps", "1", "--out", str(tmp_path / "o"), *args], catch_exceptions=False
+        )
 
 
 def test_model_info_for_the_4b_config():
@@ -91,18 +129,54 @@ def test_train_sft_records_the_datasets_seeds_in_the_checkpoint(tmp_path):
 
     eps = synthetic_episodes(3, length=8)
     for ep, seed in zip(eps, (12, 3, None), strict=True):  # two sim layouts and one teleop recording (no seed)
-        ep.meta["provenance"] = {"source": "teleop" if seed is None else "scripted_expert",
-                                 "task": None if seed is None else "cube_to_bowl", "seed": seed,
-                                 "perturbation": None if seed is None else "none"}
+        ep.meta["provenance"] = {
+            "source": "teleop" if seed is None else "scripted_expert",
+            "task": None if seed is None else "cube_to_bowl",
+            "seed": seed,
+            "perturbation": None if seed is None else "none",
+        }
     write_dataset(tmp_path / "ds", eps)
-    r = _run("train", "sft", "--dataset", str(tmp_path / "ds"), "--steps", "1", "--batch-size", "2",
-             "--repeats", "1", "--out", str(tmp_path / "ck"), "--device", "cpu", "--no-progress")
+    r = _run(
+        "train",
+        "sft",
+        "--dataset",
+        str(tmp_path / "ds"),
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--repeats",
+        "1",
+        "--out",
+        str(tmp_path / "ck"),
+        "--device",
+        "cpu",
+        "--no-progress",
+    )
     assert r.exit_code == 0, r.output
     td = json.loads((tmp_path / "ck/config.json").read_text())["training_data"]
     assert td["seeds"] == [3, 12] and td["task"] == "cube_to_bowl" and td["perturbations"] == ["none"]
     assert td["episodes"] == 3 and td["unseeded_episodes"] == 1
-    r = _run("train", "sft", "--synthetic", "--episodes", "2", "--episode-length", "8", "--steps", "1", "--batch-size", "2",
-             "--repeats", "1", "--out", str(tmp_path / "syn"), "--device", "cpu", "--no-progress")
+    r = _run(
+        "train",
+        "sft",
+        "--synthetic",
+        "--episodes",
+        "2",
+        "--episode-length",
+        "8",
+        "--steps",
+        "1",
+        "--batch-size",
+        "2",
+        "--repeats",
+        "1",
+        "--out",
+        str(tmp_path / "syn"),
+        "--device",
+        "cpu",
+        "--no-progress",
+    )
     assert r.exit_code == 0, r.output
     td = json.loads((tmp_path / "syn/config.json").read_text())["training_data"]
     assert td == {"episodes": 2, "sources": ["synthetic"]}  # no layouts: nothing for eval sim to refuse

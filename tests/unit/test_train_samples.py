@@ -1,4 +1,5 @@
 """SFT data: synthetic task, episode -> sample mapping, step-deterministic sharding and noise."""
+
 from __future__ import annotations
 
 import numpy as np

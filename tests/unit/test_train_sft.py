@@ -1,4 +1,5 @@
 """SFT: the tiny config memorises a small synthetic set; resume continues the exact loss curve."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -32,8 +33,17 @@ def one_thread():
 @pytest.mark.slow
 def test_tiny_policy_overfits_and_replays_its_memorised_chunks(tmp_path):
     episodes = synthetic_episodes(2, length=12)  # a red-cube and a blue-cube episode, 24 samples
-    cfg = SFTConfig(steps=300, batch_size=8, lr=3e-3, lr_schedule="cosine", warmup_steps=10,
-                    diffusion_repeats=4, device="cpu", progress=False, seed=0)
+    cfg = SFTConfig(
+        steps=300,
+        batch_size=8,
+        lr=3e-3,
+        lr_schedule="cosine",
+        warmup_steps=10,
+        diffusion_repeats=4,
+        device="cpu",
+        progress=False,
+        seed=0,
+    )
     res = train_sft(get_policy_config("tiny"), episodes, tmp_path / "ck", cfg)
     first, last = res.losses[0], float(np.mean(res.losses[-20:]))
     print(f"loss {first:.3f} -> {last:.4f} ({first / last:.1f}x)")
@@ -44,15 +54,18 @@ def test_tiny_policy_overfits_and_replays_its_memorised_chunks(tmp_path):
     mean_chunk = np.mean([ep.action_chunk(t, 10) for ep in episodes for t in range(len(ep))], axis=0)
     for ep in episodes:
         for t in (0, 4, 8, 11):
-            chunk = policy.predict_chunk({c: ep.images[c][t] for c in ep.images}, ep.state[t], ep.instruction,
-                                         ep.subtask_at(t), seed=t)
+            chunk = policy.predict_chunk(
+                {c: ep.images[c][t] for c in ep.images}, ep.state[t], ep.instruction, ep.subtask_at(t), seed=t
+            )
             truth = ep.action_chunk(t, 10)
             errors.append(np.abs(chunk - truth))
             baseline.append(np.abs(mean_chunk - truth))
     err, base = np.mean(errors, axis=0), np.mean(baseline, axis=0)
     arm_mae, grip_mae = err[:, ARMS].mean(), err[:, list(GRIPPER_INDICES)].mean()
-    print(f"memorised chunks: arm MAE {arm_mae:.4f} rad (mean-chunk baseline {base[:, ARMS].mean():.4f}), "
-          f"gripper MAE {grip_mae:.2f} / 100 (baseline {base[:, list(GRIPPER_INDICES)].mean():.2f})")
+    print(
+        f"memorised chunks: arm MAE {arm_mae:.4f} rad (mean-chunk baseline {base[:, ARMS].mean():.4f}), "
+        f"gripper MAE {grip_mae:.2f} / 100 (baseline {base[:, list(GRIPPER_INDICES)].mean():.2f})"
+    )
     # Tolerance: 0.05 rad per arm joint and 15 gripper units (of 0..100) on average over the chunk,
     # and well under the error of predicting the dataset's mean chunk.
     assert arm_mae < 0.05 and grip_mae < 15
@@ -114,7 +127,12 @@ def test_frozen_backbone_stays_at_its_initial_weights(tmp_path):
 def test_learning_rate_schedules_and_config_checks():
     c = SFTConfig(steps=10, lr=1.0, warmup_steps=2, lr_schedule="cosine")
     lrs = [learning_rate(c, s) for s in range(10)]
-    assert lrs[:2] == [0.5, 1.0] and lrs[2] == 1.0 and all(a >= b for a, b in zip(lrs[2:], lrs[3:], strict=False)) and lrs[-1] > 0  # strict=False: pairwise (the [1:] side is one shorter)
+    assert (
+        lrs[:2] == [0.5, 1.0]
+        and lrs[2] == 1.0
+        and all(a >= b for a, b in zip(lrs[2:], lrs[3:], strict=False))
+        and lrs[-1] > 0
+    )  # strict=False: pairwise (the [1:] side is one shorter)
     assert learning_rate(SFTConfig(steps=10, lr=0.1), 7) == 0.1
     with pytest.raises(ValueError, match="mixed_precision"):
         SFTConfig(mixed_precision="fp8")
@@ -130,8 +148,9 @@ def test_gradient_checkpointing_gives_the_same_steps(tmp_path):
 
 
 def test_bf16_autocast_step_runs_on_cpu(tmp_path):
-    res = train_sft(get_policy_config("tiny"), synthetic_episodes(1, length=8), tmp_path / "bf",
-                    _quick(1, mixed_precision="bf16"))
+    res = train_sft(
+        get_policy_config("tiny"), synthetic_episodes(1, length=8), tmp_path / "bf", _quick(1, mixed_precision="bf16")
+    )
     assert len(res.losses) == 1 and np.isfinite(res.losses[0])
 
 
@@ -152,7 +171,9 @@ def test_warm_start_copies_weights_and_allows_only_new_zero_initialised_paramete
     train_sft(old, episodes, tmp_path / "old", _quick(2))
     new = old.replace(**{"head.context_positions": 40})
     # zero steps of change would be ideal; one step at a tiny lr shows the copy happened
-    res = train_sft(new, episodes, tmp_path / "new", dataclasses.replace(_quick(1, init_from=str(tmp_path / "old")), lr=1e-9))
+    res = train_sft(
+        new, episodes, tmp_path / "new", dataclasses.replace(_quick(1, init_from=str(tmp_path / "old")), lr=1e-9)
+    )
     assert len(res.losses) == 1
     wo, wn = load_file(tmp_path / "old" / "model.safetensors"), load_file(tmp_path / "new" / "model.safetensors")
     assert "head.context_position" in wn and "head.context_position" not in wo

@@ -1,4 +1,5 @@
 """The frozen V-JEPA2 encoder J and its per-episode latent cache."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -66,7 +67,9 @@ def test_multi_camera_concatenates_tokens(episode):
     assert z.shape == (len(episode), 32, TINY.hidden_size)
     assert torch.equal(z[:, :16], one.encode_episode(episode))
     with pytest.raises(KeyError, match="missing \\['wrist_right'\\]"):
-        LatentEncoder(dataclasses.replace(TINY, cameras=("wrist_right",))).encode_views({"head": episode.images["head"]})
+        LatentEncoder(dataclasses.replace(TINY, cameras=("wrist_right",))).encode_views(
+            {"head": episode.images["head"]}
+        )
 
 
 def test_memory_and_file_cache(tmp_path, encoder, episode):

@@ -1,4 +1,5 @@
 """The V-JEPA 2-AC style predictor: token blocks, block-causal attention, rollout."""
+
 from __future__ import annotations
 
 import pytest
@@ -21,14 +22,26 @@ def predictor() -> ActionConditionedPredictor:
 
 def _inputs(B: int = 2):
     g = torch.Generator().manual_seed(1)
-    return (torch.randn(B, CFG.num_blocks, P, D, generator=g), torch.randn(B, CFG.num_blocks, 2 * 14, generator=g),
-            torch.randn(B, CFG.num_blocks, 14, generator=g))
+    return (
+        torch.randn(B, CFG.num_blocks, P, D, generator=g),
+        torch.randn(B, CFG.num_blocks, 2 * 14, generator=g),
+        torch.randn(B, CFG.num_blocks, 14, generator=g),
+    )
 
 
 def test_mask_is_block_causal():
     m = block_causal_mask(3, 2)
-    expect = torch.tensor([[1, 1, 0, 0, 0, 0], [1, 1, 0, 0, 0, 0], [1, 1, 1, 1, 0, 0],
-                           [1, 1, 1, 1, 0, 0], [1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 1, 1]], dtype=torch.bool)
+    expect = torch.tensor(
+        [
+            [1, 1, 0, 0, 0, 0],
+            [1, 1, 0, 0, 0, 0],
+            [1, 1, 1, 1, 0, 0],
+            [1, 1, 1, 1, 0, 0],
+            [1, 1, 1, 1, 1, 1],
+            [1, 1, 1, 1, 1, 1],
+        ],
+        dtype=torch.bool,
+    )
     assert torch.equal(m, expect)
 
 
@@ -79,5 +92,8 @@ def test_rollout_can_reuse_the_teacher_forced_first_block(predictor):
     frames, actions, states = _inputs()
     with torch.no_grad():
         tf = predictor(frames, actions, states)
-        assert torch.allclose(predictor.rollout(frames[:, 0], actions, states, first=tf[:, 0]),
-                              predictor.rollout(frames[:, 0], actions, states), atol=1e-6)
+        assert torch.allclose(
+            predictor.rollout(frames[:, 0], actions, states, first=tf[:, 0]),
+            predictor.rollout(frames[:, 0], actions, states),
+            atol=1e-6,
+        )

@@ -1,4 +1,5 @@
 """The subgoal reward: b(t), E_sub, E_goal, D, r and their normalisation."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -8,15 +9,24 @@ import torch
 from atomvla_core.data.episode import Episode
 from atomvla_core.subtasks.schema import Subtask
 from atomvla_core.world_model import (
-    JointNormalization, LatentWorldModel, RewardWeights, SubgoalReward, get_world_model_config, reward_terms,
-    state_targets, subgoal_frame,
+    JointNormalization,
+    LatentWorldModel,
+    RewardWeights,
+    SubgoalReward,
+    get_world_model_config,
+    reward_terms,
+    state_targets,
+    subgoal_frame,
 )
 
 
 def _episode(T: int = 10, subtasks=((0, 3), (4, 6), (7, 9))) -> Episode:
     return Episode(
-        instruction="put the red cube into the bowl", fps=10.0, timestamps=np.arange(T) / 10.0,
-        state=np.zeros((T, 14)), action=np.arange(T)[:, None] * np.ones((1, 14)),
+        instruction="put the red cube into the bowl",
+        fps=10.0,
+        timestamps=np.arange(T) / 10.0,
+        state=np.zeros((T, 14)),
+        action=np.arange(T)[:, None] * np.ones((1, 14)),
         subtasks=[Subtask(f"s{i}", a, b) for i, (a, b) in enumerate(subtasks)],
     )
 
@@ -55,7 +65,9 @@ def test_formula_and_weights():
     expect = -(0.3 * t.e_sub + 0.4 * t.e_goal + 0.3 * t.deviation)
     assert torch.allclose(t.reward, expect)
     w = RewardWeights(lambda_sub=1.0, lambda_goal=0.0, alpha=2.0)
-    assert torch.allclose(reward_terms(z_hat, z_sub, z_goal, chunks, expert, std, w).reward, torch.tensor([-1.0, 0.0, -2.0]))
+    assert torch.allclose(
+        reward_terms(z_hat, z_sub, z_goal, chunks, expert, std, w).reward, torch.tensor([-1.0, 0.0, -2.0])
+    )
     with pytest.raises(ValueError, match="alpha"):
         RewardWeights(alpha=-1)
 
@@ -65,8 +77,14 @@ def test_terms_are_means_so_scales_do_not_grow_with_size():
     z_hat, z_sub = torch.randn(2, 16, 8, generator=g), torch.randn(16, 8, generator=g)
     chunks, expert = torch.randn(2, 10, 14, generator=g), torch.zeros(10, 14)
     small = reward_terms(z_hat, z_sub, z_sub, chunks, expert, torch.ones(14))
-    big = reward_terms(z_hat.repeat(1, 4, 1), z_sub.repeat(4, 1), z_sub.repeat(4, 1),
-                       chunks.repeat(1, 3, 1), expert.repeat(3, 1), torch.ones(14))
+    big = reward_terms(
+        z_hat.repeat(1, 4, 1),
+        z_sub.repeat(4, 1),
+        z_sub.repeat(4, 1),
+        chunks.repeat(1, 3, 1),
+        expert.repeat(3, 1),
+        torch.ones(14),
+    )
     assert torch.allclose(small.reward, big.reward, atol=1e-6)
     # unit-scale latents of unrelated frames (E ~ 2/sqrt(pi)) and a 1-std deviation (D ~ 0.8) are comparable
     assert 0.8 < float(small.e_sub.mean()) < 1.5 and 0.5 < float(small.deviation.mean()) < 1.1

@@ -1,5 +1,6 @@
 """Training the world model on synthetic episodes: it learns the action effects, the reward ranks
 the expert chunk above perturbed ones, and the checkpoint round-trips without pickle."""
+
 from __future__ import annotations
 
 import json
@@ -57,7 +58,10 @@ def test_checkpoint_round_trip_and_metrics(trained):
     assert {"config.json", "model.safetensors", "encoder.safetensors", "normalization.json", "metrics.jsonl"} <= names
     assert not any(n.endswith((".pt", ".pth", ".bin", ".pkl")) for n in names)
     doc = json.loads((out / "config.json").read_text())
-    assert doc["format"] == "atomvla-world-model" and doc["train"]["diagnostics"]["ranking_acc_latent"] == final["ranking_acc_latent"]
+    assert (
+        doc["format"] == "atomvla-world-model"
+        and doc["train"]["diagnostics"]["ranking_acc_latent"] == final["ranking_acc_latent"]
+    )
     recs = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     steps = [r for r in recs if "loss" in r]
     assert len(steps) == 26 and {"l1_teacher_forcing", "l1_rollout", "grad_norm", "lr"} <= steps[0].keys()

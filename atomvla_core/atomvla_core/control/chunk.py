@@ -1,4 +1,5 @@
 """Action chunks: N time-stamped 14-D targets, and the time-indexed reference the streamer follows."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -36,7 +37,10 @@ class ActionChunk:
     ) -> ActionChunk:
         """From atomvla_ros.conversions.msg_to_chunk's output."""
         return cls(
-            np.asarray(positions, dtype=float), float(stamp), np.asarray(times_from_start, dtype=float), tuple(joint_names)
+            np.asarray(positions, dtype=float),
+            float(stamp),
+            np.asarray(times_from_start, dtype=float),
+            tuple(joint_names),
         )
 
     @property

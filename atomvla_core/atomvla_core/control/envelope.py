@@ -6,6 +6,7 @@ by `limit_scale` for normal motion (the e-stop brakes with the full limits), and
 chunk as a whole with a specific ChunkRejected instead of clamping it into something the policy
 never asked for.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -108,7 +109,10 @@ class SafetyEnvelope:
             raise ChunkRejected(RejectReason.EMPTY, "the chunk has no points")
         names = tuple(chunk.joint_names)
         if names != JOINT_NAMES:
-            bad = next((i for i, (a, b) in enumerate(zip(names, JOINT_NAMES, strict=False)) if a != b), min(len(names), len(JOINT_NAMES)))  # strict=False: lengths may differ: finds the first mismatch, else the shorter length
+            bad = next(
+                (i for i, (a, b) in enumerate(zip(names, JOINT_NAMES, strict=False)) if a != b),
+                min(len(names), len(JOINT_NAMES)),
+            )  # strict=False: lengths may differ: finds the first mismatch, else the shorter length
             got = names[bad] if bad < len(names) else "<missing>"
             want = JOINT_NAMES[bad] if bad < len(JOINT_NAMES) else "<none>"
             raise ChunkRejected(
@@ -117,13 +121,9 @@ class SafetyEnvelope:
                 f"first mismatch at index {bad}: {got!r} instead of {want!r}",
             )
         if q.ndim != 2 or q.shape[1] != len(JOINT_NAMES):
-            raise ChunkRejected(
-                RejectReason.SHAPE, f"positions must be N x {len(JOINT_NAMES)}, got shape {q.shape}"
-            )
+            raise ChunkRejected(RejectReason.SHAPE, f"positions must be N x {len(JOINT_NAMES)}, got shape {q.shape}")
         if tfs.shape != (q.shape[0],):
-            raise ChunkRejected(
-                RejectReason.SHAPE, f"{q.shape[0]} points but {tfs.size} times_from_start"
-            )
+            raise ChunkRejected(RejectReason.SHAPE, f"{q.shape[0]} points but {tfs.size} times_from_start")
         if not np.isfinite(chunk.stamp) or not np.all(np.isfinite(tfs)):
             raise ChunkRejected(RejectReason.NON_FINITE, "stamp or time_from_start is NaN/inf")
         nonfinite = np.argwhere(~np.isfinite(q))
@@ -136,7 +136,8 @@ class SafetyEnvelope:
             )
         if tfs[0] < 0 or np.any(np.diff(tfs) <= 0):
             raise ChunkRejected(
-                RejectReason.TIMING, f"time_from_start must start >= 0 and increase strictly, got {np.round(tfs, 4).tolist()}"
+                RejectReason.TIMING,
+                f"time_from_start must start >= 0 and increase strictly, got {np.round(tfs, 4).tolist()}",
             )
         if last_stamp is not None and chunk.stamp < last_stamp:
             raise ChunkRejected(

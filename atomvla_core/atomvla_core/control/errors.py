@@ -1,4 +1,5 @@
 """Why a chunk was refused: one reason per check, so /diagnostics can count them separately."""
+
 from __future__ import annotations
 
 from enum import StrEnum

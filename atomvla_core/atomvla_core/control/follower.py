@@ -13,6 +13,7 @@ replaced for that joint by one step of that stop. Both are jerk-limited continua
 same (p, v, a), so the command stays C2 with bounded jerk whichever is taken, and the sampled
 command's finite-difference velocity, acceleration and jerk stay within the limits.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -281,7 +282,9 @@ class RuckigFollower:
         u = np.maximum(sd * self.v + a_fwd * np.abs(a_fwd) / (2 * J), 0.0)  # speed towards the target at a = 0
         # Cheap forward check first: most cycles every joint can reach its target speed in time.
         dv = np.maximum(speed - u, 0.0)
-        need = np.where(dv < A * A / J, (u + speed) * np.sqrt(dv / J), (speed**2 - u**2) / (2 * A) + (u + speed) * A / (2 * J))
+        need = np.where(
+            dv < A * A / J, (u + speed) * np.sqrt(dv / J), (speed**2 - u**2) / (2 * A) + (u + speed) * A / (2 * J)
+        )
         cap = (sd * target_v > 0) & (need > dist)
         if not cap.any():
             return target_v, cap
@@ -334,7 +337,9 @@ class RuckigFollower:
         # Ruckig refused (seen: its velocity interface failing in step 1 for a gripper state):
         # step the same time-optimal stop in closed form (stopping.py, checked against Ruckig).
         self.counters[f"stop_{getattr(result, 'name', 'exception')}_closed_form"] += 1
-        rows = zip(self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist(), strict=True)
+        rows = zip(
+            self.v.tolist(), self.a.tolist(), limits.max_acceleration.tolist(), limits.max_jerk.tolist(), strict=True
+        )
         step = np.array([stop_step(v, a, A, J, self.period) for v, a, A, J in rows])
         return self.p + step[:, 0], step[:, 1], step[:, 2]
 

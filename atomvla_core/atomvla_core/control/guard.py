@@ -1,4 +1,5 @@
 """TrackingGuard: the robot not following its command (collision, blocked joint, dead driver)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Finite-difference checks of a command stream sampled every `dt` (tests and benchmarks)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,7 +20,11 @@ def limit_ratios(q: np.ndarray, dt: float, limits: KinematicLimits) -> dict[str,
     """Peak |v|, |a|, |j| of the stream as a fraction of the limits (1.0 = exactly at a limit)."""
     v, a, j = finite_differences(q, dt)
     out = {}
-    for name, d, lim in (("velocity", v, limits.max_velocity), ("acceleration", a, limits.max_acceleration), ("jerk", j, limits.max_jerk)):
+    for name, d, lim in (
+        ("velocity", v, limits.max_velocity),
+        ("acceleration", a, limits.max_acceleration),
+        ("jerk", j, limits.max_jerk),
+    ):
         out[name] = float(np.max(np.abs(d) / lim)) if len(d) else 0.0
     return out
 

@@ -21,6 +21,7 @@ starts with exactly that difference and ends at rest (C2). Chunks that agree swi
 difference (nothing changes); chunks that disagree are averaged over the blend instead of
 stepping from one opinion to the next.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,7 +34,9 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray]
 KNOT_SPACING = 0.4  # s between the interior knots of the fitted spline (chunks longer than 2 knots)
 
 
-def _basis(t: float | np.ndarray, knots: np.ndarray, degree: int, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _basis(
+    t: float | np.ndarray, knots: np.ndarray, degree: int, scale: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Truncated-power basis [1, x, .., x^d, (x - k)_+^3 ...] (x = t / scale) and its 1st and 2nd time derivatives."""
     x = np.atleast_1d(np.asarray(t, dtype=float)) / scale
     n = len(x)

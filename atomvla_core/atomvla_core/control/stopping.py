@@ -7,6 +7,7 @@ a_p^2 = a0^2 / 2 + J v0. Ruckig's own position_extrema are wrong for velocity-in
 trajectories (they include 0), so the streamer uses this closed form instead. Scalar Python per
 DoF: for 14 values it is ~3x faster than the same in numpy, and it runs every control cycle.
 """
+
 from __future__ import annotations
 
 import math
@@ -71,12 +72,22 @@ def stop_offsets(v: float, a: float, A: float, J: float) -> tuple[float, float]:
 
 
 def stop_span(
-    position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray, max_acceleration: np.ndarray, max_jerk: np.ndarray
+    position: np.ndarray,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    max_acceleration: np.ndarray,
+    max_jerk: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per DoF (min, max) position over the fastest stop from the given state."""
     p = np.asarray(position, dtype=float)
     lo, hi = np.empty(p.size), np.empty(p.size)
-    rows = zip(np.ravel(velocity).tolist(), np.ravel(acceleration).tolist(), np.ravel(max_acceleration).tolist(), np.ravel(max_jerk).tolist(), strict=True)
+    rows = zip(
+        np.ravel(velocity).tolist(),
+        np.ravel(acceleration).tolist(),
+        np.ravel(max_acceleration).tolist(),
+        np.ravel(max_jerk).tolist(),
+        strict=True,
+    )
     for i, (v, a, A, J) in enumerate(rows):
         lo[i], hi[i] = stop_offsets(v, a, A, J)
     return p + lo, p + hi

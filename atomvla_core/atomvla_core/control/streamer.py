@@ -26,6 +26,7 @@ States
   estopped             e-stop: fastest stop the full limits allow, hold, latched until reset()
   tracking_fault       feedback left the command for too long: controlled stop, latched until reset()
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -143,9 +144,7 @@ class ChunkStreamer:
         try:
             if self._state in LATCHED_STATES:
                 raise ChunkRejected(RejectReason.LATCHED, f"{self._state.value} is latched; call reset first")
-            ref = self.envelope.validate(
-                chunk, now, self._follower.p, self._last_stamp, self.config.chunk_timeout
-            )
+            ref = self.envelope.validate(chunk, now, self._follower.p, self._last_stamp, self.config.chunk_timeout)
         except ChunkRejected as e:
             self.rejections[e.reason.value] += 1
             raise
@@ -266,7 +265,7 @@ class ChunkStreamer:
             return None
         old = self._reference_state(now)
         fresh = new.state(now)
-        dp, dv, da = (o - n for o, n in zip(old, fresh))
+        dp, dv, da = (o - n for o, n in zip(old, fresh, strict=True))
         if not (np.any(np.abs(dp) > 1e-12) or np.any(np.abs(dv) > 1e-12) or np.any(np.abs(da) > 1e-12)):
             return None  # the chunks agree here: nothing to blend
         J = 0.5 * self.envelope.following.max_jerk

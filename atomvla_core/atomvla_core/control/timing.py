@@ -1,4 +1,5 @@
 """CycleTiming: rolling statistics of the control loop's period and compute time."""
+
 from __future__ import annotations
 
 from collections import deque

@@ -1,4 +1,5 @@
 """ChunkWatchdog: has the present gone uncovered by any valid chunk for longer than the timeout?"""
+
 from __future__ import annotations
 
 

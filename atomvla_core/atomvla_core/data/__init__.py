@@ -9,6 +9,7 @@ Public API (imported lazily, so `import atomvla_core.data.episode` stays light):
     export_dataset                                       export        `atomvla dataset export`
     encode_joint_state, encode_compressed_image, ...     cdr           ROS-free CDR codecs
 """
+
 from __future__ import annotations
 
 import importlib

@@ -1,4 +1,5 @@
 """`atomvla bag info` and `atomvla bag recover`: what is in an episode file, and crash repair."""
+
 from __future__ import annotations
 
 import warnings
@@ -105,7 +106,9 @@ def render_bag_info(info: BagInfo, console=None) -> None:
 
     console = console or Console()
     status = "complete (indexed)" if info.indexed and not info.damage else f"[yellow]damaged[/]: {info.damage}"
-    console.print(f"[bold]{info.path}[/]  {info.size_bytes / 1e6:.1f} MB, profile {info.profile or '-'}, {info.library}")
+    console.print(
+        f"[bold]{info.path}[/]  {info.size_bytes / 1e6:.1f} MB, profile {info.profile or '-'}, {info.library}"
+    )
     console.print(
         f"duration {info.duration_s:.3f} s, {info.message_count} messages, {info.chunks} chunks ({info.compression}), {status}"
     )
@@ -239,12 +242,20 @@ def recover_bag(src: str | Path, dst: str | Path | None = None, overwrite: bool 
             "compression_mode": "",
             "relative_file_paths": [dst.name],
             "files": [
-                {"path": dst.name, "starting_time": {"nanoseconds_since_epoch": start}, "duration": {"nanoseconds": end - start}, "message_count": total}
+                {
+                    "path": dst.name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": end - start},
+                    "message_count": total,
+                }
             ],
             "custom_data": {k: v for k, v in ep.items() if v},
             "ros_distro": "jazzy",
         }
-        w.add_metadata(ROSBAG2_METADATA_NAME, {"serialized_metadata": yaml.safe_dump(rosbag2, sort_keys=False), "ROS_DISTRO": "jazzy"})
+        w.add_metadata(
+            ROSBAG2_METADATA_NAME,
+            {"serialized_metadata": yaml.safe_dump(rosbag2, sort_keys=False), "ROS_DISTRO": "jazzy"},
+        )
         w.finish()
     tmp.replace(dst)
     lost_time = None

@@ -8,6 +8,7 @@ trailing bytes uninitialised). The generic decoder of mcap_ros2 reads any type b
 costs ~20-50 us per JointState; these take a few microseconds, which is what extraction needs at
 500 Hz feedback. Other types go through `generic_decoder(schema_name, schema_text)`.
 """
+
 from __future__ import annotations
 
 import struct
@@ -217,7 +218,9 @@ class CompressedImageData(NamedTuple):
     data: memoryview
 
 
-def encode_compressed_image(stamp_ns: int, data: bytes, format: str = "rgb8; jpeg compressed bgr8", frame_id: str = "") -> bytes:
+def encode_compressed_image(
+    stamp_ns: int, data: bytes, format: str = "rgb8; jpeg compressed bgr8", frame_id: str = ""
+) -> bytes:
     b = _Builder()
     b.stamp(stamp_ns)
     b.string(frame_id)

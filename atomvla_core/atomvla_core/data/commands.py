@@ -1,4 +1,5 @@
 """The data area's `atomvla` commands (bag info, bag recover, dataset export): print and return a code."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -72,8 +73,18 @@ def dataset_export_command(
     from .lerobot import VideoConfig
 
     cams = tuple(c.strip() for c in cameras.split(",") if c.strip())
-    config = ExtractionConfig(fps=fps, cameras=cams, image_size=parse_size(image_size), stamp_source=stamp_source, max_gap_fill_s=max_gap_s)
-    report = export_dataset(src, out, config, VideoConfig(codec=codec, crf=crf), include_failures=include_failures, strict=strict, overwrite=overwrite)
+    config = ExtractionConfig(
+        fps=fps, cameras=cams, image_size=parse_size(image_size), stamp_source=stamp_source, max_gap_fill_s=max_gap_s
+    )
+    report = export_dataset(
+        src,
+        out,
+        config,
+        VideoConfig(codec=codec, crf=crf),
+        include_failures=include_failures,
+        strict=strict,
+        overwrite=overwrite,
+    )
     console = Console()
     for i, line in enumerate(report.lines()):
         console.print(("[bold]" if i == 0 else "") + line, highlight=False, markup=False if i else True)

@@ -4,6 +4,7 @@ Frame-level and already at the policy rate: frame t holds the synchronised camer
 proprioceptive state s_t and the commanded action a_t, all in the 14-D order of
 atomvla_core.robot.JOINT_NAMES (arm radians, gripper 0..100).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

@@ -7,6 +7,7 @@ Frames come from the camera's CompressedImage (JPEG) topic, so this works on any
 sim, teleop, rosbag2). The subtask label is the latest /atomvla/subtask message logged at or
 before the frame ("-" when none was recorded yet).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -66,7 +67,9 @@ def read_camera_frames(path: str | Path, camera: str = "head") -> CameraFrames:
         raise EpisodeVideoError(f"{path}: the {camera} camera topic has no JPEG frames")
     frames.sort(key=lambda f: f[0])
     subtasks.sort()
-    return CameraFrames(np.array([f[0] for f in frames]) / NS, np.array([f[1] for f in frames]), [f[2] for f in frames], subtasks)
+    return CameraFrames(
+        np.array([f[0] for f in frames]) / NS, np.array([f[1] for f in frames]), [f[2] for f in frames], subtasks
+    )
 
 
 def _decode(jpeg: bytes) -> np.ndarray | None:
@@ -78,8 +81,9 @@ def _decode(jpeg: bytes) -> np.ndarray | None:
         return None
 
 
-def write_contact_sheet(path: str | Path, out: str | Path, camera: str = "head", rows: int = 4, cols: int = 4,
-                        tile_width: int = 320) -> Path:
+def write_contact_sheet(
+    path: str | Path, out: str | Path, camera: str = "head", rows: int = 4, cols: int = 4, tile_width: int = 320
+) -> Path:
     """rows x cols frames evenly spaced over the episode, each labelled 't=..s  <subtask>'."""
     from PIL import Image, ImageDraw, ImageFont
 

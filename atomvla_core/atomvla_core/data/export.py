@@ -7,6 +7,7 @@ Frame indices are those of `extract_episode(<episode>.mcap)` (default 15 Hz). Wh
 states another fps, or a num_frames different from this extraction's, boundaries are rescaled. An episode without a sidecar is
 exported without subtasks (subtask_index = -1) and the report says so.
 """
+
 from __future__ import annotations
 
 import json
@@ -44,7 +45,11 @@ def load_subtasks(mcap: Path, num_frames: int, fps: float) -> tuple[list[Subtask
         else:
             scale = 1.0
         subs = [
-            Subtask(str(t["instruction"]), int(round(int(t["start_frame"]) * scale)), int(round((int(t["end_frame"]) + 1) * scale)) - 1)
+            Subtask(
+                str(t["instruction"]),
+                int(round(int(t["start_frame"]) * scale)),
+                int(round((int(t["end_frame"]) + 1) * scale)) - 1,
+            )
             for t in items
         ]
     except (OSError, ValueError, KeyError, TypeError) as e:
@@ -60,7 +65,9 @@ def load_subtasks(mcap: Path, num_frames: int, fps: float) -> tuple[list[Subtask
         if b.start_frame != a.end_frame + 1:
             problems.append(f"{a.instruction!r} ends at {a.end_frame} but {b.instruction!r} starts at {b.start_frame}")
     if subs and (subs[0].start_frame != 0 or subs[-1].end_frame != num_frames - 1):
-        problems.append(f"subtasks cover {subs[0].start_frame}..{subs[-1].end_frame}, episode has frames 0..{num_frames - 1}")
+        problems.append(
+            f"subtasks cover {subs[0].start_frame}..{subs[-1].end_frame}, episode has frames 0..{num_frames - 1}"
+        )
     if any(s.end_frame < s.start_frame for s in subs):
         problems.append("a subtask ends before it starts")
     if problems:
@@ -78,7 +85,9 @@ class ExportReport:
     with_subtasks: int = 0
 
     def lines(self) -> list[str]:
-        out = [f"{self.dataset}: {len(self.exported)} episodes, {self.frames} frames, {self.with_subtasks} with subtasks"]
+        out = [
+            f"{self.dataset}: {len(self.exported)} episodes, {self.frames} frames, {self.with_subtasks} with subtasks"
+        ]
         out += [f"  skipped {f}: {why}" for f, why in self.skipped]
         out += [f"  {n}" for n in self.notes]
         return out
@@ -139,7 +148,9 @@ def export_dataset(
             if not plan.report.clean:
                 report.notes.extend(f"{path.name}: {line.strip()}" for line in plan.report.lines()[1:])
         if not report.exported:
-            raise DatasetError(f"{src}: no episode could be exported: " + "; ".join(f"{f}: {w}" for f, w in report.skipped))
+            raise DatasetError(
+                f"{src}: no episode could be exported: " + "; ".join(f"{f}: {w}" for f, w in report.skipped)
+            )
         writer.finalize()
     except BaseException:
         writer.__exit__(RuntimeError, None, None)

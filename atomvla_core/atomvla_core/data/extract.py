@@ -20,6 +20,7 @@ inconsistent clocks raise `ExtractionError` with what to do.
     plan = plan_episode("episodes/ep_0001.mcap")                  # no image decoded yet
     for frames in plan.iter_frame_sets(): ...                     # {camera: HxWx3} per frame
 """
+
 from __future__ import annotations
 
 import warnings
@@ -35,7 +36,15 @@ from . import cdr
 from .episode import CAMERA_NAMES, Episode
 from .mcap_reader import BagError, BagReader, TruncatedBagWarning
 from .mcap_writer import EPISODE_METADATA_NAME, EpisodeMetadata
-from .recording_topics import CAMERA_TOPICS, INSTRUCTION, SIDES, command_arm, command_gripper, feedback_arm, feedback_gripper
+from .recording_topics import (
+    CAMERA_TOPICS,
+    INSTRUCTION,
+    SIDES,
+    command_arm,
+    command_gripper,
+    feedback_arm,
+    feedback_gripper,
+)
 
 NS = 1_000_000_000
 
@@ -90,7 +99,13 @@ class ExtractionReport:
         return out
 
     def to_dict(self) -> dict:
-        return {"source": self.source, "frames": self.frames, "duration_s": self.duration_s, "counters": dict(self.counters), "notes": list(self.notes)}
+        return {
+            "source": self.source,
+            "frames": self.frames,
+            "duration_s": self.duration_s,
+            "counters": dict(self.counters),
+            "notes": list(self.notes),
+        }
 
 
 @dataclass
@@ -317,9 +332,7 @@ def plan_episode(path: str | Path, config: ExtractionConfig = ExtractionConfig()
         hint = ""
         if any(t in missing for t in (CAMERA_TOPICS["wrist_left"], CAMERA_TOPICS["wrist_right"])):
             hint = " To extract without a wrist camera pass cameras=('head', ...) (--cameras)."
-        raise ExtractionError(
-            f"{path}: required topic(s) missing: {missing}. Present: {sorted(present)}.{hint}"
-        )
+        raise ExtractionError(f"{path}: required topic(s) missing: {missing}. Present: {sorted(present)}.{hint}")
     want = set(required) | {INSTRUCTION}
     samples: dict[str, tuple[list[int], list[int], list]] = {t: ([], [], []) for t in required}
     width = {"feedback_arm": 6, "command_arm": 6, "feedback_gripper": 1, "command_gripper": 1}
@@ -403,14 +416,18 @@ def plan_episode(path: str | Path, config: ExtractionConfig = ExtractionConfig()
 
     head = streams[cam_topics["head"]]
     feedback = [streams[joint_topics[f"{k}/{s}"]] for k in ("feedback_arm", "feedback_gripper") for s in SIDES]
-    t_start = max([head.stamps[0]] + [s.stamps[0] for s in feedback] + [streams[cam_topics[c]].stamps[0] for c in config.cameras])
+    t_start = max(
+        [head.stamps[0]] + [s.stamps[0] for s in feedback] + [streams[cam_topics[c]].stamps[0] for c in config.cameras]
+    )
     t_end = min([head.stamps[-1]] + [s.stamps[-1] for s in feedback])
     trimmed = float(t_start - head.stamps[0]) / NS
     if trimmed > 0.5 / config.fps:
         late = max(feedback + [streams[cam_topics[c]] for c in config.cameras], key=lambda s: s.stamps[0])
         report.notes.append(f"first {trimmed:.2f} s dropped: waiting for {late.topic}")
     if t_end <= t_start:
-        raise ExtractionError(f"{path}: the streams do not overlap in time (no frame where every required topic has data)")
+        raise ExtractionError(
+            f"{path}: the streams do not overlap in time (no frame where every required topic has data)"
+        )
     period = NS / config.fps
     grid = t_start + (np.arange(int((t_end - t_start) // period) + 1) * period).astype(np.int64)
 
@@ -454,7 +471,9 @@ def plan_episode(path: str | Path, config: ExtractionConfig = ExtractionConfig()
     for side in SIDES:
         arm, g = arm_slice(side), gripper_index(side)
         state[:, arm] = _interp(streams[feedback_arm(side)], sample_t, gap_ns, report, f"feedback_arm/{side}")
-        state[:, g] = _interp(streams[feedback_gripper(side)], sample_t, gap_ns, report, f"feedback_gripper/{side}")[:, 0]
+        state[:, g] = _interp(streams[feedback_gripper(side)], sample_t, gap_ns, report, f"feedback_gripper/{side}")[
+            :, 0
+        ]
         for topic, sl, name in ((command_arm(side), arm, "arm"), (command_gripper(side), g, "gripper")):
             held, have = _hold(streams[topic], sample_t)
             held = held if held.ndim == 2 else held[:, None]
@@ -462,7 +481,9 @@ def plan_episode(path: str | Path, config: ExtractionConfig = ExtractionConfig()
             action[:, sl] = np.where(have[:, None] if isinstance(sl, slice) else have, vals, state[:, sl])
             n_hold = int((~have).sum())
             if n_hold:
-                report.notes.append(f"{n_hold} frame(s) before the first {side} {name} command: action = measured state (hold)")
+                report.notes.append(
+                    f"{n_hold} frame(s) before the first {side} {name} command: action = measured state (hold)"
+                )
     assert state.shape[1] == len(JOINT_NAMES) and LEFT_GRIPPER == 6 and RIGHT_GRIPPER == 13
 
     meta_rec = reader.metadata(EPISODE_METADATA_NAME)
@@ -471,7 +492,9 @@ def plan_episode(path: str | Path, config: ExtractionConfig = ExtractionConfig()
     success = {"success": True, "failure": False}.get(metadata.outcome)
     report.frames = T
     report.duration_s = T / config.fps
-    return EpisodePlan(path, config, instruction, success, sample_t.astype(np.int64), state, action, cam_ords, report, metadata)
+    return EpisodePlan(
+        path, config, instruction, success, sample_t.astype(np.int64), state, action, cam_ords, report, metadata
+    )
 
 
 def _jpeg_ok(data) -> bool:
@@ -503,7 +526,9 @@ def _check_gaps(gap: np.ndarray, grid: np.ndarray, config: ExtractionConfig, pat
             )
 
 
-def _pick_instruction(config: ExtractionConfig, topic_values: list[str], metadata: EpisodeMetadata, report: ExtractionReport, path: Path) -> str:
+def _pick_instruction(
+    config: ExtractionConfig, topic_values: list[str], metadata: EpisodeMetadata, report: ExtractionReport, path: Path
+) -> str:
     if config.instruction:
         return config.instruction
     from_topic = [s.strip() for s in topic_values if s.strip()]
@@ -512,7 +537,9 @@ def _pick_instruction(config: ExtractionConfig, topic_values: list[str], metadat
     meta = metadata.instruction.strip()
     if from_topic:
         if meta and meta != from_topic[0]:
-            report.notes.append(f"metadata instruction {meta!r} differs from {INSTRUCTION} {from_topic[0]!r}; using the topic")
+            report.notes.append(
+                f"metadata instruction {meta!r} differs from {INSTRUCTION} {from_topic[0]!r}; using the topic"
+            )
         return from_topic[0]
     if meta:
         return meta

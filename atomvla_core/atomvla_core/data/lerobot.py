@@ -24,6 +24,7 @@ Reading, for trainers:
     ep.subtask_at(t), ep.action_chunk(t, 10)
     read_dataset(path, load_images=False)                 # state/action/subtasks only (fast)
 """
+
 from __future__ import annotations
 
 import json
@@ -146,10 +147,30 @@ def _indexed_table(index_name: str, value_name: str, items: list[str]) -> pa.Tab
     table = pa.table({value_name: pa.array(range(len(items)), pa.int64()), index_name: pa.array(items, pa.string())})
     pandas_meta = {
         "index_columns": [index_name],
-        "column_indexes": [{"name": None, "field_name": None, "pandas_type": "unicode", "numpy_type": "object", "metadata": {"encoding": "UTF-8"}}],
+        "column_indexes": [
+            {
+                "name": None,
+                "field_name": None,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": {"encoding": "UTF-8"},
+            }
+        ],
         "columns": [
-            {"name": value_name, "field_name": value_name, "pandas_type": "int64", "numpy_type": "int64", "metadata": None},
-            {"name": index_name, "field_name": index_name, "pandas_type": "unicode", "numpy_type": "object", "metadata": None},
+            {
+                "name": value_name,
+                "field_name": value_name,
+                "pandas_type": "int64",
+                "numpy_type": "int64",
+                "metadata": None,
+            },
+            {
+                "name": index_name,
+                "field_name": index_name,
+                "pandas_type": "unicode",
+                "numpy_type": "object",
+                "metadata": None,
+            },
         ],
         "creator": {"library": "pyarrow", "version": pa.__version__},
         "pandas_version": "2.2.3",
@@ -171,7 +192,9 @@ class _VideoFile:
         import av
 
         if width % 2 or height % 2:
-            raise DatasetError(f"{path}: {width}x{height} has an odd side; {cfg.pix_fmt} needs even sizes (resize the images)")
+            raise DatasetError(
+                f"{path}: {width}x{height} has an odd side; {cfg.pix_fmt} needs even sizes (resize the images)"
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.container = av.open(str(path), "w")
@@ -244,7 +267,9 @@ class LeRobotDatasetWriter:
         self.root = Path(root)
         if self.root.exists() and any(self.root.iterdir()):
             if not overwrite:
-                raise DatasetError(f"{self.root} exists and is not empty; pass overwrite=True (--overwrite) or another --out")
+                raise DatasetError(
+                    f"{self.root} exists and is not empty; pass overwrite=True (--overwrite) or another --out"
+                )
             shutil.rmtree(self.root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.fps = float(fps)
@@ -359,7 +384,10 @@ class LeRobotDatasetWriter:
                 row[f"stats/{feat}/{k}"] = np.asarray(v).tolist()
         row["success"] = ep.success
         row["source"] = ep.source
-        row["subtasks"] = [{"instruction": s.instruction, "start_frame": int(s.start_frame), "end_frame": int(s.end_frame)} for s in ep.subtasks]
+        row["subtasks"] = [
+            {"instruction": s.instruction, "start_frame": int(s.start_frame), "end_frame": int(s.end_frame)}
+            for s in ep.subtasks
+        ]
         row["extraction_report"] = json.dumps(ep.report)
         for k, col in PROVENANCE_COLUMNS.items():  # flat nullable columns: readable by any parquet tool
             row[col] = (ep.provenance or {}).get(k)
@@ -381,7 +409,9 @@ class LeRobotDatasetWriter:
         vf = self._videos.get(cam)
         if vf is None:
             if cam in self._video_shapes and self._video_shapes[cam] != tuple(shape):
-                raise DatasetError(f"camera {cam!r}: {shape} differs from the dataset's {self._video_shapes[cam]}; resize to one size")
+                raise DatasetError(
+                    f"camera {cam!r}: {shape} differs from the dataset's {self._video_shapes[cam]}; resize to one size"
+                )
             ck, fk = self._video_pos[cam]
             path = self.root / VIDEO_PATH.format(video_key=video_key(cam), chunk_index=ck, file_index=fk)
             vf = _VideoFile(path, self.fps, shape[1], shape[0], self.video)
@@ -407,14 +437,28 @@ class LeRobotDatasetWriter:
             cams = list(episode.images)
             frames = ({c: episode.images[c][k] for c in cams} for k in range(len(episode)))
             return _EpisodeIn(
-                episode.instruction, np.asarray(episode.timestamps), episode.state, episode.action, list(episode.subtasks),
-                episode.success, frames, str(episode.meta.get("source", "")), episode.meta.get("extraction_report", {}),
+                episode.instruction,
+                np.asarray(episode.timestamps),
+                episode.state,
+                episode.action,
+                list(episode.subtasks),
+                episode.success,
+                frames,
+                str(episode.meta.get("source", "")),
+                episode.meta.get("extraction_report", {}),
                 episode.meta.get("provenance"),
             )
         # extract.EpisodePlan (duck-typed to keep this module free of the MCAP side)
         return _EpisodeIn(
-            episode.instruction, episode.timestamps, episode.state, episode.action, list(episode.subtasks),
-            episode.success, episode.iter_frame_sets(), str(episode.path), episode.report.to_dict(),
+            episode.instruction,
+            episode.timestamps,
+            episode.state,
+            episode.action,
+            list(episode.subtasks),
+            episode.success,
+            episode.iter_frame_sets(),
+            str(episode.path),
+            episode.report.to_dict(),
             episode_provenance(episode.metadata.source, episode.metadata.extra),
         )
 
@@ -496,7 +540,13 @@ class LeRobotDatasetWriter:
                     pass
 
 
-def write_dataset(root: str | Path, episodes: Iterable[Episode], fps: float | None = None, overwrite: bool = False, video: VideoConfig = VideoConfig()) -> Path:
+def write_dataset(
+    root: str | Path,
+    episodes: Iterable[Episode],
+    fps: float | None = None,
+    overwrite: bool = False,
+    video: VideoConfig = VideoConfig(),
+) -> Path:
     """Write in-memory episodes as one LeRobot v3 dataset (convenience for tests and small sets)."""
     writer = None
     for ep in episodes:
@@ -584,7 +634,9 @@ class LeRobotEpisodes(Sequence):
         ts = data["timestamp"][sel][order].astype(np.float64)
         T = len(ts)
         if T != row["length"]:
-            raise DatasetError(f"{self.root}: episode {row['episode_index']} has {T} data rows, episodes table says {row['length']}")
+            raise DatasetError(
+                f"{self.root}: episode {row['episode_index']} has {T} data rows, episodes table says {row['length']}"
+            )
         task = self.tasks.get(int(data["task_index"][sel][0]), row["tasks"][0] if row.get("tasks") else "")
         subtasks = self._subtasks(row, data["subtask_index"][sel][order] if "subtask_index" in data else None)
         images = {}
@@ -600,8 +652,12 @@ class LeRobotEpisodes(Sequence):
             images=images,
             subtasks=subtasks,
             success=row.get("success"),
-            meta={"episode_index": row["episode_index"], "dataset": str(self.root), "source": row.get("source", ""),
-                  "provenance": provenance_from_row(row)},
+            meta={
+                "episode_index": row["episode_index"],
+                "dataset": str(self.root),
+                "source": row.get("source", ""),
+                "provenance": provenance_from_row(row),
+            },
         )
 
     def _subtasks(self, row: dict, per_frame: np.ndarray | None) -> list[Subtask]:
@@ -643,7 +699,9 @@ class LeRobotEpisodes(Sequence):
                 out[n] = f.to_ndarray(format="rgb24")
                 n += 1
         if n != T:
-            raise DatasetError(f"{path}: decoded {n} frames for episode {row['episode_index']} (expected {T} from {t0:.3f} s)")
+            raise DatasetError(
+                f"{path}: decoded {n} frames for episode {row['episode_index']} (expected {T} from {t0:.3f} s)"
+            )
         return out
 
 

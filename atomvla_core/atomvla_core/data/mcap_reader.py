@@ -9,6 +9,7 @@ details. Chunks whose CRC does not match are skipped and reported, never returne
     for m in reader.iter_messages(topics=["/hdas/feedback_arm_left"]):
         js = reader.decode(m)          # fast path for JointState/CompressedImage/String
 """
+
 from __future__ import annotations
 
 import struct
@@ -251,7 +252,9 @@ class BagReader:
             raise BagError(f"{self.path}: first record is not an MCAP header (opcode {op:#x})")
         body = f.read(length)
         if len(body) < length:
-            raise BagError(f"{self.path}: file ends inside the MCAP header ({self.file_size} bytes): nothing was recorded")
+            raise BagError(
+                f"{self.path}: file ends inside the MCAP header ({self.file_size} bytes): nothing was recorded"
+            )
         self.profile, pos = _string(body, 0)
         self.library, _ = _string(body, pos)
         self._data_start = 8 + 9 + length
@@ -463,7 +466,9 @@ class BagReader:
         dec = self._decoders.get(msg.channel.id)
         if dec is None:
             if msg.channel.schema_encoding != "ros2msg":
-                raise BagError(f"{msg.topic}: schema encoding {msg.channel.schema_encoding!r} not supported (need ros2msg)")
+                raise BagError(
+                    f"{msg.topic}: schema encoding {msg.channel.schema_encoding!r} not supported (need ros2msg)"
+                )
             dec = cdr.generic_decoder(msg.channel.type_name, msg.channel.schema_text)
             self._decoders[msg.channel.id] = dec
         return dec(msg.data)

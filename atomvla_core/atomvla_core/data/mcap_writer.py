@@ -20,6 +20,7 @@ Example (the scripted expert and the recorder both write this way):
         w.write("/hdas/feedback_arm_left", cdr.encode_joint_state(t_ns, q6), log_time_ns=t_ns)
         w.set_outcome("success")
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -190,11 +191,21 @@ class McapEpisodeWriter:
         if definition.type_name not in self._schemas:
             sid = self._mcap.register_schema(definition.type_name, "ros2msg", definition.text.encode())
             self._schemas[definition.type_name] = sid
-            self._write_outside_chunks(Schema(id=sid, name=definition.type_name, encoding="ros2msg", data=definition.text.encode()))
+            self._write_outside_chunks(
+                Schema(id=sid, name=definition.type_name, encoding="ros2msg", data=definition.text.encode())
+            )
         profiles = (qos,) if isinstance(qos, QosProfile) else tuple(qos)
         meta = {"offered_qos_profiles": dump_qos_profiles(profiles), "topic_type_hash": definition.type_hash}
         channel_id = self._mcap.register_channel(topic, "cdr", self._schemas[definition.type_name], meta)
-        self._write_outside_chunks(Channel(id=channel_id, topic=topic, message_encoding="cdr", schema_id=self._schemas[definition.type_name], metadata=meta))
+        self._write_outside_chunks(
+            Channel(
+                id=channel_id,
+                topic=topic,
+                message_encoding="cdr",
+                schema_id=self._schemas[definition.type_name],
+                metadata=meta,
+            )
+        )
         self.topics[topic] = TopicStats(topic, definition.type_name, channel_id, profiles, definition.type_hash)
         return channel_id
 
@@ -207,7 +218,14 @@ class McapEpisodeWriter:
         self._sink.write(rb.end())
 
     # ---- messages
-    def write(self, topic: str, data: bytes | memoryview, log_time_ns: int, publish_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self,
+        topic: str,
+        data: bytes | memoryview,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+        sequence: int = 0,
+    ) -> None:
         """Append one CDR-serialised message (as rclpy raw subscriptions deliver it)."""
         st = self.topics.get(topic)
         if st is None:
@@ -215,7 +233,10 @@ class McapEpisodeWriter:
         if self._closed:
             raise RuntimeError(f"{self.path}: writer already closed")
         log_time_ns = int(log_time_ns)
-        if self._chunk_first_ns is not None and log_time_ns - self._chunk_first_ns >= self.chunking.max_chunk_duration_s * 1e9:
+        if (
+            self._chunk_first_ns is not None
+            and log_time_ns - self._chunk_first_ns >= self.chunking.max_chunk_duration_s * 1e9
+        ):
             self._close_chunk()
         pos_before = self._sink.tell()
         self._mcap.add_message(
@@ -249,7 +270,10 @@ class McapEpisodeWriter:
 
     def flush_if_stale(self, now_ns: int) -> bool:
         """Close the open chunk if it is older than max_chunk_duration_s (call on idle)."""
-        if self._chunk_first_ns is not None and now_ns - self._chunk_first_ns >= self.chunking.max_chunk_duration_s * 1e9:
+        if (
+            self._chunk_first_ns is not None
+            and now_ns - self._chunk_first_ns >= self.chunking.max_chunk_duration_s * 1e9
+        ):
             self._close_chunk()
             return True
         return False
@@ -266,7 +290,9 @@ class McapEpisodeWriter:
     # ---- metadata and closing
     def set_outcome(self, outcome: Outcome, operator_notes: str | None = None) -> None:
         self.metadata = replace(
-            self.metadata, outcome=outcome, operator_notes=self.metadata.operator_notes if operator_notes is None else operator_notes
+            self.metadata,
+            outcome=outcome,
+            operator_notes=self.metadata.operator_notes if operator_notes is None else operator_notes,
         )
 
     def update_metadata(self, **changes) -> None:
@@ -336,7 +362,10 @@ class McapEpisodeWriter:
         self._mcap.add_metadata(EPISODE_METADATA_NAME, record)
         self._mcap.add_metadata(
             ROSBAG2_METADATA_NAME,
-            {"serialized_metadata": yaml.safe_dump(self.rosbag2_metadata(), sort_keys=False), "ROS_DISTRO": self.ros_distro},
+            {
+                "serialized_metadata": yaml.safe_dump(self.rosbag2_metadata(), sort_keys=False),
+                "ROS_DISTRO": self.ros_distro,
+            },
         )
         self._mcap.finish()
         self._sink.flush()

@@ -8,6 +8,7 @@ in `msgdefs/ros2msg.json` (the types the stack records) or from the `share/<pkg>
 an installed ROS (a venv with the ROS wheels, or AMENT_PREFIX_PATH). `regenerate_bundle()`
 rebuilds the bundle from an installed ROS.
 """
+
 from __future__ import annotations
 
 import json

@@ -11,12 +11,17 @@ Per checkpoint (config.json "training_data", summarize_training_data):
 "seeds" is absent when no episode had one (teleop only): then there is nothing to check against;
 "unseeded_episodes" counts the episodes without a seed when seeded and unseeded ones are mixed.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-PROVENANCE_COLUMNS = {"source": "atomvla/source", "task": "atomvla/task", "seed": "atomvla/seed",
-                      "perturbation": "atomvla/perturbation"}
+PROVENANCE_COLUMNS = {
+    "source": "atomvla/source",
+    "task": "atomvla/task",
+    "seed": "atomvla/seed",
+    "perturbation": "atomvla/perturbation",
+}
 
 
 def episode_provenance(source: str = "", extra: Mapping[str, str] | None = None) -> dict:
@@ -27,8 +32,12 @@ def episode_provenance(source: str = "", extra: Mapping[str, str] | None = None)
         seed_i = int(seed) if seed not in (None, "") else None
     except ValueError:
         seed_i = None  # a hand-edited metadata record: treat as unseeded rather than guess
-    return {"source": source or None, "task": extra.get("sim_task") or None, "seed": seed_i,
-            "perturbation": extra.get("sim_perturbation") or None}
+    return {
+        "source": source or None,
+        "task": extra.get("sim_task") or None,
+        "seed": seed_i,
+        "perturbation": extra.get("sim_perturbation") or None,
+    }
 
 
 def provenance_from_row(row: Mapping) -> dict | None:

@@ -5,6 +5,7 @@ profiles (one per publisher it saw), with policy names as lower-case strings
 (`keep_last`, `best_effort`, `transient_local`, `automatic`) and durations as {sec, nsec};
 an unset duration is RMW_DURATION_INFINITE = {sec: 9223372036, nsec: 854775807}.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

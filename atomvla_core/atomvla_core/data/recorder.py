@@ -14,6 +14,7 @@ start/stop/discard to std_srvs/Trigger services; everything else happens here:
 Publisher-side losses show up as gaps in the publication sequence numbers (`seq_gaps`), counted
 per topic, because a best-effort subscription never tells about them otherwise.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -78,11 +79,17 @@ _STOP = object()
 
 
 class EpisodeRecorder:
-    def __init__(self, config: RecorderConfig, topics: list[RecordedTopic] | tuple[RecordedTopic, ...], clock_ns: Callable[[], int] = time.time_ns) -> None:
+    def __init__(
+        self,
+        config: RecorderConfig,
+        topics: list[RecordedTopic] | tuple[RecordedTopic, ...],
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
         self.config = config
         self.clock_ns = clock_ns
         self.counters = {
-            t.topic: TopicCounters(t.topic, t.type_name, (t.qos,), latched=t.qos.durability == "transient_local") for t in topics
+            t.topic: TopicCounters(t.topic, t.type_name, (t.qos,), latched=t.qos.durability == "transient_local")
+            for t in topics
         }
         self._queue: queue.Queue = queue.Queue(maxsize=config.queue_size)
         self._lock = threading.Lock()
@@ -97,7 +104,9 @@ class EpisodeRecorder:
         self._thread.start()
 
     # ---- hot path (executor thread)
-    def on_message(self, topic: str, data: bytes, recv_ns: int, pub_ns: int | None = None, seq: int | None = None) -> None:
+    def on_message(
+        self, topic: str, data: bytes, recv_ns: int, pub_ns: int | None = None, seq: int | None = None
+    ) -> None:
         c = self.counters.get(topic)
         if c is None:
             return

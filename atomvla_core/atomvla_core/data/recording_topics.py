@@ -3,6 +3,7 @@
 The names mirror atomvla_ros/topics.py (which core cannot import: it needs rclpy);
 tests/unit/test_data_topics.py checks the two agree. Facts: r1lite_kinematics.yaml ros_interface.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -5,6 +5,7 @@ frame carries its own index (mod 256) in its pixels, so a test
 can tell which frame an extraction picked even after JPEG compression. `Defects` injects the
 failures extraction must survive or report.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -14,7 +15,16 @@ import numpy as np
 
 from . import cdr
 from .mcap_writer import ChunkPolicy, EpisodeMetadata, McapEpisodeWriter
-from .recording_topics import CAMERA_TOPICS, INSTRUCTION, SIDES, command_arm, command_gripper, feedback_arm, feedback_gripper, recording_topics
+from .recording_topics import (
+    CAMERA_TOPICS,
+    INSTRUCTION,
+    SIDES,
+    command_arm,
+    command_gripper,
+    feedback_arm,
+    feedback_gripper,
+    recording_topics,
+)
 
 NS = 1_000_000_000
 T0_NS = 1_700_000_000 * NS
@@ -98,7 +108,11 @@ def write_synthetic_episode(
         cache: dict[int, bytes] = {}
         for i in range(n):
             t = i / camera_hz + offset + rng.uniform(-camera_jitter_s, camera_jitter_s)
-            if defects.camera_gap and defects.camera_gap[0] == cam and defects.camera_gap[1] <= t < defects.camera_gap[2]:
+            if (
+                defects.camera_gap
+                and defects.camera_gap[0] == cam
+                and defects.camera_gap[1] <= t < defects.camera_gap[2]
+            ):
                 continue
             key = i % 4096
             if key not in cache:

@@ -8,16 +8,27 @@
     EvalInputError                                  errors       user mistakes (one line, no traceback)
 Submodules are imported on use (torch/mujoco/matplotlib stay out of `import atomvla_core.eval`).
 """
+
 from __future__ import annotations
 
 import importlib
 
 _WHERE = {
-    "evaluate_bags": "bag_eval", "evaluate_bag": "bag_eval", "BagEvalConfig": "bag_eval", "BagEvaluation": "bag_eval",
-    "evaluate_in_sim": "sim_eval", "SimEvalConfig": "sim_eval", "SimEvaluator": "sim_eval",
-    "write_bag_report": "report", "write_sim_report": "report",
-    "PlaybackSchedule": "playback", "PlaybackConfig": "playback",
-    "HorizonErrors": "metrics", "GripperAgreement": "metrics", "BoundaryJumps": "metrics", "wilson_interval": "metrics",
+    "evaluate_bags": "bag_eval",
+    "evaluate_bag": "bag_eval",
+    "BagEvalConfig": "bag_eval",
+    "BagEvaluation": "bag_eval",
+    "evaluate_in_sim": "sim_eval",
+    "SimEvalConfig": "sim_eval",
+    "SimEvaluator": "sim_eval",
+    "write_bag_report": "report",
+    "write_sim_report": "report",
+    "PlaybackSchedule": "playback",
+    "PlaybackConfig": "playback",
+    "HorizonErrors": "metrics",
+    "GripperAgreement": "metrics",
+    "BoundaryJumps": "metrics",
+    "wilson_interval": "metrics",
     "EvalInputError": "errors",
 }
 __all__ = sorted(_WHERE)

@@ -15,6 +15,7 @@ compared with the recorded command of frame t + i:
 A damaged (truncated) bag is evaluated on its readable part; `damage` says what was lost. A bag
 that cannot be used raises EvalInputError with the reason (missing topics are listed).
 """
+
 from __future__ import annotations
 
 import time
@@ -38,8 +39,15 @@ METRICS_FORMAT = "atomvla-eval-bag/1"
 class ChunkPredictor(Protocol):
     """What the evaluation needs of a policy (AtomVLAPolicy satisfies it; tests pass fakes)."""
 
-    def predict_chunk(self, images: Mapping[str, np.ndarray], state: np.ndarray, instruction: str, subtask: str = "",
-                      *, seed: int | None = None) -> np.ndarray: ...
+    def predict_chunk(
+        self,
+        images: Mapping[str, np.ndarray],
+        state: np.ndarray,
+        instruction: str,
+        subtask: str = "",
+        *,
+        seed: int | None = None,
+    ) -> np.ndarray: ...
 
 
 def policy_cameras(policy: object) -> tuple[str, ...]:
@@ -101,7 +109,9 @@ class BagDamage:
         if self.lost_chunk_span_s:
             parts.append(f"messages of the last {self.lost_chunk_span_s:.2f} s before the cut are lost")
         if self.corrupt_chunks and not self.truncated:
-            parts.append(f"evaluated over {self.readable_span_s:.2f} s with the gap(s) bridged (see the extraction counters)")
+            parts.append(
+                f"evaluated over {self.readable_span_s:.2f} s with the gap(s) bridged (see the extraction counters)"
+            )
         else:
             parts.append(f"evaluated on the readable {self.readable_span_s:.2f} s")
         return "; ".join(parts)
@@ -265,7 +275,9 @@ def resolve_bag_paths(files: Sequence[str | Path]) -> list[Path]:
         elif not p.exists():
             raise EvalInputError(f"{p}: no such file")
         elif p.suffix == ".db3":
-            raise EvalInputError(f"{p}: SQLite rosbag2 storage is not supported; convert it to MCAP (`ros2 bag convert`)")
+            raise EvalInputError(
+                f"{p}: SQLite rosbag2 storage is not supported; convert it to MCAP (`ros2 bag convert`)"
+            )
         else:
             out.append(p)
     if not out:
@@ -275,7 +287,14 @@ def resolve_bag_paths(files: Sequence[str | Path]) -> list[Path]:
 
 def required_topics(cameras: Sequence[str]) -> list[str]:
     """What extraction needs for a policy with these cameras: images, joint feedback, commands."""
-    from atomvla_core.data.recording_topics import CAMERA_TOPICS, SIDES, command_arm, command_gripper, feedback_arm, feedback_gripper
+    from atomvla_core.data.recording_topics import (
+        CAMERA_TOPICS,
+        SIDES,
+        command_arm,
+        command_gripper,
+        feedback_arm,
+        feedback_gripper,
+    )
 
     unknown = [c for c in cameras if c not in CAMERA_TOPICS]
     if unknown:
@@ -309,17 +328,25 @@ def preflight(paths: Sequence[Path], cameras: Sequence[str]) -> list[tuple[str, 
             bad.append((str(p), str(e)))
             continue
         if miss:
-            bad.append((str(p), f"{p}: required topic(s) missing: {miss} (the policy sees {', '.join(cameras)}; "
-                                f"eval also needs joint feedback and the commands)"))
+            bad.append(
+                (
+                    str(p),
+                    f"{p}: required topic(s) missing: {miss} (the policy sees {', '.join(cameras)}; "
+                    f"eval also needs joint feedback and the commands)",
+                )
+            )
     return bad
 
 
-def _policy_subtasks(source: SubtaskSource, annotated: SubtaskTimeline | None, monitor: SubtaskTimeline | None,
-                     notes: list[str]) -> tuple[SubtaskTimeline | None, str]:
+def _policy_subtasks(
+    source: SubtaskSource, annotated: SubtaskTimeline | None, monitor: SubtaskTimeline | None, notes: list[str]
+) -> tuple[SubtaskTimeline | None, str]:
     if source == "none":
         return None, "none"
     if source == "annotated" and annotated is None:
-        notes.append("--subtask-source annotated but the bag has no usable sidecar: the policy gets the monitor's subtask")
+        notes.append(
+            "--subtask-source annotated but the bag has no usable sidecar: the policy gets the monitor's subtask"
+        )
         source = "monitor"
     if source in ("auto", "annotated") and annotated is not None:
         return annotated, "annotated"
@@ -357,14 +384,27 @@ def evaluate_bag(
     if skipped:
         ev.notes += [f"{m}: the messages in it are lost" for m in skipped]
         if ev.damage is None:
-            ev.damage = BagDamage(f"{len(skipped)} corrupt chunk(s) skipped", ev.path.stat().st_size, 0, False, None,
-                                  len(skipped), ev.frames / ev.fps)
+            ev.damage = BagDamage(
+                f"{len(skipped)} corrupt chunk(s) skipped",
+                ev.path.stat().st_size,
+                0,
+                False,
+                None,
+                len(skipped),
+                ev.frames / ev.fps,
+            )
             ev.notes.insert(0, ev.damage.line())
     return ev
 
 
-def _evaluate_bag(path: Path, policy: ChunkPredictor, config: BagEvalConfig, progress: bool, clock: Callable[[], float],
-                  calls_before: int) -> BagEvaluation:
+def _evaluate_bag(
+    path: Path,
+    policy: ChunkPredictor,
+    config: BagEvalConfig,
+    progress: bool,
+    clock: Callable[[], float],
+    calls_before: int,
+) -> BagEvaluation:
     from atomvla_core.data.extract import ExtractionConfig, ExtractionError, plan_episode
     from atomvla_core.data.mcap_reader import BagError
 
@@ -373,7 +413,9 @@ def _evaluate_bag(path: Path, policy: ChunkPredictor, config: BagEvalConfig, pro
     damage = inspect_damage(path)
     cameras = policy_cameras(policy)
     try:
-        xcfg = ExtractionConfig(fps=config.fps, cameras=cameras, stamp_source=config.stamp_source, max_gap_fill_s=config.max_gap_s)
+        xcfg = ExtractionConfig(
+            fps=config.fps, cameras=cameras, stamp_source=config.stamp_source, max_gap_fill_s=config.max_gap_s
+        )
     except ValueError as e:
         raise EvalInputError(f"policy cameras {cameras}: {e}") from None
     try:
@@ -434,7 +476,9 @@ def _evaluate_bag(path: Path, policy: ChunkPredictor, config: BagEvalConfig, pro
                 N = chunk.shape[0]
                 errors, grip = HorizonErrors(N), GripperAgreement(N, config.gripper_threshold)
             elif chunk.shape != (N, 14):
-                raise EvalInputError(f"the policy returned a chunk of shape {chunk.shape} at frame {k}, earlier ones were ({N}, 14)")
+                raise EvalInputError(
+                    f"the policy returned a chunk of shape {chunk.shape} at frame {k}, earlier ones were ({N}, 14)"
+                )
             idx = np.arange(k, k + N)
             valid = idx < T
             target = action[np.minimum(idx, T - 1)]
@@ -457,10 +501,26 @@ def _evaluate_bag(path: Path, policy: ChunkPredictor, config: BagEvalConfig, pro
     if damage is not None:  # replaces extraction's shorter note on the same damage
         notes = [damage.line()] + [n for n in notes if not n.startswith("damaged file read sequentially")]
     return BagEvaluation(
-        path=path, instruction=plan.instruction, fps=config.fps, times_s=times, state=state, action=action,
-        chunk_frames=chunk_frames, chunks=np.stack(chunks), latencies_s=lat, warmup_latencies_s=warm,
-        errors=errors, gripper=grip, smoothness=smooth, policy_subtasks=given, policy_subtask_source=feed_source,
-        annotated=annotated, monitor=monitor, extraction=plan.report.to_dict(), damage=damage, notes=notes,
+        path=path,
+        instruction=plan.instruction,
+        fps=config.fps,
+        times_s=times,
+        state=state,
+        action=action,
+        chunk_frames=chunk_frames,
+        chunks=np.stack(chunks),
+        latencies_s=lat,
+        warmup_latencies_s=warm,
+        errors=errors,
+        gripper=grip,
+        smoothness=smooth,
+        policy_subtasks=given,
+        policy_subtask_source=feed_source,
+        annotated=annotated,
+        monitor=monitor,
+        extraction=plan.report.to_dict(),
+        damage=damage,
+        notes=notes,
     )
 
 

@@ -1,5 +1,6 @@
 """The `atomvla eval bag|sim` command bodies: load the checkpoint, evaluate, write the report, print
 a short summary. User mistakes raise EvalInputError (the CLI prints one line, no traceback)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -64,12 +65,23 @@ def _prepare_out(out: Path, overwrite: bool) -> None:
     if out.exists() and not out.is_dir():
         raise EvalInputError(f"--out {out} exists and is not a directory")
     if (out / "metrics.json").exists() and not overwrite:
-        raise EvalInputError(f"--out {out} already holds a report (metrics.json); pass --overwrite or choose another folder")
+        raise EvalInputError(
+            f"--out {out} already holds a report (metrics.json); pass --overwrite or choose another folder"
+        )
     out.mkdir(parents=True, exist_ok=True)
 
 
-def eval_bag_command(files: Sequence[Path], checkpoint: Path, out: Path, *, device: str = "cpu", threads: int = 0,
-                     overwrite: bool = False, progress: bool = True, **config) -> int:
+def eval_bag_command(
+    files: Sequence[Path],
+    checkpoint: Path,
+    out: Path,
+    *,
+    device: str = "cpu",
+    threads: int = 0,
+    overwrite: bool = False,
+    progress: bool = True,
+    **config,
+) -> int:
     from rich.console import Console
     from rich.table import Table
 
@@ -94,8 +106,14 @@ def eval_bag_command(files: Sequence[Path], checkpoint: Path, out: Path, *, devi
         m = b.errors.summary()
         g = b.gripper.summary()["overall"]
         j = b.smoothness.summary()["arm_jump_rad"]["mean"]
-        t.add_row(b.path.name, str(b.frames), f"{m['arm_mae_rad']:.4f}", f"{100 * g:.1f} %" if g is not None else "-",
-                  f"{j:.4f}" if j is not None else "-", "damaged: " + b.damage.summary if b.damage else str(len(b.notes) or ""))
+        t.add_row(
+            b.path.name,
+            str(b.frames),
+            f"{m['arm_mae_rad']:.4f}",
+            f"{100 * g:.1f} %" if g is not None else "-",
+            f"{j:.4f}" if j is not None else "-",
+            "damaged: " + b.damage.summary if b.damage else str(len(b.notes) or ""),
+        )
     for f, why in result.failures:
         t.add_row(Path(f).name, "-", "-", "-", "-", f"[red]not evaluated: {why}[/red]")
     con.print(t)
@@ -115,8 +133,16 @@ def default_checkpoint() -> Path:
     return Path(__file__).resolve().parents[3] / "checkpoints" / "demo"
 
 
-def sim_policy(kind: str, checkpoint: Path | None, cfg, *, allow_train_seeds: bool = False, oracle_chunk_size: int = 10,
-               device: str = "cpu", threads: int = 0) -> tuple[object, str, list[str]]:
+def sim_policy(
+    kind: str,
+    checkpoint: Path | None,
+    cfg,
+    *,
+    allow_train_seeds: bool = False,
+    oracle_chunk_size: int = 10,
+    device: str = "cpu",
+    threads: int = 0,
+) -> tuple[object, str, list[str]]:
     """(policy, label for the report, warnings) of `eval sim --policy KIND`; the training-seed check
     (eval/train_seeds.py) runs before any weights load."""
     from .train_seeds import check_eval_seeds
@@ -154,13 +180,28 @@ def sim_policy(kind: str, checkpoint: Path | None, cfg, *, allow_train_seeds: bo
     except CheckpointError as e:
         raise EvalInputError(f"--checkpoint: {e}") from None
     if abs(policy.rate_hz - cfg.policy_rate_hz) > 1e-9:
-        warnings.append(f"{checkpoint} was trained on {policy.rate_hz:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}")
+        warnings.append(
+            f"{checkpoint} was trained on {policy.rate_hz:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}"
+        )
     return policy, f"privileged:{checkpoint}", warnings
 
 
-def eval_sim_command(checkpoint: Path | None, out: Path, *, task: str, episodes: int, perturbations: Sequence[str],
-                     policy: str = "checkpoint", allow_train_seeds: bool = False, oracle_chunk_size: int = 10,
-                     device: str = "cpu", threads: int = 0, overwrite: bool = False, progress: bool = True, **config) -> int:
+def eval_sim_command(
+    checkpoint: Path | None,
+    out: Path,
+    *,
+    task: str,
+    episodes: int,
+    perturbations: Sequence[str],
+    policy: str = "checkpoint",
+    allow_train_seeds: bool = False,
+    oracle_chunk_size: int = 10,
+    device: str = "cpu",
+    threads: int = 0,
+    overwrite: bool = False,
+    progress: bool = True,
+    **config,
+) -> int:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -170,8 +211,15 @@ def eval_sim_command(checkpoint: Path | None, out: Path, *, task: str, episodes:
     from .sim_eval import SimEvalConfig, evaluate_in_sim
 
     cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
-    pol, label, warnings = sim_policy(policy, checkpoint, cfg, allow_train_seeds=allow_train_seeds,
-                                      oracle_chunk_size=oracle_chunk_size, device=device, threads=threads)
+    pol, label, warnings = sim_policy(
+        policy,
+        checkpoint,
+        cfg,
+        allow_train_seeds=allow_train_seeds,
+        oracle_chunk_size=oracle_chunk_size,
+        device=device,
+        threads=threads,
+    )
     con = Console()
     for w in warnings:
         con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
@@ -180,7 +228,9 @@ def eval_sim_command(checkpoint: Path | None, out: Path, *, task: str, episodes:
     result.warnings.extend(warnings)
     index = write_sim_report(result, out)
     for r in result.per_perturbation():
-        con.print(f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
-                  f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)")
+        con.print(
+            f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
+            f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)"
+        )
     con.print(f"report: {index}")
     return 0

@@ -1,4 +1,5 @@
 """Errors of the evaluation area."""
+
 from __future__ import annotations
 
 

@@ -6,6 +6,7 @@ chunk predicted at frame t is compared with the recorded command of frame t + i.
 of the recording have no target and are left out (`valid` masks), never padded.
 Accumulators keep sums, so metrics of several bags merge exactly (`merge`).
 """
+
 from __future__ import annotations
 
 import math
@@ -85,7 +86,9 @@ class HorizonErrors:
             "gripper_mae": _finite_or_none(grip_mae),
             "gripper_rmse": _finite_or_none(grip_rmse),
             "arm_mae_rad_per_step": _list(np.nanmean(mae[:, ARM], axis=1) if n else np.full(self.horizon, np.nan)),
-            "arm_rmse_rad_per_step": _list(np.sqrt(np.nanmean(rmse[:, ARM] ** 2, axis=1)) if n else np.full(self.horizon, np.nan)),
+            "arm_rmse_rad_per_step": _list(
+                np.sqrt(np.nanmean(rmse[:, ARM] ** 2, axis=1)) if n else np.full(self.horizon, np.nan)
+            ),
             "gripper_mae_per_step": _list(np.nanmean(mae[:, GRIPPERS], axis=1) if n else np.full(self.horizon, np.nan)),
             "per_joint": {
                 name: {"mae": _finite_or_none(joint_mae[j]), "rmse": _finite_or_none(joint_rmse[j])}
@@ -209,16 +212,26 @@ def latency_summary(latencies_s: Sequence[float], warmup: Sequence[float] = (), 
     a = np.asarray(latencies_s, float) * 1e3
     out: dict = {"count": int(a.size), "warmup_ms": [float(w * 1e3) for w in warmup]}
     if a.size == 0:
-        out.update({"p50_ms": None, "p90_ms": None, "mean_ms": None, "max_ms": None, "histogram": {"edges_ms": [], "counts": []}})
+        out.update(
+            {
+                "p50_ms": None,
+                "p90_ms": None,
+                "mean_ms": None,
+                "max_ms": None,
+                "histogram": {"edges_ms": [], "counts": []},
+            }
+        )
         return out
     counts, edges = np.histogram(a, bins=min(bins, max(1, a.size)))
-    out.update({
-        "p50_ms": float(np.quantile(a, 0.5)),
-        "p90_ms": float(np.quantile(a, 0.9)),
-        "mean_ms": float(a.mean()),
-        "max_ms": float(a.max()),
-        "histogram": {"edges_ms": edges.tolist(), "counts": counts.tolist()},
-    })
+    out.update(
+        {
+            "p50_ms": float(np.quantile(a, 0.5)),
+            "p90_ms": float(np.quantile(a, 0.9)),
+            "mean_ms": float(a.mean()),
+            "max_ms": float(a.max()),
+            "histogram": {"edges_ms": edges.tolist(), "counts": counts.tolist()},
+        }
+    )
     return out
 
 

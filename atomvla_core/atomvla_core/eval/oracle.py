@@ -12,6 +12,7 @@ t_obs + i / policy_rate_hz (i < chunk_size), linearly interpolated between the p
 the last target held past the plan's end. A layout the expert cannot plan holds the measured pose
 (the episode times out and the report notes why).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -58,8 +59,13 @@ class OraclePolicy:
         poses = sim.object_poses()
         self._t0 = self._now = sim.time
         try:
-            self.plan = self.expert.plan(sim.joint_position(), layout.arm, pose_matrix(poses[task.moved_object]),
-                                         pose_matrix(poses[task.target_object]), torso=sim.torso_position())
+            self.plan = self.expert.plan(
+                sim.joint_position(),
+                layout.arm,
+                pose_matrix(poses[task.moved_object]),
+                pose_matrix(poses[task.target_object]),
+                torso=sim.torso_position(),
+            )
         except PlanningError as e:
             self.plan = None
             return f"oracle: the expert could not plan seed {layout.seed} ({e}); holding the start pose"
@@ -68,8 +74,16 @@ class OraclePolicy:
     def observe(self, sim) -> None:
         self._now = sim.time
 
-    def predict_chunk(self, images, state, instruction: str, subtask: str = "", *, seed: int | None = None,
-                      num_steps: int | None = None) -> np.ndarray:
+    def predict_chunk(
+        self,
+        images,
+        state,
+        instruction: str,
+        subtask: str = "",
+        *,
+        seed: int | None = None,
+        num_steps: int | None = None,
+    ) -> np.ndarray:
         state = np.asarray(state, dtype=float).reshape(ACTION_DIM)
         if self.plan is None:
             return np.tile(state, (self.chunk_size, 1))

@@ -8,6 +8,7 @@ sleeps until each due time and publishes; /clock ticks carry `bag_time_at(elapse
 MCAP chunks may overlap in time, so messages are read window by window (`window_s` of log time,
 sorted inside each window): memory stays bounded by one window of data for any bag size.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -81,7 +82,9 @@ class PlaybackSchedule:
         self.end_ns = max(c.end_ns for c in self.reader.chunks)
         self.start_ns = first + int(config.start_offset_s * NS)
         if self.start_ns > self.end_ns:
-            raise EvalInputError(f"--start-offset {config.start_offset_s}: the bag is only {(self.end_ns - first) / NS:.2f} s long")
+            raise EvalInputError(
+                f"--start-offset {config.start_offset_s}: the bag is only {(self.end_ns - first) / NS:.2f} s long"
+            )
 
     @property
     def duration_s(self) -> float:
@@ -105,11 +108,18 @@ class PlaybackSchedule:
         offset = loop * self.loop_period_s
         t = self.start_ns
         while t <= self.end_ns:
-            batch = sorted(self.reader.iter_messages(topics=topics, start_ns=t, end_ns=t + w),
-                           key=lambda m: m.log_time_ns)  # stable: equal stamps keep file order
+            batch = sorted(
+                self.reader.iter_messages(topics=topics, start_ns=t, end_ns=t + w), key=lambda m: m.log_time_ns
+            )  # stable: equal stamps keep file order
             for m in batch:
-                yield PlaybackItem(offset + (m.log_time_ns - self.start_ns) / NS / self.config.rate,
-                                   m.log_time_ns, m.publish_time_ns, m.channel, m.data, loop)
+                yield PlaybackItem(
+                    offset + (m.log_time_ns - self.start_ns) / NS / self.config.rate,
+                    m.log_time_ns,
+                    m.publish_time_ns,
+                    m.channel,
+                    m.data,
+                    loop,
+                )
             t += w
 
     def __iter__(self) -> Iterator[PlaybackItem]:

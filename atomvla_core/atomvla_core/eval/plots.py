@@ -3,6 +3,7 @@
 Every function draws one figure into `path` and returns it. Arms are in rad, grippers in the
 vendor unit 0..100, so they never share an axis.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -36,8 +37,17 @@ def _short(name: str) -> str:
     return name.replace("_arm_joint", " j").replace("_gripper", " gripper")
 
 
-def joint_tracks(path: Path, times_s: np.ndarray, recorded: np.ndarray, measured: np.ndarray | None,
-                 chunk_frames: np.ndarray, chunks: np.ndarray, dt: float, title: str, max_chunks: int = 60) -> Path:
+def joint_tracks(
+    path: Path,
+    times_s: np.ndarray,
+    recorded: np.ndarray,
+    measured: np.ndarray | None,
+    chunk_frames: np.ndarray,
+    chunks: np.ndarray,
+    dt: float,
+    title: str,
+    max_chunks: int = 60,
+) -> Path:
     """14 panels (left arm + gripper | right arm + gripper): recorded command, measured state and
     the predicted chunks (every k-th, so the plot stays readable), each drawn over its horizon."""
     plt = _plt()
@@ -58,7 +68,9 @@ def joint_tracks(path: Path, times_s: np.ndarray, recorded: np.ndarray, measured
             if len(shown):
                 # One artist for all chunks (hundreds of Line2D make the figure slow to draw).
                 segs = np.stack([t_chunks, chunks[shown, :, j]], axis=-1)
-                ax.add_collection(LineCollection(segs, colors="tab:orange", linewidths=0.9, alpha=0.7, label="predicted chunks"))
+                ax.add_collection(
+                    LineCollection(segs, colors="tab:orange", linewidths=0.9, alpha=0.7, label="predicted chunks")
+                )
                 ax.scatter(t_chunks[:, 0], chunks[shown, 0, j], s=4, color="tab:orange", zorder=3)
             ax.set_ylabel(_short(JOINT_NAMES[j]) + (" [0..100]" if j in GRIPPER_INDICES else " [rad]"), fontsize=8)
             if j in GRIPPER_INDICES:
@@ -69,7 +81,10 @@ def joint_tracks(path: Path, times_s: np.ndarray, recorded: np.ndarray, measured
     axes[0, 0].legend(loc="upper left", fontsize=7, ncol=3)
     for col in range(2):
         axes[-1, col].set_xlabel("time [s]")
-    fig.suptitle(f"{title}\npredicted chunks ({len(shown)} of {len(chunks)} shown, dot = step 0) vs recorded commands", fontsize=11)
+    fig.suptitle(
+        f"{title}\npredicted chunks ({len(shown)} of {len(chunks)} shown, dot = step 0) vs recorded commands",
+        fontsize=11,
+    )
     fig.subplots_adjust(left=0.07, right=0.98, top=0.94, bottom=0.04, hspace=0.12, wspace=0.18)
     return _save(fig, path)
 
@@ -84,8 +99,17 @@ def error_vs_horizon(path: Path, mae: np.ndarray, rmse: np.ndarray, dt: float, t
     for n, j in enumerate(ARM_INDICES):
         a1.plot(steps, mae[:, j], lw=0.9, color=cmap(n), alpha=0.8, label=_short(JOINT_NAMES[j]))
     with np.errstate(invalid="ignore"):
-        a1.plot(steps, np.nanmean(mae[:, list(ARM_INDICES)], axis=1), color="black", lw=2.5, label="MAE, all arm joints")
-        a1.plot(steps, np.sqrt(np.nanmean(rmse[:, list(ARM_INDICES)] ** 2, axis=1)), color="black", lw=2, ls="--", label="RMSE, all arm joints")
+        a1.plot(
+            steps, np.nanmean(mae[:, list(ARM_INDICES)], axis=1), color="black", lw=2.5, label="MAE, all arm joints"
+        )
+        a1.plot(
+            steps,
+            np.sqrt(np.nanmean(rmse[:, list(ARM_INDICES)] ** 2, axis=1)),
+            color="black",
+            lw=2,
+            ls="--",
+            label="RMSE, all arm joints",
+        )
     a1.set_title("arm joints")
     a1.set_ylabel("error [rad]")
     a1.legend(fontsize=6.5, ncol=2)
@@ -122,8 +146,16 @@ def _bars(ax, index: np.ndarray, steps: Sequence[str], times_s: np.ndarray, y: f
         k = e + 1
 
 
-def subtask_timeline(path: Path, times_s: np.ndarray, annotated, monitor, grippers: np.ndarray, dt: float, title: str,
-                     thresholds: Sequence[tuple[float, str]] = ()) -> Path:
+def subtask_timeline(
+    path: Path,
+    times_s: np.ndarray,
+    annotated,
+    monitor,
+    grippers: np.ndarray,
+    dt: float,
+    title: str,
+    thresholds: Sequence[tuple[float, str]] = (),
+) -> Path:
     """Rows: annotated subtasks, what the monitor's logic says; below: the gripper signals it uses
     (with the monitor's closed/open thresholds)."""
     plt = _plt()
@@ -198,8 +230,9 @@ def success_rates(path: Path, rows: Sequence[dict], title: str) -> Path:
     return _save(fig, path)
 
 
-def sim_episode_tracks(path: Path, times_s: np.ndarray, command: np.ndarray, measured: np.ndarray,
-                       chunk_times: Sequence[float], title: str) -> Path:
+def sim_episode_tracks(
+    path: Path, times_s: np.ndarray, command: np.ndarray, measured: np.ndarray, chunk_times: Sequence[float], title: str
+) -> Path:
     """Commands the streamer sent and the measured joints of one closed-loop episode."""
     plt = _plt()
     fig, axes = plt.subplots(2, 2, figsize=(12, 6), sharex=True)
@@ -237,7 +270,9 @@ def image_strip(path: Path, images: Sequence[np.ndarray], labels: Sequence[str],
     fig, axes = plt.subplots(rows, cols, figsize=(2.8 * cols, 2.0 * rows + 0.6), squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    for ax, img, lab in zip(axes.ravel(), images, labels, strict=False):  # strict=False: the grid has >= len(images) axes; the rest stay blank
+    for ax, img, lab in zip(
+        axes.ravel(), images, labels, strict=False
+    ):  # strict=False: the grid has >= len(images) axes; the rest stay blank
         ax.imshow(img)
         ax.set_title(lab, fontsize=8)
     fig.suptitle(title, fontsize=10)

@@ -22,6 +22,7 @@ Checkpoint (a directory, no pickle, like model/checkpoint.py):
     normalization.json   state/action statistics (model/normalization.py)
     metrics.jsonl        loss per logged step
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -48,8 +49,18 @@ from .oracle import pose_matrix
 
 FORMAT = "atomvla-privileged-policy"
 FORMAT_VERSION = 1
-FEATURE_NAMES = ("cube_x", "cube_y", "cube_z", "cube_sin4yaw", "cube_cos4yaw", "bowl_x", "bowl_y", "bowl_z",
-                 "arm_left", "arm_right")
+FEATURE_NAMES = (
+    "cube_x",
+    "cube_y",
+    "cube_z",
+    "cube_sin4yaw",
+    "cube_cos4yaw",
+    "bowl_x",
+    "bowl_y",
+    "bowl_z",
+    "arm_left",
+    "arm_right",
+)
 NUM_FEATURES = len(FEATURE_NAMES)
 TOKENS = {"cube": slice(0, 5), "bowl": slice(5, 8), "arm": slice(8, 10)}
 _POSITION_DIMS = [0, 1, 2, 5, 6, 7]  # standardised; sin/cos and the one-hot are already O(1)
@@ -66,7 +77,9 @@ def ground_truth_features(object_poses: dict[str, np.ndarray], arm: str, task: s
     yaw = math.atan2(R[1, 0], R[0, 0])
     if arm not in ("left", "right"):
         raise ValueError(f"arm {arm!r}: expected 'left' or 'right'")
-    return np.array([*cube[:3], math.sin(4 * yaw), math.cos(4 * yaw), *bowl[:3], arm == "left", arm == "right"], dtype=np.float64)
+    return np.array(
+        [*cube[:3], math.sin(4 * yaw), math.cos(4 * yaw), *bowl[:3], arm == "left", arm == "right"], dtype=np.float64
+    )
 
 
 # ---------------------------------------------------------------- model
@@ -93,8 +106,12 @@ class PrivilegedModel(nn.Module):
         super().__init__()
         self.config = config
         w = config.token_width
-        self.token_in = nn.ModuleDict({name: nn.Sequential(nn.Linear(s.stop - s.start, w), nn.SiLU(), nn.Linear(w, w))
-                                       for name, s in TOKENS.items()})
+        self.token_in = nn.ModuleDict(
+            {
+                name: nn.Sequential(nn.Linear(s.stop - s.start, w), nn.SiLU(), nn.Linear(w, w))
+                for name, s in TOKENS.items()
+            }
+        )
         self.head = DiTActionHead(config.head, context_dim=w)
 
     def context(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -103,17 +120,21 @@ class PrivilegedModel(nn.Module):
         mask = torch.ones(tokens.shape[:2], dtype=torch.bool, device=tokens.device)
         return self.head.project_context(tokens), mask
 
-    def loss(self, features: torch.Tensor, state: torch.Tensor, actions: torch.Tensor, noise: torch.Tensor,
-             tau: torch.Tensor) -> torch.Tensor:
+    def loss(
+        self, features: torch.Tensor, state: torch.Tensor, actions: torch.Tensor, noise: torch.Tensor, tau: torch.Tensor
+    ) -> torch.Tensor:
         ctx, mask = self.context(features)
         v = self.head(interpolate(actions, noise, tau), tau, state, ctx, mask)
         return flow_matching_loss(v, actions, noise)
 
     @torch.no_grad()
-    def sample(self, features: torch.Tensor, state: torch.Tensor, noise: torch.Tensor, num_steps: int | None = None) -> torch.Tensor:
+    def sample(
+        self, features: torch.Tensor, state: torch.Tensor, noise: torch.Tensor, num_steps: int | None = None
+    ) -> torch.Tensor:
         ctx, mask = self.context(features)
-        return EulerSampler()(lambda x, tau: self.head(x, tau, state, ctx, mask), noise,
-                              num_steps or self.config.num_steps).actions
+        return EulerSampler()(
+            lambda x, tau: self.head(x, tau, state, ctx, mask), noise, num_steps or self.config.num_steps
+        ).actions
 
 
 # ---------------------------------------------------------------- data
@@ -141,12 +162,23 @@ class ExpertData:
 
     def training_data(self) -> dict:
         """The checkpoint's provenance record (data/provenance.py's format)."""
-        return {"task": self.task, "seeds": sorted(self.seeds), "perturbations": [self.perturbation],
-                "episodes": len(self.seeds), "sources": ["scripted_expert"]}
+        return {
+            "task": self.task,
+            "seeds": sorted(self.seeds),
+            "perturbations": [self.perturbation],
+            "episodes": len(self.seeds),
+            "sources": ["scripted_expert"],
+        }
 
 
-def generate_expert_data(seeds: Sequence[int], task: str = "cube_to_bowl", perturbation: str = "none",
-                         rate_hz: float = 15.0, settle_s: float = 1.0, progress: bool = True) -> ExpertData:
+def generate_expert_data(
+    seeds: Sequence[int],
+    task: str = "cube_to_bowl",
+    perturbation: str = "none",
+    rate_hz: float = 15.0,
+    settle_s: float = 1.0,
+    progress: bool = True,
+) -> ExpertData:
     """Run the expert in the sim for each seed (no rendering) and record FEATURE_NAMES, joints and targets."""
     from tqdm import tqdm
 
@@ -167,8 +199,13 @@ def generate_expert_data(seeds: Sequence[int], task: str = "cube_to_bowl", pertu
             lay = sim.layout
             poses = sim.object_poses()
             try:
-                plan = expert.plan(obs.joint_position, lay.arm, pose_matrix(poses[t.moved_object]),
-                                   pose_matrix(poses[t.target_object]), torso=sim.torso_position())
+                plan = expert.plan(
+                    obs.joint_position,
+                    lay.arm,
+                    pose_matrix(poses[t.moved_object]),
+                    pose_matrix(poses[t.target_object]),
+                    torso=sim.torso_position(),
+                )
             except PlanningError:
                 failed.append(seed)
                 continue
@@ -197,9 +234,20 @@ def generate_expert_data(seeds: Sequence[int], task: str = "cube_to_bowl", pertu
     finally:
         sim.close()
     if not kept:
-        raise RuntimeError(f"no expert episode of {task} succeeded on seeds {seeds[0]}..{seeds[-1]}; nothing to train on")
-    return ExpertData(np.concatenate(feats), np.concatenate(states), np.concatenate(actions), np.concatenate(epi), kept,
-                      task, perturbation, rate_hz, failed)
+        raise RuntimeError(
+            f"no expert episode of {task} succeeded on seeds {seeds[0]}..{seeds[-1]}; nothing to train on"
+        )
+    return ExpertData(
+        np.concatenate(feats),
+        np.concatenate(states),
+        np.concatenate(actions),
+        np.concatenate(epi),
+        kept,
+        task,
+        perturbation,
+        rate_hz,
+        failed,
+    )
 
 
 # ---------------------------------------------------------------- training
@@ -238,9 +286,15 @@ def _feature_stats(features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return offset, scale
 
 
-def train_privileged(data: ExpertData, out: str | Path | None, cfg: PrivilegedTrainConfig = PrivilegedTrainConfig(),
-                     model_config: PrivilegedModelConfig = PrivilegedModelConfig(), *, progress: bool = True,
-                     overwrite: bool = False) -> PrivilegedTrainResult:
+def train_privileged(
+    data: ExpertData,
+    out: str | Path | None,
+    cfg: PrivilegedTrainConfig = PrivilegedTrainConfig(),
+    model_config: PrivilegedModelConfig = PrivilegedModelConfig(),
+    *,
+    progress: bool = True,
+    overwrite: bool = False,
+) -> PrivilegedTrainResult:
     """Flow-matching training on `data`; writes the checkpoint to `out` (None: in memory only).
     result.policy is the trained PrivilegedPolicy either way."""
     from tqdm import tqdm
@@ -248,8 +302,14 @@ def train_privileged(data: ExpertData, out: str | Path | None, cfg: PrivilegedTr
     if out is not None:
         out = Path(out)
         if out.exists() and (not out.is_dir() or any(out.iterdir())) and not (overwrite and _is_privileged(out)):
-            raise FileExistsError(f"--out {out} exists" + (" (pass --overwrite to replace it)" if _is_privileged(out) else
-                                  " and is not a privileged checkpoint; choose a new or empty directory"))
+            raise FileExistsError(
+                f"--out {out} exists"
+                + (
+                    " (pass --overwrite to replace it)"
+                    if _is_privileged(out)
+                    else " and is not a privileged checkpoint; choose a new or empty directory"
+                )
+            )
     t_start = time.perf_counter()
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -288,10 +348,22 @@ def train_privileged(data: ExpertData, out: str | Path | None, cfg: PrivilegedTr
             bar.set_postfix(loss=f"{losses[-1]:.4f}")
     model.eval()
     policy = PrivilegedPolicy(model, norm, f_off, f_scale, data.task, data.rate_hz)
-    meta = {"trained_steps": cfg.steps, "training_data": data.training_data(), "train_config": dataclasses.asdict(cfg),
-            "data_frames": len(data), "failed_seeds": data.failed_seeds}
-    path = policy.save(out, metadata=meta, metrics=[{"step": min((i + 1) * cfg.log_every, cfg.steps), "loss": v}
-                                                   for i, v in enumerate(losses)]) if out is not None else None
+    meta = {
+        "trained_steps": cfg.steps,
+        "training_data": data.training_data(),
+        "train_config": dataclasses.asdict(cfg),
+        "data_frames": len(data),
+        "failed_seeds": data.failed_seeds,
+    }
+    path = (
+        policy.save(
+            out,
+            metadata=meta,
+            metrics=[{"step": min((i + 1) * cfg.log_every, cfg.steps), "loss": v} for i, v in enumerate(losses)],
+        )
+        if out is not None
+        else None
+    )
     return PrivilegedTrainResult(path, losses, time.perf_counter() - t_start, policy)
 
 
@@ -308,8 +380,15 @@ class PrivilegedPolicy:
 
     needs_images = False
 
-    def __init__(self, model: PrivilegedModel, normalizer: Normalizer, feature_offset: np.ndarray,
-                 feature_scale: np.ndarray, task: str = "cube_to_bowl", rate_hz: float = 15.0) -> None:
+    def __init__(
+        self,
+        model: PrivilegedModel,
+        normalizer: Normalizer,
+        feature_offset: np.ndarray,
+        feature_scale: np.ndarray,
+        task: str = "cube_to_bowl",
+        rate_hz: float = 15.0,
+    ) -> None:
         self.model = model.eval()
         self.normalizer = normalizer
         self.feature_offset = np.asarray(feature_offset, dtype=np.float64)
@@ -330,16 +409,29 @@ class PrivilegedPolicy:
     def observe(self, sim) -> None:
         self._features = ground_truth_features(sim.object_poses(), self._arm or sim.layout.arm, self._task)
 
-    def predict_chunk(self, images, state, instruction: str = "", subtask: str = "", *, seed: int | None = None,
-                      num_steps: int | None = None, features: np.ndarray | None = None) -> np.ndarray:
+    def predict_chunk(
+        self,
+        images,
+        state,
+        instruction: str = "",
+        subtask: str = "",
+        *,
+        seed: int | None = None,
+        num_steps: int | None = None,
+        features: np.ndarray | None = None,
+    ) -> np.ndarray:
         """(N, 14) chunk in robot units; `features` (FEATURE_NAMES) overrides what observe() read."""
         f = self._features if features is None else np.asarray(features, dtype=np.float64)
         if f is None:
-            raise RuntimeError("PrivilegedPolicy: no ground truth yet; call observe(sim) (SimEvaluator does) or pass features=")
+            raise RuntimeError(
+                "PrivilegedPolicy: no ground truth yet; call observe(sim) (SimEvaluator does) or pass features="
+            )
         gen = torch.Generator().manual_seed(seed) if seed is not None else None
         noise = torch.randn((1, self.chunk_size, ACTION_DIM), generator=gen)
         x = torch.as_tensor(((f - self.feature_offset) / self.feature_scale)[None], dtype=torch.float32)
-        s = torch.as_tensor(self.normalizer.normalize_state(np.asarray(state, dtype=np.float64)[None]), dtype=torch.float32)
+        s = torch.as_tensor(
+            self.normalizer.normalize_state(np.asarray(state, dtype=np.float64)[None]), dtype=torch.float32
+        )
         out = self.model.sample(x, s, noise, num_steps)
         return self.normalizer.unnormalize_action(out.double().numpy())[0]
 
@@ -352,12 +444,24 @@ class PrivilegedPolicy:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
         try:
-            save_file({k: v.detach().contiguous().cpu() for k, v in self.model.state_dict().items()}, str(tmp / "model.safetensors"))
-            doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": self.model.config.to_dict(),
-                   "features": {"names": list(FEATURE_NAMES), "offset": self.feature_offset.tolist(),
-                                "scale": self.feature_scale.tolist()},
-                   "task": self.task, "rate_hz": self.rate_hz,
-                   "parameters": sum(p.numel() for p in self.model.parameters()), **(metadata or {})}
+            save_file(
+                {k: v.detach().contiguous().cpu() for k, v in self.model.state_dict().items()},
+                str(tmp / "model.safetensors"),
+            )
+            doc = {
+                "format": FORMAT,
+                "format_version": FORMAT_VERSION,
+                "model": self.model.config.to_dict(),
+                "features": {
+                    "names": list(FEATURE_NAMES),
+                    "offset": self.feature_offset.tolist(),
+                    "scale": self.feature_scale.tolist(),
+                },
+                "task": self.task,
+                "rate_hz": self.rate_hz,
+                "parameters": sum(p.numel() for p in self.model.parameters()),
+                **(metadata or {}),
+            }
             (tmp / "config.json").write_text(json.dumps(doc, indent=1) + "\n")
             self.normalizer.save(tmp)
             if metrics:
@@ -378,15 +482,21 @@ class PrivilegedPolicy:
 
         path = Path(path)
         if not (path / "config.json").is_file():
-            raise CheckpointError(f"{path}: no config.json; not a privileged-policy checkpoint (train one with "
-                                  "scripts/train_privileged.py)")
+            raise CheckpointError(
+                f"{path}: no config.json; not a privileged-policy checkpoint (train one with "
+                "scripts/train_privileged.py)"
+            )
         refuse_pickles(path)
         doc = json.loads((path / "config.json").read_text())
         if doc.get("format") != FORMAT:
-            raise CheckpointError(f"{path}/config.json: format {doc.get('format')!r}, expected {FORMAT!r} "
-                                  "(--policy privileged takes a checkpoint of scripts/train_privileged.py)")
+            raise CheckpointError(
+                f"{path}/config.json: format {doc.get('format')!r}, expected {FORMAT!r} "
+                "(--policy privileged takes a checkpoint of scripts/train_privileged.py)"
+            )
         if doc.get("format_version") != FORMAT_VERSION:
-            raise CheckpointError(f"{path}/config.json: format_version {doc.get('format_version')}, this code reads {FORMAT_VERSION}")
+            raise CheckpointError(
+                f"{path}/config.json: format_version {doc.get('format_version')}, this code reads {FORMAT_VERSION}"
+            )
         try:
             model = PrivilegedModel(PrivilegedModelConfig.from_dict(doc["model"]))
             model.load_state_dict(load_file(str(path / "model.safetensors")))
@@ -394,6 +504,14 @@ class PrivilegedPolicy:
         except (KeyError, TypeError, RuntimeError, OSError) as e:
             raise CheckpointError(f"{path}: cannot rebuild the privileged policy ({e})") from None
         if list(feats.get("names", [])) != list(FEATURE_NAMES):
-            raise CheckpointError(f"{path}: features {feats.get('names')} differ from this code's {list(FEATURE_NAMES)}")
-        return cls(model, Normalizer.load(path), np.asarray(feats["offset"]), np.asarray(feats["scale"]),
-                   doc.get("task", "cube_to_bowl"), float(doc.get("rate_hz", 15.0)))
+            raise CheckpointError(
+                f"{path}: features {feats.get('names')} differ from this code's {list(FEATURE_NAMES)}"
+            )
+        return cls(
+            model,
+            Normalizer.load(path),
+            np.asarray(feats["offset"]),
+            np.asarray(feats["scale"]),
+            doc.get("task", "cube_to_bowl"),
+            float(doc.get("rate_hz", 15.0)),
+        )

@@ -9,6 +9,7 @@ An episode ends at the first ground-truth state with success (the shim's SimRobo
 sim time reaches `max_duration_s`, when the streamer latches (e-stop, tracking fault), or when the
 sim stops advancing for `stall_timeout_s` of wall time (a stuck graph is reported, not waited on).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -45,9 +46,17 @@ class RosEvalConfig:
 
     def sim_config(self) -> SimEvalConfig:
         """The eval sim config describing the same experiment (what the report reads)."""
-        return SimEvalConfig(task=self.task, episodes=self.episodes, perturbations=self.perturbations, seed=self.seed,
-                             max_duration_s=self.max_duration_s, policy_rate_hz=self.policy_rate_hz,
-                             control_period_s=self.control_period_s, camera_size=tuple(self.camera_size), warmup=False)
+        return SimEvalConfig(
+            task=self.task,
+            episodes=self.episodes,
+            perturbations=self.perturbations,
+            seed=self.seed,
+            max_duration_s=self.max_duration_s,
+            policy_rate_hz=self.policy_rate_hz,
+            control_period_s=self.control_period_s,
+            camera_size=tuple(self.camera_size),
+            warmup=False,
+        )
 
     def runs(self) -> list[tuple[str, int]]:
         return [(p, self.seed + i) for p in self.perturbations for i in range(self.episodes)]
@@ -63,9 +72,15 @@ class RosEpisodeResult(SimEpisodeResult):
 
     def to_dict(self) -> dict:
         d = super().to_dict()
-        d.update({"episode_index": self.episode_index, "layout": self.layout,
-                  "max_arm_motion_rad": self.max_arm_motion_rad, "reset_s": self.reset_s,
-                  "start_position": self.start_position})
+        d.update(
+            {
+                "episode_index": self.episode_index,
+                "layout": self.layout,
+                "max_arm_motion_rad": self.max_arm_motion_rad,
+                "reset_s": self.reset_s,
+                "start_position": self.start_position,
+            }
+        )
         return d
 
 
@@ -75,8 +90,17 @@ class RosEpisodeLog:
 
     ARM = np.r_[0:6, 7:13]
 
-    def __init__(self, perturbation: str, seed: int, instruction: str, episode_index: int, layout: dict,
-                 max_duration_s: float, stall_timeout_s: float, wall_clock=time.monotonic) -> None:
+    def __init__(
+        self,
+        perturbation: str,
+        seed: int,
+        instruction: str,
+        episode_index: int,
+        layout: dict,
+        max_duration_s: float,
+        stall_timeout_s: float,
+        wall_clock=time.monotonic,
+    ) -> None:
         self.perturbation, self.seed, self.instruction = perturbation, seed, instruction
         self.episode_index, self.layout = episode_index, layout
         self.max_duration_s, self.stall_timeout_s, self.clock = max_duration_s, stall_timeout_s, wall_clock
@@ -146,7 +170,9 @@ class RosEpisodeLog:
             return "stalled"
         return None
 
-    def finish(self, end_reason: str, streamer: dict | None, notes: list[str] | None = None, reset_s: float = 0.0) -> RosEpisodeResult:
+    def finish(
+        self, end_reason: str, streamer: dict | None, notes: list[str] | None = None, reset_s: float = 0.0
+    ) -> RosEpisodeResult:
         """The record; `streamer` is the streamer's final status (ChunkStreamerStatus.as_dict)."""
         streamer = dict(streamer or {})
         rejections = {k.split(".", 1)[1]: int(v) for k, v in streamer.items() if k.startswith("rejected.") and int(v)}
@@ -154,18 +180,38 @@ class RosEpisodeLog:
         if end_reason in LATCHED:
             notes.append(f"streamer latched ({end_reason}) at {self.sim_time:.2f} s: episode ended")
         if end_reason == "stalled":
-            notes.append(f"sim time stopped advancing at {self.sim_time:.2f} s for {self.stall_timeout_s:g} s of wall time")
+            notes.append(
+                f"sim time stopped advancing at {self.sim_time:.2f} s for {self.stall_timeout_s:g} s of wall time"
+            )
         if rejections:
             notes.append(f"{sum(rejections.values())} chunk(s) rejected by the safety envelope")
         return RosEpisodeResult(
-            perturbation=self.perturbation, seed=self.seed, instruction=self.instruction, success=self.success,
-            time_to_success_s=self.time_to_success, duration_s=self.sim_time, end_reason=end_reason,
-            inferences=len(self.chunk_times), chunks_accepted=int(streamer.get("accepted", 0)), rejections=rejections,
-            last_rejection="", streamer=streamer, latencies_s=self.latencies, subtask_events=self.subtask_events,
-            final_subtask=self.subtask, trace_times_s=np.asarray(self.tt), trace_command=np.asarray(self.tc).reshape(-1, 14),
-            trace_measured=np.asarray(self.tm).reshape(-1, 14), chunk_times_s=self.chunk_times,
-            final_image=_decode_thumbnail(self.final_jpeg), notes=notes, wall_s=self.clock() - self.wall0,
-            episode_index=self.episode_index, layout=self.layout, max_arm_motion_rad=self.max_motion, reset_s=reset_s,
+            perturbation=self.perturbation,
+            seed=self.seed,
+            instruction=self.instruction,
+            success=self.success,
+            time_to_success_s=self.time_to_success,
+            duration_s=self.sim_time,
+            end_reason=end_reason,
+            inferences=len(self.chunk_times),
+            chunks_accepted=int(streamer.get("accepted", 0)),
+            rejections=rejections,
+            last_rejection="",
+            streamer=streamer,
+            latencies_s=self.latencies,
+            subtask_events=self.subtask_events,
+            final_subtask=self.subtask,
+            trace_times_s=np.asarray(self.tt),
+            trace_command=np.asarray(self.tc).reshape(-1, 14),
+            trace_measured=np.asarray(self.tm).reshape(-1, 14),
+            chunk_times_s=self.chunk_times,
+            final_image=_decode_thumbnail(self.final_jpeg),
+            notes=notes,
+            wall_s=self.clock() - self.wall0,
+            episode_index=self.episode_index,
+            layout=self.layout,
+            max_arm_motion_rad=self.max_motion,
+            reset_s=reset_s,
             start_position=[] if self._q0 is None else [round(float(x), 6) for x in self._q0],
         )
 
@@ -184,6 +230,7 @@ def _decode_thumbnail(jpeg: bytes | None) -> np.ndarray | None:
 @dataclass
 class RosEvalResult(SimEvalResult):
     """SimEvalResult (so write_sim_report and readers of metrics.json take it as it is) + the ROS run's facts."""
+
     ros: dict = field(default_factory=dict)  # ROS_DOMAIN_ID, start-up time, node exit codes, ...
 
     def metrics(self) -> dict:
@@ -205,11 +252,14 @@ def write_ros_report(result: RosEvalResult, out: str | Path) -> Path:
     index = write_sim_report(result, out)
     # the page is eval sim's; say which runner produced it
     page = index.read_text()
-    page = page.replace("<h1>Closed-loop evaluation in simulation</h1>",
-                        "<h1>Closed-loop evaluation over the ROS graph (MuJoCo shim)</h1>"
-                        "<div class='meta'>runner <code>ros</code>: shim, camera_node, policy_node, subtask_monitor_node and "
-                        "streamer_node as separate processes over DDS on loopback, wall-clock paced; latency = observation "
-                        "stamp to chunk arrival.</div>", 1)
+    page = page.replace(
+        "<h1>Closed-loop evaluation in simulation</h1>",
+        "<h1>Closed-loop evaluation over the ROS graph (MuJoCo shim)</h1>"
+        "<div class='meta'>runner <code>ros</code>: shim, camera_node, policy_node, subtask_monitor_node and "
+        "streamer_node as separate processes over DDS on loopback, wall-clock paced; latency = observation "
+        "stamp to chunk arrival.</div>",
+        1,
+    )
     index.write_text(page)
     return index
 
@@ -217,8 +267,10 @@ def write_ros_report(result: RosEvalResult, out: str | Path) -> Path:
 def summary_rows(result: SimEvalResult) -> list[str]:
     rows = []
     for r in result.per_perturbation():
-        rows.append(f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
-                    f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)")
+        rows.append(
+            f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
+            f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)"
+        )
     return rows
 
 

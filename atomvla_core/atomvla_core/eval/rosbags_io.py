@@ -7,6 +7,7 @@ The copy holds the same messages (same CDR bytes, log times, topics, types, offe
 written by rosbags' rosbag2 writer (MCAP storage, metadata version 9), so whatever differs between
 evaluating the two files is our reader's problem. A `<bag>.subtasks.json` sidecar is copied along.
 """
+
 from __future__ import annotations
 
 import shutil

@@ -20,6 +20,7 @@ Optional policy hooks (checkpoint policies have none; the ChunkPredictor protoco
                               time (ground-truth policies read object poses and sim time here),
   needs_images = False        nothing is rendered for the policy (no cameras, no GL context).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -112,12 +113,23 @@ class SimEpisodeResult:
 
     def to_dict(self) -> dict:
         return {
-            "perturbation": self.perturbation, "seed": self.seed, "instruction": self.instruction,
-            "success": self.success, "time_to_success_s": self.time_to_success_s, "duration_s": self.duration_s,
-            "end_reason": self.end_reason, "inferences": self.inferences, "chunks_accepted": self.chunks_accepted,
-            "rejections": dict(self.rejections), "last_rejection": self.last_rejection, "streamer": self.streamer,
-            "latency": latency_summary(self.latencies_s), "subtask_events": self.subtask_events,
-            "final_subtask": self.final_subtask, "notes": list(self.notes), "wall_s": self.wall_s,
+            "perturbation": self.perturbation,
+            "seed": self.seed,
+            "instruction": self.instruction,
+            "success": self.success,
+            "time_to_success_s": self.time_to_success_s,
+            "duration_s": self.duration_s,
+            "end_reason": self.end_reason,
+            "inferences": self.inferences,
+            "chunks_accepted": self.chunks_accepted,
+            "rejections": dict(self.rejections),
+            "last_rejection": self.last_rejection,
+            "streamer": self.streamer,
+            "latency": latency_summary(self.latencies_s),
+            "subtask_events": self.subtask_events,
+            "final_subtask": self.final_subtask,
+            "notes": list(self.notes),
+            "wall_s": self.wall_s,
         }
 
 
@@ -134,8 +146,16 @@ class SimEvalResult:
             eps = [e for e in self.episodes if e.perturbation == p]
             k, n = sum(e.success for e in eps), len(eps)
             t = [e.time_to_success_s for e in eps if e.success and e.time_to_success_s is not None]
-            rows.append({"perturbation": p, "episodes": n, "successes": k, "rate": k / n if n else 0.0,
-                         "ci95": list(wilson_interval(k, n)), "mean_time_to_success_s": float(np.mean(t)) if t else None})
+            rows.append(
+                {
+                    "perturbation": p,
+                    "episodes": n,
+                    "successes": k,
+                    "rate": k / n if n else 0.0,
+                    "ci95": list(wilson_interval(k, n)),
+                    "mean_time_to_success_s": float(np.mean(t)) if t else None,
+                }
+            )
         return rows
 
     def metrics(self) -> dict:
@@ -151,7 +171,10 @@ class SimEvalResult:
             "warnings": list(self.warnings),
             "per_perturbation": self.per_perturbation(),
             "overall": {
-                "episodes": n, "successes": k, "rate": k / n if n else 0.0, "ci95": list(wilson_interval(k, n)),
+                "episodes": n,
+                "successes": k,
+                "rate": k / n if n else 0.0,
+                "ci95": list(wilson_interval(k, n)),
                 "latency": latency_summary([x for e in self.episodes for x in e.latencies_s]),
                 "rejections": dict(rej),
                 "end_reasons": dict(Counter(e.end_reason for e in self.episodes)),
@@ -170,7 +193,9 @@ def _thumbnail(img: np.ndarray, width: int = 320) -> np.ndarray:
 class SimEvaluator:
     """One SimRobot reused over episodes; `run_episode` is one closed-loop rollout."""
 
-    def __init__(self, policy: ChunkPredictor, config: SimEvalConfig, clock: Callable[[], float] = time.perf_counter) -> None:
+    def __init__(
+        self, policy: ChunkPredictor, config: SimEvalConfig, clock: Callable[[], float] = time.perf_counter
+    ) -> None:
         from atomvla_core.sim import CameraConfig, RenderConfig, SimConfig, SimRobot
         from atomvla_core.sim.scene import CAMERA_NAMES as SIM_CAMERAS
 
@@ -181,16 +206,23 @@ class SimEvaluator:
         self._observe_hook = getattr(policy, "observe", None)
         unknown = [c for c in self.cameras if c not in SIM_CAMERAS]
         if unknown:
-            raise EvalInputError(f"the policy looks at camera(s) {unknown} the sim does not have (sim cameras: {list(SIM_CAMERAS)})")
+            raise EvalInputError(
+                f"the policy looks at camera(s) {unknown} the sim does not have (sim cameras: {list(SIM_CAMERAS)})"
+            )
         self.horizon = getattr(policy, "chunk_size", None)
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise EvalInputError("the policy does not say its chunk size (policy.chunk_size)")
-        render = RenderConfig() if config.camera_size is None or not self.cameras else RenderConfig(
-            cameras={c: CameraConfig(*config.camera_size) for c in self.cameras})
+        render = (
+            RenderConfig()
+            if config.camera_size is None or not self.cameras
+            else RenderConfig(cameras={c: CameraConfig(*config.camera_size) for c in self.cameras})
+        )
         base = SimConfig()
         decimation = config.control_period_s / base.timestep
         if abs(decimation - round(decimation)) > 1e-6 or round(decimation) < 1:
-            raise EvalInputError(f"--control-period {config.control_period_s}: must be a multiple of the sim timestep {base.timestep} s")
+            raise EvalInputError(
+                f"--control-period {config.control_period_s}: must be a multiple of the sim timestep {base.timestep} s"
+            )
         self.sim = SimRobot(dataclasses.replace(base, control_decimation=int(round(decimation)), render=render))
         self._warm = not config.warmup
 
@@ -234,8 +266,14 @@ class SimEvaluator:
             self._predict(self._images(), q, instruction, "", 0)
             self._warm = True
         streamer = ChunkStreamer(q, 0.0, StreamerConfig(control_period=cp))
-        sched = InferenceScheduler(SchedulerConfig(horizon=self.horizon, dt=dt, min_steps_between=min(cfg.min_steps_between, self.horizon),
-                                                   margin=cfg.margin_s))
+        sched = InferenceScheduler(
+            SchedulerConfig(
+                horizon=self.horizon,
+                dt=dt,
+                min_steps_between=min(cfg.min_steps_between, self.horizon),
+                margin=cfg.margin_s,
+            )
+        )
         plan, note = monitor_plan(instruction, cfg.plan_file, None)
         if note:
             notes.append(note)
@@ -284,7 +322,11 @@ class SimEvaluator:
             obs = sim.step(cmd, render=False)
             q = obs.joint_position
             if tracker is not None:
-                tracker.update(sim.time, grippers=(float(q[LEFT_GRIPPER]), float(q[RIGHT_GRIPPER])), joint_velocities=obs.joint_velocity)
+                tracker.update(
+                    sim.time,
+                    grippers=(float(q[LEFT_GRIPPER]), float(q[RIGHT_GRIPPER])),
+                    joint_velocities=obs.joint_velocity,
+                )
             if c % cfg.trace_every == 0:
                 tt.append(sim.time)
                 tc.append(cmd)
@@ -300,22 +342,44 @@ class SimEvaluator:
         if rejections:
             notes.append(f"{sum(rejections.values())} chunk(s) rejected by the safety envelope; last: {last_rejection}")
         return SimEpisodeResult(
-            perturbation=perturbation, seed=seed, instruction=instruction, success=success, time_to_success_s=t_success,
-            duration_s=sim.time, end_reason=end, inferences=len(latencies), chunks_accepted=accepted,
-            rejections=dict(rejections), last_rejection=last_rejection, streamer=streamer.status().as_dict(),
+            perturbation=perturbation,
+            seed=seed,
+            instruction=instruction,
+            success=success,
+            time_to_success_s=t_success,
+            duration_s=sim.time,
+            end_reason=end,
+            inferences=len(latencies),
+            chunks_accepted=accepted,
+            rejections=dict(rejections),
+            last_rejection=last_rejection,
+            streamer=streamer.status().as_dict(),
             latencies_s=latencies,
             subtask_events=[{"time_s": t, "from": i, "reason": r} for t, i, r in (tracker.history if tracker else [])],
             final_subtask=tracker.current if tracker is not None else "",
-            trace_times_s=np.asarray(tt), trace_command=np.asarray(tc).reshape(-1, 14), trace_measured=np.asarray(tm).reshape(-1, 14),
-            chunk_times_s=chunk_times, final_image=final, notes=notes, wall_s=time.perf_counter() - wall0,
+            trace_times_s=np.asarray(tt),
+            trace_command=np.asarray(tc).reshape(-1, 14),
+            trace_measured=np.asarray(tm).reshape(-1, 14),
+            chunk_times_s=chunk_times,
+            final_image=final,
+            notes=notes,
+            wall_s=time.perf_counter() - wall0,
         )
 
 
-def evaluate_in_sim(policy: ChunkPredictor, config: SimEvalConfig = SimEvalConfig(), *, progress: bool = False,
-                    clock: Callable[[], float] = time.perf_counter, checkpoint: str = "") -> SimEvalResult:
+def evaluate_in_sim(
+    policy: ChunkPredictor,
+    config: SimEvalConfig = SimEvalConfig(),
+    *,
+    progress: bool = False,
+    clock: Callable[[], float] = time.perf_counter,
+    checkpoint: str = "",
+) -> SimEvalResult:
     """Every perturbation x `episodes` seeds; see the module docstring."""
     ev = SimEvaluator(policy, config, clock)
-    runs: Sequence[tuple[str, int]] = [(p, config.seed + i) for p in config.perturbations for i in range(config.episodes)]
+    runs: Sequence[tuple[str, int]] = [
+        (p, config.seed + i) for p in config.perturbations for i in range(config.episodes)
+    ]
     episodes: list[SimEpisodeResult] = []
     bar = None
     if progress:
@@ -327,8 +391,10 @@ def evaluate_in_sim(policy: ChunkPredictor, config: SimEvalConfig = SimEvalConfi
             episodes.append(ev.run_episode(p, s))
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix_str(f"{p} seed {s}: {'success' if episodes[-1].success else episodes[-1].end_reason}; "
-                                    f"{sum(e.success for e in episodes)}/{len(episodes)} ok")
+                bar.set_postfix_str(
+                    f"{p} seed {s}: {'success' if episodes[-1].success else episodes[-1].end_reason}; "
+                    f"{sum(e.success for e in episodes)}/{len(episodes)} ok"
+                )
     finally:
         if bar is not None:
             bar.close()

@@ -5,6 +5,7 @@ The tracker is fed what subtask_monitor_node feeds it: time, the measured grippe
 joint velocities (here finite differences of the measured state at the frame rate, an
 approximation of the node's feedback-rate signal).
 """
+
 from __future__ import annotations
 
 import json
@@ -59,13 +60,17 @@ def load_annotation(bag: str | Path, num_frames: int, fps: float) -> tuple[list[
     src_fps = float(doc.get("fps") or fps)
     if abs(src_fps - fps) > 1e-6:
         k = fps / src_fps
-        subs = [Subtask(s.instruction, int(round(s.start_frame * k)), int(round((s.end_frame + 1) * k)) - 1) for s in subs]
+        subs = [
+            Subtask(s.instruction, int(round(s.start_frame * k)), int(round((s.end_frame + 1) * k)) - 1) for s in subs
+        ]
     note = None
     subs = [s for s in subs if s.start_frame < num_frames]
     if subs and subs[-1].end_frame != num_frames - 1:
         # A truncated bag ends early (or the sidecar's frames end a frame off): fit the last span.
-        note = (f"{p.name} covers {subs[-1].end_frame + 1} frames, the recording has {num_frames}: "
-                "last annotated subtask cut/extended to the end")
+        note = (
+            f"{p.name} covers {subs[-1].end_frame + 1} frames, the recording has {num_frames}: "
+            "last annotated subtask cut/extended to the end"
+        )
         subs[-1] = Subtask(subs[-1].instruction, subs[-1].start_frame, num_frames - 1)
     problems = _layout_problems(subs, num_frames)
     if problems:
@@ -80,7 +85,9 @@ def _layout_problems(subs: list[Subtask], num_frames: int) -> list[str]:
     out = []
     if subs[0].start_frame != 0:
         out.append(f"first subtask starts at frame {subs[0].start_frame}, not 0")
-    for i, (a, b) in enumerate(zip(subs, subs[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
+    for i, (a, b) in enumerate(
+        zip(subs, subs[1:], strict=False), 1
+    ):  # strict=False: pairwise (the [1:] side is one shorter)
         if b.start_frame != a.end_frame + 1:
             out.append(f"subtasks {i} and {i + 1} are not contiguous ({a.end_frame} -> {b.start_frame})")
     if any(s.start_frame > s.end_frame for s in subs):
@@ -95,7 +102,9 @@ def annotated_timeline(subtasks: list[Subtask], num_frames: int, source: str) ->
     return SubtaskTimeline(source, tuple(s.instruction for s in subtasks), index)
 
 
-def monitor_plan(instruction: str, plan_file: str | Path | None, annotated: list[Subtask] | None) -> tuple[SubtaskPlan | None, str | None]:
+def monitor_plan(
+    instruction: str, plan_file: str | Path | None, annotated: list[Subtask] | None
+) -> tuple[SubtaskPlan | None, str | None]:
     """The plan the monitor would run: plan file / templates (as the node), else the annotated steps."""
     try:
         return make_plan(instruction, plan_file=plan_file), None
@@ -107,7 +116,9 @@ def monitor_plan(instruction: str, plan_file: str | Path | None, annotated: list
         return None, f"no subtask plan for '{instruction}' ({e}): no monitor timeline, the policy gets no subtask"
 
 
-def monitor_timeline(plan: SubtaskPlan, times_s: np.ndarray, state: np.ndarray, config: ProgressConfig = ProgressConfig()) -> SubtaskTimeline:
+def monitor_timeline(
+    plan: SubtaskPlan, times_s: np.ndarray, state: np.ndarray, config: ProgressConfig = ProgressConfig()
+) -> SubtaskTimeline:
     """Replay SubtaskProgressTracker over the recording; index[k] = the subtask it publishes at frame k."""
     times_s = np.asarray(times_s, float)
     T = len(times_s)
@@ -118,8 +129,11 @@ def monitor_timeline(plan: SubtaskPlan, times_s: np.ndarray, state: np.ndarray, 
     tracker = SubtaskProgressTracker(plan, t0, config)
     index = np.zeros(T, dtype=np.int64)
     for k in range(T):
-        st = tracker.update(float(times_s[k]), grippers=(float(state[k, LEFT_GRIPPER]), float(state[k, RIGHT_GRIPPER])),
-                            joint_velocities=vel[k])
+        st = tracker.update(
+            float(times_s[k]),
+            grippers=(float(state[k, LEFT_GRIPPER]), float(state[k, RIGHT_GRIPPER])),
+            joint_velocities=vel[k],
+        )
         index[k] = st.index
     events = [{"time_s": float(t - t0), "from": int(i), "reason": r} for t, i, r in tracker.history]
     return SubtaskTimeline(f"monitor:{plan.source}", plan.steps, index, events)

@@ -1,6 +1,7 @@
 """`eval sim` against the checkpoint's training data: layouts a policy trained on do not measure
 generalisation, so an overlap of eval seeds with the recorded training seeds is refused unless
 the user says so (--allow-train-seeds). Project rule: seeds >= HELD_OUT_SEED are held out."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -23,28 +24,41 @@ def format_seeds(seeds: Sequence[int]) -> str:
     return ", ".join(parts)
 
 
-def check_eval_seeds(training_data: dict | None, eval_seeds: Sequence[int], *, allow_train_seeds: bool = False,
-                     checkpoint: str = "the checkpoint") -> list[str]:
+def check_eval_seeds(
+    training_data: dict | None,
+    eval_seeds: Sequence[int],
+    *,
+    allow_train_seeds: bool = False,
+    checkpoint: str = "the checkpoint",
+) -> list[str]:
     """Raise EvalInputError when eval_seeds overlap training_data["seeds"] (unless allowed);
     return warnings (seeds below HELD_OUT_SEED, nothing recorded, an allowed overlap)."""
     warnings: list[str] = []
     seeds = sorted(set(int(s) for s in eval_seeds))
     low = [s for s in seeds if s < HELD_OUT_SEED]
     if low:
-        warnings.append(f"eval seeds {format_seeds(low)} are below {HELD_OUT_SEED}, the range checkpoints train on; "
-                        f"held-out layouts are --seed {HELD_OUT_SEED} and up")
+        warnings.append(
+            f"eval seeds {format_seeds(low)} are below {HELD_OUT_SEED}, the range checkpoints train on; "
+            f"held-out layouts are --seed {HELD_OUT_SEED} and up"
+        )
     if training_data is None:
-        warnings.append(f"{checkpoint} records no training data (config.json has no training_data); "
-                        "the eval seeds cannot be checked against its training seeds")
+        warnings.append(
+            f"{checkpoint} records no training data (config.json has no training_data); "
+            "the eval seeds cannot be checked against its training seeds"
+        )
         return warnings
     trained = set(int(s) for s in training_data.get("seeds", ()))
     overlap = sorted(trained.intersection(seeds))
     if overlap:
-        what = (f"eval seeds {format_seeds(seeds)} include {len(overlap)} layout(s) {checkpoint} was trained on "
-                f"({format_seeds(overlap)}; task {training_data.get('task', '?')})")
+        what = (
+            f"eval seeds {format_seeds(seeds)} include {len(overlap)} layout(s) {checkpoint} was trained on "
+            f"({format_seeds(overlap)}; task {training_data.get('task', '?')})"
+        )
         if not allow_train_seeds:
-            raise EvalInputError(f"{what}: success there measures memorised layouts. Choose seeds it did not train on "
-                                 f"(held-out layouts: --seed {HELD_OUT_SEED} and up), or pass --allow-train-seeds "
-                                 "to evaluate anyway")
+            raise EvalInputError(
+                f"{what}: success there measures memorised layouts. Choose seeds it did not train on "
+                f"(held-out layouts: --seed {HELD_OUT_SEED} and up), or pass --allow-train-seeds "
+                "to evaluate anyway"
+            )
         warnings.append(f"{what}; evaluating anyway (--allow-train-seeds)")
     return warnings

@@ -7,17 +7,29 @@ Public names (imported lazily, so `import atomvla_core.model` stays cheap):
   EulerSampler, SampleResult, Sampler, VelocityFn                           model.flow
   Normalizer                                                                model.normalization
 """
+
 from __future__ import annotations
 
 import importlib
 
 _EXPORTS = {
-    "AtomVLAPolicy": "policy", "PolicyContext": "policy",
-    "PolicyConfig": "config", "BackboneConfig": "config", "ActionHeadConfig": "config", "FlowConfig": "config",
-    "get_policy_config": "config", "POLICY_CONFIGS": "config", "INPUT_MODES": "config",
-    "load_policy": "checkpoint", "save_policy": "checkpoint", "CheckpointError": "checkpoint",
+    "AtomVLAPolicy": "policy",
+    "PolicyContext": "policy",
+    "PolicyConfig": "config",
+    "BackboneConfig": "config",
+    "ActionHeadConfig": "config",
+    "FlowConfig": "config",
+    "get_policy_config": "config",
+    "POLICY_CONFIGS": "config",
+    "INPUT_MODES": "config",
+    "load_policy": "checkpoint",
+    "save_policy": "checkpoint",
+    "CheckpointError": "checkpoint",
     "PickleRefusedError": "checkpoint",
-    "EulerSampler": "flow", "SampleResult": "flow", "Sampler": "flow", "VelocityFn": "flow",
+    "EulerSampler": "flow",
+    "SampleResult": "flow",
+    "Sampler": "flow",
+    "VelocityFn": "flow",
     "Normalizer": "normalization",
 }
 __all__ = sorted(_EXPORTS)

@@ -5,6 +5,7 @@ Each block: self-attention among the action tokens, cross-attention to the backb
 by c = emb(tau) + emb(s_t). Gates and the output layer start at zero, so the untrained head
 predicts v = 0 and each block starts as the identity (DiT's initialisation).
 """
+
 from __future__ import annotations
 
 import math
@@ -85,8 +86,9 @@ class DiTActionHead(nn.Module):
         self.context_norm = nn.LayerNorm(context_dim)
         self.context_proj = nn.Linear(context_dim, w)
         # zero-initialised: a head warm-started from one without them computes the same function
-        self.context_position = (nn.Parameter(torch.zeros(1, config.context_positions, w))
-                                 if config.context_positions else None)
+        self.context_position = (
+            nn.Parameter(torch.zeros(1, config.context_positions, w)) if config.context_positions else None
+        )
         self.blocks = nn.ModuleList(DiTBlock(w, config.num_heads, config.mlp_ratio) for _ in range(config.depth))
         self.final_norm = nn.LayerNorm(w, elementwise_affine=False, eps=1e-6)
         self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(w, 2 * w))
@@ -115,7 +117,9 @@ class DiTActionHead(nn.Module):
         if N != self.config.chunk_size:
             raise ValueError(f"chunk of {N} steps, the head was built for {self.config.chunk_size}")
         dtype = self.action_in.weight.dtype
-        c = self.time_mlp(timestep_features(tau, self.config.time_embed_dim).to(dtype)) + self.state_mlp(state.to(dtype))
+        c = self.time_mlp(timestep_features(tau, self.config.time_embed_dim).to(dtype)) + self.state_mlp(
+            state.to(dtype)
+        )
         h = self.action_in(x.to(dtype)) + self.position
         context = context.to(dtype)
         for block in self.blocks:

@@ -5,6 +5,7 @@ as is. Real weights load from a local directory only (`Qwen3VLForConditionalGene
 from_pretrained(dir, local_files_only=True, use_safetensors=True)`, whose `.model` we keep; its
 lm_head is tied to the input embeddings, so dropping it loses no parameter).
 """
+
 from __future__ import annotations
 
 import copy
@@ -47,8 +48,10 @@ def read_weights_vlm_config(weights_dir: str | Path) -> dict[str, Any]:
     """The config.json of a local Qwen3-VL weights directory, checked to be Qwen3-VL."""
     path = Path(weights_dir) / "config.json"
     if not path.is_file():
-        raise FileNotFoundError(f"{weights_dir}: no config.json; expected a local Qwen3-VL weights directory "
-                                "(e.g. a download of Qwen/Qwen3-VL-4B-Instruct)")
+        raise FileNotFoundError(
+            f"{weights_dir}: no config.json; expected a local Qwen3-VL weights directory "
+            "(e.g. a download of Qwen/Qwen3-VL-4B-Instruct)"
+        )
     d = json.loads(path.read_text())
     if d.get("model_type") != "qwen3_vl":
         raise ValueError(f"{path}: model_type {d.get('model_type')!r}, expected 'qwen3_vl'")
@@ -56,7 +59,9 @@ def read_weights_vlm_config(weights_dir: str | Path) -> dict[str, Any]:
 
 
 class QwenVLBackbone(nn.Module):
-    def __init__(self, config: BackboneConfig, special_token_ids: Mapping[str, int], vlm: nn.Module | None = None) -> None:
+    def __init__(
+        self, config: BackboneConfig, special_token_ids: Mapping[str, int], vlm: nn.Module | None = None
+    ) -> None:
         super().__init__()
         from transformers import Qwen3VLModel
 
@@ -78,10 +83,16 @@ class QwenVLBackbone(nn.Module):
         for key, want in special_token_ids.items():
             got = config.vlm_config.get(key)
             if got is not None and got != want:
-                raise ValueError(f"{config.weights_dir}: tokenizer has {key}={want}, the model config {got}; "
-                                 "tokenizer.json and config.json come from different models")
+                raise ValueError(
+                    f"{config.weights_dir}: tokenizer has {key}={want}, the model config {got}; "
+                    "tokenizer.json and config.json come from different models"
+                )
         full = Qwen3VLForConditionalGeneration.from_pretrained(
-            config.weights_dir, config=hf_cfg, local_files_only=True, use_safetensors=True, dtype=dtype or torch.float32,
+            config.weights_dir,
+            config=hf_cfg,
+            local_files_only=True,
+            use_safetensors=True,
+            dtype=dtype or torch.float32,
         )
         return cls(config, special_token_ids, vlm=full.model)
 

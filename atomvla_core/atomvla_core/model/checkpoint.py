@@ -12,6 +12,7 @@
 Loading refuses any pickle file (.pt/.pth/.bin/.pkl/.pickle/.ckpt, pickle magic bytes, or a torch
 zip archive) anywhere in the directory: unpickling runs arbitrary code. torch.load is never used.
 """
+
 from __future__ import annotations
 
 import json
@@ -111,7 +112,9 @@ def read_checkpoint_config(path: str | Path) -> tuple[PolicyConfig, dict]:
     if meta.get("format") != FORMAT:
         raise CheckpointError(f"{cfg_path}: format {meta.get('format')!r}, expected {FORMAT!r}")
     if meta.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"{cfg_path}: format_version {meta.get('format_version')}, this code reads {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"{cfg_path}: format_version {meta.get('format_version')}, this code reads {FORMAT_VERSION}"
+        )
     try:
         return PolicyConfig.from_dict(meta["policy"]), meta
     except ValueError as e:
@@ -134,26 +137,41 @@ def read_training_data(path: str | Path) -> dict | None:
     return data
 
 
-def save_policy(policy, path: str | Path, *, include_backbone: bool = True, dtype: torch.dtype | None = None,
-                extra: Callable[[Path], None] | None = None, metadata: dict | None = None) -> Path:
+def save_policy(
+    policy,
+    path: str | Path,
+    *,
+    include_backbone: bool = True,
+    dtype: torch.dtype | None = None,
+    extra: Callable[[Path], None] | None = None,
+    metadata: dict | None = None,
+) -> Path:
     """Write `policy` to directory `path` (replaced atomically: a crash leaves the old one intact).
     `extra(tmpdir)` may add files (the trainers' train_state/) before the swap."""
     path = Path(path)
     if path.exists() and not is_policy_checkpoint(path) and (not path.is_dir() or any(path.iterdir())):
-        raise CheckpointError(f"refusing to replace {path}: it exists and is not an AtomVLA policy checkpoint "
-                              "(saving swaps the whole directory); choose another output path")
+        raise CheckpointError(
+            f"refusing to replace {path}: it exists and is not an AtomVLA policy checkpoint "
+            "(saving swaps the whole directory); choose another output path"
+        )
     if include_backbone is False and policy.config.backbone.weights_dir is None:
         raise CheckpointError("include_backbone=False needs backbone.weights_dir to reload the backbone from")
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     try:
-        state = {k: v.detach().to(dtype or v.dtype).contiguous().cpu() for k, v in policy.state_dict().items()
-                 if include_backbone or not k.startswith("backbone.")}
+        state = {
+            k: v.detach().to(dtype or v.dtype).contiguous().cpu()
+            for k, v in policy.state_dict().items()
+            if include_backbone or not k.startswith("backbone.")
+        }
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})
         meta = {
-            "format": FORMAT, "format_version": FORMAT_VERSION, "policy": policy.config.to_dict(),
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "policy": policy.config.to_dict(),
             "backbone_weights": "inline" if include_backbone else "weights_dir",
-            "parameters": sum(p.numel() for p in policy.parameters()), **(metadata or {}),
+            "parameters": sum(p.numel() for p in policy.parameters()),
+            **(metadata or {}),
         }
         (tmp / CONFIG_FILE).write_text(json.dumps(meta, indent=1) + "\n")
         policy.normalizer.save(tmp)
@@ -173,15 +191,22 @@ def save_policy(policy, path: str | Path, *, include_backbone: bool = True, dtyp
     return path
 
 
-def load_policy(path: str | Path, *, device: str | torch.device = "cpu", dtype: torch.dtype | None = None,
-                weights_dir: str | Path | None = None):
+def load_policy(
+    path: str | Path,
+    *,
+    device: str | torch.device = "cpu",
+    dtype: torch.dtype | None = None,
+    weights_dir: str | Path | None = None,
+):
     """Rebuild the policy saved at `path` (identical outputs). weights_dir overrides where a checkpoint
     saved without its backbone finds the Qwen3-VL weights."""
     from atomvla_core.model.policy import AtomVLAPolicy
 
     path = Path(path)
     if not path.is_dir():
-        raise CheckpointError(f"{path}: not a directory; a policy checkpoint is a directory with {CONFIG_FILE} and {WEIGHTS_FILE}")
+        raise CheckpointError(
+            f"{path}: not a directory; a policy checkpoint is a directory with {CONFIG_FILE} and {WEIGHTS_FILE}"
+        )
     refuse_pickles(path)
     config, meta = read_checkpoint_config(path)
     weights = path / WEIGHTS_FILE
@@ -191,22 +216,27 @@ def load_policy(path: str | Path, *, device: str | torch.device = "cpu", dtype: 
     if not inline:
         wd = weights_dir or config.backbone.weights_dir
         if wd is None or not Path(wd).is_dir():
-            raise CheckpointError(f"{path} was saved without its backbone; pass weights_dir= the local Qwen3-VL "
-                                  f"directory (recorded: {config.backbone.weights_dir})")
+            raise CheckpointError(
+                f"{path} was saved without its backbone; pass weights_dir= the local Qwen3-VL "
+                f"directory (recorded: {config.backbone.weights_dir})"
+            )
         config = config.replace(**{"backbone.weights_dir": str(wd)})
     processor = PolicyProcessor.load(config.backbone, path)
     normalizer = Normalizer.load(path)
     with torch.device(device):
-        policy = AtomVLAPolicy.build(config, pretrained=not inline, normalizer=normalizer, processor=processor,
-                                     init_weights=False)
+        policy = AtomVLAPolicy.build(
+            config, pretrained=not inline, normalizer=normalizer, processor=processor, init_weights=False
+        )
     with safe_open(str(weights), framework="pt") as f:
         keys = set(f.keys())
     state = load_file(str(weights), device=str(device))
     expected = {k for k in policy.state_dict() if inline or not k.startswith("backbone.")}
     missing, unexpected = expected - keys, keys - expected
     if missing or unexpected:
-        raise CheckpointError(f"{weights}: weights do not match the config (missing {sorted(missing)[:5]}..., "
-                              f"unexpected {sorted(unexpected)[:5]}...)")
+        raise CheckpointError(
+            f"{weights}: weights do not match the config (missing {sorted(missing)[:5]}..., "
+            f"unexpected {sorted(unexpected)[:5]}...)"
+        )
     policy.load_state_dict(state, strict=inline)
     del state
     if dtype is not None:

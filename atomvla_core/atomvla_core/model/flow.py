@@ -9,6 +9,7 @@ its field as velocity_fn(x, tau) with the observation already bound, so an SDE s
 (Flow-GRPO style: Gaussian steps N(mu_theta(x_k), sigma_k^2 dt) with per-step log-densities)
 plugs in next to EulerSampler without touching the model: it returns the chain and log_probs.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -5,6 +5,7 @@ Training (dataset load), in-process inference (PolicyProcessor) and ROS camera i
 time images it never saw in training: one function, Pillow bicubic (antialiased when shrinking),
 aspect ratio not preserved (the model sees the camera's full field of view).
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Parameter counts per module and memory figures (`atomvla model info`), built on the meta device."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -42,8 +43,20 @@ def parameter_table(policy) -> list[ModuleCount]:
         ("backbone.language_model.layers", lm.layers),
         ("head", head),
         ("head.blocks", head.blocks),
-        ("head.embeddings+io", nn.ModuleList([head.action_in, head.time_mlp, head.state_mlp, head.context_norm,
-                                              head.context_proj, head.final_modulation, head.action_out])),
+        (
+            "head.embeddings+io",
+            nn.ModuleList(
+                [
+                    head.action_in,
+                    head.time_mlp,
+                    head.state_mlp,
+                    head.context_norm,
+                    head.context_proj,
+                    head.final_modulation,
+                    head.action_out,
+                ]
+            ),
+        ),
         ("total", policy),
     ]
     out = []
@@ -59,8 +72,12 @@ def memory_figures(policy) -> dict[str, int]:
     """Bytes: weights in bf16 / fp32, and AdamW training state for the trainable part (fp32 weights,
     grads, two moments = 16 bytes per trainable parameter; activations not included)."""
     total, trainable = _count(policy)
-    return {"weights_bf16": 2 * total, "weights_fp32": 4 * total, "adamw_train_state_fp32": 16 * trainable,
-            "frozen_weights_bf16": 2 * (total - trainable)}
+    return {
+        "weights_bf16": 2 * total,
+        "weights_fp32": 4 * total,
+        "adamw_train_state_fp32": 16 * trainable,
+        "frozen_weights_bf16": 2 * (total - trainable),
+    }
 
 
 def format_bytes(n: int) -> str:

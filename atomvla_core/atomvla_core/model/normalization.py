@@ -5,6 +5,7 @@ fitted on the training data. Grippers always use the fixed vendor range 0..100 -
 episode set where a gripper never moved still normalises sensibly; unnormalised gripper outputs
 are clipped to 0..100. Stored in the checkpoint as normalization.json.
 """
+
 from __future__ import annotations
 
 import json
@@ -85,8 +86,13 @@ class Normalizer:
     @classmethod
     def from_json(cls, d: dict) -> "Normalizer":
         arr = lambda v: np.asarray(v, dtype=np.float64)  # noqa: E731
-        n = cls(d["kind"], arr(d["state"]["offset"]), arr(d["state"]["scale"]),
-                arr(d["action"]["offset"]), arr(d["action"]["scale"]))
+        n = cls(
+            d["kind"],
+            arr(d["state"]["offset"]),
+            arr(d["state"]["scale"]),
+            arr(d["action"]["offset"]),
+            arr(d["action"]["scale"]),
+        )
         for name in ("state_offset", "state_scale", "action_offset", "action_scale"):
             if getattr(n, name).shape != (ACTION_DIM,):
                 raise ValueError(f"normalization {name}: expected {ACTION_DIM} values, got {getattr(n, name).shape}")

@@ -7,6 +7,7 @@
 For GRPO: ctx = policy.encode_observations(...) runs the backbone once (cache it per state; with
 the backbone frozen it never changes); policy.sample(ctx.repeat(K), sampler=...) runs only the head.
 """
+
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
@@ -64,9 +65,16 @@ class AtomVLAPolicy(nn.Module):
 
     # -- construction
     @classmethod
-    def build(cls, config: PolicyConfig, *, pretrained: bool = True, normalizer: Normalizer | None = None,
-              dtype: torch.dtype | None = None, init_weights: bool = True,
-              processor: PolicyProcessor | None = None) -> "AtomVLAPolicy":
+    def build(
+        cls,
+        config: PolicyConfig,
+        *,
+        pretrained: bool = True,
+        normalizer: Normalizer | None = None,
+        dtype: torch.dtype | None = None,
+        init_weights: bool = True,
+        processor: PolicyProcessor | None = None,
+    ) -> "AtomVLAPolicy":
         """A policy with a fresh head; the backbone from `backbone.weights_dir` when set (and pretrained),
         else randomly initialised. Builds on the current default device (use `with torch.device("meta")`).
         init_weights=False leaves parameters uninitialised (the caller loads all of them next)."""
@@ -102,8 +110,9 @@ class AtomVLAPolicy(nn.Module):
         return self.config.head.chunk_size
 
     # -- encoding
-    def prepare_inputs(self, images: Sequence[Mapping[str, np.ndarray]], instructions: Sequence[str],
-                       subtasks: Sequence[str]) -> dict[str, torch.Tensor]:
+    def prepare_inputs(
+        self, images: Sequence[Mapping[str, np.ndarray]], instructions: Sequence[str], subtasks: Sequence[str]
+    ) -> dict[str, torch.Tensor]:
         inputs = self.processor(images, instructions, subtasks)
         return {k: v.to(self.device) for k, v in inputs.items()}
 
@@ -111,8 +120,13 @@ class AtomVLAPolicy(nn.Module):
         out = self.backbone({k: inputs[k] for k in MODEL_INPUT_KEYS})
         return PolicyContext(out.features, out.mask, state_normalized.to(self.device))
 
-    def encode_observations(self, images: Sequence[Mapping[str, np.ndarray]], states: np.ndarray,
-                            instructions: Sequence[str], subtasks: Sequence[str]) -> PolicyContext:
+    def encode_observations(
+        self,
+        images: Sequence[Mapping[str, np.ndarray]],
+        states: np.ndarray,
+        instructions: Sequence[str],
+        subtasks: Sequence[str],
+    ) -> PolicyContext:
         """Robot-unit observations -> cached backbone features (run the backbone once per observation)."""
         states = np.asarray(states, dtype=np.float64).reshape(-1, ACTION_DIM)
         if len(states) != len(images):
@@ -130,8 +144,14 @@ class AtomVLAPolicy(nn.Module):
 
         return velocity
 
-    def forward(self, inputs: Mapping[str, torch.Tensor], state_normalized: torch.Tensor,
-                actions_normalized: torch.Tensor, noise: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        inputs: Mapping[str, torch.Tensor],
+        state_normalized: torch.Tensor,
+        actions_normalized: torch.Tensor,
+        noise: torch.Tensor,
+        tau: torch.Tensor,
+    ) -> torch.Tensor:
         """The SFT loss. noise (B, R, N, A) and tau (B, R): R repeated diffusion steps per sample that
         share one backbone pass (method.md's gradient-variance reduction)."""
         B, R = tau.shape
@@ -146,21 +166,40 @@ class AtomVLAPolicy(nn.Module):
         return flow_matching_loss(v, a, eps)
 
     # -- sampling
-    def sample(self, ctx: PolicyContext, *, num_steps: int | None = None, noise: torch.Tensor | None = None,
-               generator: torch.Generator | None = None, sampler: Sampler | None = None,
-               return_chain: bool = False) -> SampleResult:
+    def sample(
+        self,
+        ctx: PolicyContext,
+        *,
+        num_steps: int | None = None,
+        noise: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+        sampler: Sampler | None = None,
+        return_chain: bool = False,
+    ) -> SampleResult:
         """Chunks in normalised units from a^(0) = noise ~ N(0, I) (drawn on the CPU for reproducibility)."""
         if noise is None:
             noise = torch.randn((len(ctx), self.chunk_size, self.config.head.action_dim), generator=generator)
         sampler = sampler or self.sampler
-        return sampler(self.velocity_fn(ctx), noise.to(self.device), num_steps or self.config.flow.num_steps,
-                       return_chain=return_chain, generator=generator)
+        return sampler(
+            self.velocity_fn(ctx),
+            noise.to(self.device),
+            num_steps or self.config.flow.num_steps,
+            return_chain=return_chain,
+            generator=generator,
+        )
 
     @torch.inference_mode()
-    def predict_chunks(self, images: Sequence[Mapping[str, np.ndarray]], states: np.ndarray,
-                       instructions: Sequence[str], subtasks: Sequence[str] | None = None, *,
-                       num_steps: int | None = None, seed: int | None = None,
-                       noise_scale: float | None = None) -> np.ndarray:
+    def predict_chunks(
+        self,
+        images: Sequence[Mapping[str, np.ndarray]],
+        states: np.ndarray,
+        instructions: Sequence[str],
+        subtasks: Sequence[str] | None = None,
+        *,
+        num_steps: int | None = None,
+        seed: int | None = None,
+        noise_scale: float | None = None,
+    ) -> np.ndarray:
         """(B, N, 14) chunks in robot units (arm rad, gripper 0..100) for a batch of observations.
         noise_scale: std of the initial noise (default: the config's flow.noise_scale)."""
         was_training = self.training
@@ -176,12 +215,27 @@ class AtomVLAPolicy(nn.Module):
         finally:
             self.train(was_training)
 
-    def predict_chunk(self, images: Mapping[str, np.ndarray], state: np.ndarray, instruction: str,
-                      subtask: str = "", *, num_steps: int | None = None, seed: int | None = None,
-                      noise_scale: float | None = None) -> np.ndarray:
+    def predict_chunk(
+        self,
+        images: Mapping[str, np.ndarray],
+        state: np.ndarray,
+        instruction: str,
+        subtask: str = "",
+        *,
+        num_steps: int | None = None,
+        seed: int | None = None,
+        noise_scale: float | None = None,
+    ) -> np.ndarray:
         """One observation -> (N, 14) chunk in robot units."""
-        return self.predict_chunks([images], np.asarray(state)[None], [instruction], [subtask],
-                                   num_steps=num_steps, seed=seed, noise_scale=noise_scale)[0]
+        return self.predict_chunks(
+            [images],
+            np.asarray(state)[None],
+            [instruction],
+            [subtask],
+            num_steps=num_steps,
+            seed=seed,
+            noise_scale=noise_scale,
+        )[0]
 
     def save(self, path: str | Path, **kwargs) -> Path:
         from atomvla_core.model.checkpoint import save_policy

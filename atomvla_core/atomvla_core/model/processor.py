@@ -7,6 +7,7 @@ expanded to its token count. The tokenizer comes from the weights directory for 
 otherwise a tiny byte-level BPE is trained offline on an in-repo corpus with the Qwen special
 tokens at ids 0..13.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,8 +39,10 @@ def _tiny_tokenizer_json() -> str:
     tok.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
     tok.decoder = decoders.ByteLevel()
     trainer = trainers.BpeTrainer(
-        vocab_size=TINY_VOCAB_SIZE, special_tokens=list(QWEN_SPECIAL_TOKENS),
-        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False,
+        vocab_size=TINY_VOCAB_SIZE,
+        special_tokens=list(QWEN_SPECIAL_TOKENS),
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
     )
     tok.train_from_iterator(lines, trainer)
     return tok.to_str()
@@ -52,7 +55,9 @@ def build_tiny_tokenizer():
 
     tok = PreTrainedTokenizerFast(
         tokenizer_object=Tokenizer.from_str(_tiny_tokenizer_json()),
-        eos_token="<|im_end|>", pad_token=PAD, padding_side="right",
+        eos_token="<|im_end|>",
+        pad_token=PAD,
+        padding_side="right",
     )
     ids = [tok.convert_tokens_to_ids(t) for t in QWEN_SPECIAL_TOKENS]
     assert ids == list(range(len(QWEN_SPECIAL_TOKENS))), ids
@@ -65,7 +70,9 @@ def load_tokenizer(path: str | Path):
 
     path = Path(path)
     if not (path / "tokenizer.json").is_file():
-        raise FileNotFoundError(f"{path}: no tokenizer.json (expected a local Qwen3-VL weights or checkpoint directory)")
+        raise FileNotFoundError(
+            f"{path}: no tokenizer.json (expected a local Qwen3-VL weights or checkpoint directory)"
+        )
     tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
     tok.padding_side = "right"
     if tok.pad_token is None:
@@ -77,8 +84,11 @@ def default_preprocessor(config: BackboneConfig) -> dict[str, Any]:
     """Qwen3-VL's pixel maths (mean = std = 0.5) at the config's patch geometry."""
     v = config.vlm_config["vision_config"]
     return {
-        "image_mean": [0.5, 0.5, 0.5], "image_std": [0.5, 0.5, 0.5], "rescale_factor": 1 / 255,
-        "patch_size": int(v["patch_size"]), "merge_size": int(v["spatial_merge_size"]),
+        "image_mean": [0.5, 0.5, 0.5],
+        "image_std": [0.5, 0.5, 0.5],
+        "rescale_factor": 1 / 255,
+        "patch_size": int(v["patch_size"]),
+        "merge_size": int(v["spatial_merge_size"]),
         "temporal_patch_size": int(v["temporal_patch_size"]),
     }
 
@@ -99,10 +109,15 @@ class PolicyProcessor:
         self.tokenizer = tokenizer
         self.preprocessor = dict(preprocessor)
         v = config.vlm_config["vision_config"]
-        for key, want in (("patch_size", v["patch_size"]), ("merge_size", v["spatial_merge_size"]),
-                          ("temporal_patch_size", v["temporal_patch_size"])):
+        for key, want in (
+            ("patch_size", v["patch_size"]),
+            ("merge_size", v["spatial_merge_size"]),
+            ("temporal_patch_size", v["temporal_patch_size"]),
+        ):
             if int(self.preprocessor.get(key, want)) != int(want):
-                raise ValueError(f"preprocessor {key}={self.preprocessor[key]} disagrees with the vision config ({want})")
+                raise ValueError(
+                    f"preprocessor {key}={self.preprocessor[key]} disagrees with the vision config ({want})"
+                )
         self.image_processor = Qwen2VLImageProcessorPil(do_resize=False, **self.preprocessor)
         self.token_ids = {t: tokenizer.convert_tokens_to_ids(t) for t in (IMAGE_PAD, VISION_START, VISION_END, PAD)}
         unknown = [t for t, i in self.token_ids.items() if i is None or i == tokenizer.unk_token_id]
@@ -115,7 +130,11 @@ class PolicyProcessor:
         if config.weights_dir is None:
             return cls(config, build_tiny_tokenizer(), default_preprocessor(config))
         wd = Path(config.weights_dir)
-        pre = read_preprocessor(wd / PREPROCESSOR_FILE) if (wd / PREPROCESSOR_FILE).is_file() else default_preprocessor(config)
+        pre = (
+            read_preprocessor(wd / PREPROCESSOR_FILE)
+            if (wd / PREPROCESSOR_FILE).is_file()
+            else default_preprocessor(config)
+        )
         return cls(config, load_tokenizer(wd), pre)
 
     def save(self, directory: str | Path) -> None:
@@ -145,7 +164,9 @@ class PolicyProcessor:
     def resize(self, image: np.ndarray, camera: str) -> np.ndarray:
         image = np.asarray(image)
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-            raise ValueError(f"camera {camera!r}: expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}")
+            raise ValueError(
+                f"camera {camera!r}: expected an (H, W, 3) uint8 RGB image, got {image.shape} {image.dtype}"
+            )
         h, w = self.config.image_size
         if image.shape[:2] == (h, w):
             return image
@@ -158,12 +179,16 @@ class PolicyProcessor:
         subtasks: Sequence[str],
     ) -> dict[str, torch.Tensor]:
         if not (len(images) == len(instructions) == len(subtasks)) or not images:
-            raise ValueError(f"batch sizes disagree: {len(images)} image sets, {len(instructions)} instructions, {len(subtasks)} subtasks")
+            raise ValueError(
+                f"batch sizes disagree: {len(images)} image sets, {len(instructions)} instructions, {len(subtasks)} subtasks"
+            )
         flat = []
         for sample in images:
             missing = [c for c in self.config.cameras if c not in sample]
             if missing:
-                raise ValueError(f"missing camera images {missing}; the policy expects {list(self.config.cameras)}, got {sorted(sample)}")
+                raise ValueError(
+                    f"missing camera images {missing}; the policy expects {list(self.config.cameras)}, got {sorted(sample)}"
+                )
             flat.extend(self.resize(sample[c], c) for c in self.config.cameras)
         pix = self.image_processor(images=flat, return_tensors="pt")
         texts = [self.prompt(i, s) for i, s in zip(instructions, subtasks, strict=True)]
@@ -172,7 +197,9 @@ class PolicyProcessor:
         n_img = int((input_ids == self.token_ids[IMAGE_PAD]).sum())
         expect = len(flat) * self.config.tokens_per_image
         if n_img != expect:  # e.g. an instruction that itself contains "<|image_pad|>"
-            raise ValueError(f"prompt holds {n_img} image placeholders, expected {expect}; remove special tokens from the text")
+            raise ValueError(
+                f"prompt holds {n_img} image placeholders, expected {expect}; remove special tokens from the text"
+            )
         mm = (input_ids == self.token_ids[IMAGE_PAD]).to(torch.int32)
         return {
             "input_ids": input_ids,

@@ -12,6 +12,7 @@ The input modes of the paper's ablation differ only in the text lines: image_onl
 line, instruction has the Task line, instruction_subtask has both ("I_t + SI_t"). An empty
 subtask (unannotated episode) drops its line, in training and at inference alike.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence

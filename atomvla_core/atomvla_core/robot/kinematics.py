@@ -19,6 +19,7 @@ Conventions: poses are 4x4 homogeneous matrices in the base_link (= world) frame
 (pinocchio LOCAL_WORLD_ALIGNED), and columns KIN_JOINT_NAMES = JOINT_NAMES + TORSO_JOINT_NAMES
 (the gripper columns are zero).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -41,7 +42,10 @@ CAMERA_FRAMES = {
     "wrist_right": "right_D405_link",
 }
 FRAME_NAMES: tuple[str, ...] = (
-    GRIPPER_FRAMES["left"], GRASP_FRAMES["left"], GRIPPER_FRAMES["right"], GRASP_FRAMES["right"],
+    GRIPPER_FRAMES["left"],
+    GRASP_FRAMES["left"],
+    GRIPPER_FRAMES["right"],
+    GRASP_FRAMES["right"],
     *CAMERA_FRAMES.values(),
 )
 
@@ -74,7 +78,9 @@ def _se3(T: np.ndarray | pin.SE3) -> pin.SE3:
 class R1LiteKinematics:
     """FK, Jacobians and per-arm DLS IK on the URDF (see the module docstring for conventions)."""
 
-    def __init__(self, urdf_path: str | Path | None = None, torso: Sequence[float] | np.ndarray = TORSO_DEFAULT) -> None:
+    def __init__(
+        self, urdf_path: str | Path | None = None, torso: Sequence[float] | np.ndarray = TORSO_DEFAULT
+    ) -> None:
         if urdf_path is None:
             from robot_description import URDF_PATH
 
@@ -110,7 +116,9 @@ class R1LiteKinematics:
         order = np.concatenate((self._q_torso, self._q_arm))
         perm = np.argsort(order)
         self._perm = None if np.array_equal(order, np.arange(self.model.nq)) else perm
-        self._arm_v = {s: np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in arm_joint_names(s)]) for s in SIDES}
+        self._arm_v = {
+            s: np.array([self.model.joints[self.model.getJointId(n)].idx_v for n in arm_joint_names(s)]) for s in SIDES
+        }
         lim = load_joint_limits()
         self.arm_lower = {s: lim.lower[arm_slice(s)].copy() for s in SIDES}
         self.arm_upper = {s: lim.upper[arm_slice(s)].copy() for s in SIDES}
@@ -148,32 +156,38 @@ class R1LiteKinematics:
         pin.forwardKinematics(self.model, self.data, self.configuration(q14, torso))
         return pin.updateFramePlacement(self.model, self.data, fid).copy()
 
-    def fk(self, q14: np.ndarray, torso: Sequence[float] | None = None,
-           frames: Sequence[str] = FRAME_NAMES) -> dict[str, np.ndarray]:
+    def fk(
+        self, q14: np.ndarray, torso: Sequence[float] | None = None, frames: Sequence[str] = FRAME_NAMES
+    ) -> dict[str, np.ndarray]:
         """4x4 poses of several frames (default: all of FRAME_NAMES) in base_link."""
         fids = [self._frame(f) for f in frames]
         pin.forwardKinematics(self.model, self.data, self.configuration(q14, torso))
-        return {f: pin.updateFramePlacement(self.model, self.data, i).homogeneous for f, i in zip(frames, fids, strict=True)}
+        return {
+            f: pin.updateFramePlacement(self.model, self.data, i).homogeneous for f, i in zip(frames, fids, strict=True)
+        }
 
     # ------------------------------------------------------------------ Jacobians
     def jacobian(self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None) -> np.ndarray:
         """6 x 17 frame Jacobian (rows lin; ang in base_link axes, columns KIN_JOINT_NAMES)."""
         fid = self._frame(frame)
-        Jq = pin.computeFrameJacobian(self.model, self.data, self.configuration(q14, torso), fid,
-                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        Jq = pin.computeFrameJacobian(
+            self.model, self.data, self.configuration(q14, torso), fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
         J = np.zeros((6, len(KIN_JOINT_NAMES)))
         J[:, self._valid] = Jq[:, self._kin_to_q[self._valid]]
         return J
 
-    def pose_and_jacobian(self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None,
-                          side: Side | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def pose_and_jacobian(
+        self, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None, side: Side | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(4x4 pose, Jacobian) from one kinematics pass: the fast path for control loops.
 
         The Jacobian is 6 x 6 over `side`'s arm joints if `side` is given, else 6 x 17 (`jacobian`).
         """
         fid = self._frame(frame)
-        Jq = pin.computeFrameJacobian(self.model, self.data, self.configuration(q14, torso), fid,
-                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        Jq = pin.computeFrameJacobian(
+            self.model, self.data, self.configuration(q14, torso), fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
         T = pin.updateFramePlacement(self.model, self.data, fid).homogeneous
         if side is not None:
             return T, Jq[:, self._arm_v[side]]
@@ -184,8 +198,9 @@ class R1LiteKinematics:
     def arm_jacobian(self, side: Side, frame: str, q14: np.ndarray, torso: Sequence[float] | None = None) -> np.ndarray:
         """6 x 6 Jacobian of `frame` w.r.t. one arm's joints (same row convention as `jacobian`)."""
         fid = self._frame(frame)
-        Jq = pin.computeFrameJacobian(self.model, self.data, self.configuration(q14, torso), fid,
-                                      pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        Jq = pin.computeFrameJacobian(
+            self.model, self.data, self.configuration(q14, torso), fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
         J: np.ndarray = Jq[:, self._arm_v[side]]
         return J
 
@@ -237,7 +252,9 @@ class R1LiteKinematics:
             attempt_best, since = np.inf, 0
             for it in range(max_iters):
                 q[idx] = qa
-                J = pin.computeFrameJacobian(self.model, self.data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:, idx]
+                J = pin.computeFrameJacobian(self.model, self.data, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[
+                    :, idx
+                ]
                 T = pin.updateFramePlacement(self.model, self.data, fid)
                 e = np.concatenate([Tt.translation - T.translation, pin.log3(Tt.rotation @ T.rotation.T)])
                 pe, re = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
@@ -276,7 +293,6 @@ class R1LiteKinematics:
         out = np.array(q14, dtype=float, copy=True)
         out[arm_slice(side)] = arm
         return out
-
 
 
 def grasp_pose(position: Sequence[float], pitch: float = np.pi / 2, heading: float = 0.0) -> np.ndarray:

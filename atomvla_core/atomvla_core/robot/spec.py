@@ -1,4 +1,5 @@
 """The R1 Lite as the policy sees it: the 14-D joint layout, limits and gripper units."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -94,7 +95,9 @@ def _load(path: str) -> JointLimits:
     missing = [n for n in JOINT_NAMES if n not in table]
     if missing:
         raise ValueError(f"{path}: no limits for joints {missing}")
-    fields: dict[str, list[float]] = {k: [] for k in ("min_position", "max_position", "max_velocity", "max_acceleration", "max_jerk")}
+    fields: dict[str, list[float]] = {
+        k: [] for k in ("min_position", "max_position", "max_velocity", "max_acceleration", "max_jerk")
+    }
     for n in JOINT_NAMES:
         entry = table[n]
         for flag, keys in (

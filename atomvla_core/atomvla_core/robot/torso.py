@@ -5,6 +5,7 @@ position actuators (MJCF actuators torso_joint1..3) and the kinematics take it a
 Note: the real robot's /hdas/feedback_torso reports 4 values while the URDF chain has 3 joints
 (see robot_description/README.md); nothing here interprets that message.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -6,6 +6,7 @@ head stamp as its one shared stamp. A set is dropped (and counted) when a camera
 within the skew, or when the head frame is older than max_age at the time of matching. Times are
 passed in (seconds), so tests drive it with a synthetic clock.
 """
+
 from __future__ import annotations
 
 from collections import Counter, deque
@@ -34,7 +35,9 @@ class FrameSynchronizer(Generic[T]):
     config: SyncConfig = field(default_factory=SyncConfig)
 
     def __post_init__(self) -> None:
-        self._buf: dict[str, deque[tuple[float, T]]] = {c: deque(maxlen=self.config.buffer) for c in self.config.cameras}
+        self._buf: dict[str, deque[tuple[float, T]]] = {
+            c: deque(maxlen=self.config.buffer) for c in self.config.cameras
+        }
         self._pending: deque[float] = deque(maxlen=self.config.buffer)  # head stamps not yet matched
         self.counts: Counter[str] = Counter()
         self._last_emitted = float("-inf")

@@ -7,6 +7,7 @@ on a 320x180 frame for a 160x96 input it decoded at 200x113 and 0.4 % of the pix
 from training's, at the cube's edges. Anything that is not a decodable JPEG raises
 ImageDecodeError with the reason.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -12,6 +12,7 @@ recent measured latencies: starting early only costs freshness, starting late st
 so the estimate is conservative and forgets a spike after `latency_window` inferences.
 Time is passed in (seconds, any monotonic clock), so tests drive it with a synthetic clock.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -63,8 +64,13 @@ class InferenceScheduler:
         if not self._latencies:
             return {"count": 0}
         a = np.asarray(self._latencies)
-        return {"count": len(a), "p50": float(np.median(a)), "p90": float(np.quantile(a, 0.9)),
-                "max": float(a.max()), "estimate": self.latency_estimate()}
+        return {
+            "count": len(a),
+            "p50": float(np.median(a)),
+            "p90": float(np.quantile(a, 0.9)),
+            "max": float(a.max()),
+            "estimate": self.latency_estimate(),
+        }
 
     def next_start_time(self) -> float:
         """Latest time the next inference may start (-inf: start now)."""
@@ -83,7 +89,10 @@ class InferenceScheduler:
     def should_start(self, now: float) -> bool:
         if self.busy:
             return False
-        if self._last_start is not None and now - self._last_start < self.config.min_steps_between * self.config.dt - 1e-9:
+        if (
+            self._last_start is not None
+            and now - self._last_start < self.config.min_steps_between * self.config.dt - 1e-9
+        ):
             return False
         return now >= self.next_start_time()
 

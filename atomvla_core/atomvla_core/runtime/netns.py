@@ -2,6 +2,7 @@
 `loopback_only`, for a command started without it): as root, re-run in a private network
 namespace that has only `lo`, so DDS cannot leave the host whatever ROS settings say.
 ATOMVLA_NO_NETNS=1 skips it; ATOMVLA_IN_NETNS marks a process that is already inside one."""
+
 from __future__ import annotations
 
 import os

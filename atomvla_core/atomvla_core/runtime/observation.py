@@ -6,6 +6,7 @@ stamp. `snapshot(now)` returns the newest complete set with the latest state, in
 subtask, or the reason why there is nothing usable (no frames yet, frames too old, no state,
 no instruction) so the node can report it. Times are passed in (seconds).
 """
+
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -26,8 +27,9 @@ class Observation:
 
 
 class ObservationBuffer:
-    def __init__(self, cameras: tuple[str, ...], max_frame_age: float = 0.5, max_state_age: float = 0.2,
-                 keep_sets: int = 4) -> None:
+    def __init__(
+        self, cameras: tuple[str, ...], max_frame_age: float = 0.5, max_state_age: float = 0.2, keep_sets: int = 4
+    ) -> None:
         if not cameras:
             raise ValueError("at least one camera is needed")
         self.cameras = tuple(cameras)

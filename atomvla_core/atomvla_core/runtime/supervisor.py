@@ -5,6 +5,7 @@ on its own (crash or not) the whole group is stopped, because a stack missing e.
 must not keep a robot running. Shutdown sends SIGINT (rclpy's clean path), then SIGTERM, then
 SIGKILL, each after a grace period. Output of every child is prefixed with its name.
 """
+
 from __future__ import annotations
 
 import os
@@ -62,8 +63,12 @@ class Supervisor:
         for spec in self.specs:
             env = {**os.environ, **spec.env}
             p = subprocess.Popen(
-                spec.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL, start_new_session=True,  # our Ctrl-C is forwarded by us, once
+                spec.argv,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,  # our Ctrl-C is forwarded by us, once
             )
             self.procs[spec.name] = p
             t = threading.Thread(target=self._pump, args=(spec.name, p.stdout), daemon=True)

@@ -8,6 +8,7 @@
 Importing this package imports mujoco; set MUJOCO_GL=egl first on a headless machine.
 The scripted expert (expert.py) and the shim logic (shim.py) are imported from their modules.
 """
+
 from .layout import ObjectSpec, Platform, Region, TableConfig, TaskLayout, Workspace
 from .perturbations import PERTURBATIONS, Perturbation, get_perturbation
 from .rendering import CameraConfig, RenderConfig, SceneRenderer
@@ -17,9 +18,30 @@ from .success import SuccessConfig, SuccessMonitor
 from .tasks import TASKS, Task, get_task, make_layout
 
 __all__ = [
-    "CAMERA_NAMES", "PERTURBATIONS", "TASKS", "CameraConfig", "ObjectSpec", "Observation", "Perturbation",
-    "Platform", "Region", "RenderConfig", "SceneIndex", "SceneRenderer", "SimConfig", "SimRobot", "SuccessConfig",
-    "SuccessMonitor", "TableConfig",
-    "Task", "TaskLayout", "Workspace", "build_scene_spec", "compile_scene", "default_torso_position",
-    "get_perturbation", "get_task", "make_layout",
+    "CAMERA_NAMES",
+    "PERTURBATIONS",
+    "TASKS",
+    "CameraConfig",
+    "ObjectSpec",
+    "Observation",
+    "Perturbation",
+    "Platform",
+    "Region",
+    "RenderConfig",
+    "SceneIndex",
+    "SceneRenderer",
+    "SimConfig",
+    "SimRobot",
+    "SuccessConfig",
+    "SuccessMonitor",
+    "TableConfig",
+    "Task",
+    "TaskLayout",
+    "Workspace",
+    "build_scene_spec",
+    "compile_scene",
+    "default_torso_position",
+    "get_perturbation",
+    "get_task",
+    "make_layout",
 ]

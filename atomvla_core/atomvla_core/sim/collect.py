@@ -24,6 +24,7 @@ objects are named as the (possibly paraphrased) instruction names them.
 A planning failure (IK) records `planning_hold_s` of the robot standing still, outcome failure;
 with only_success (default) failed episodes are not kept, only reported.
 """
+
 from __future__ import annotations
 
 import json
@@ -60,7 +61,9 @@ class CollectConfig:
         if not 1.0 <= self.rate_hz <= 100.0:
             raise ValueError(f"rate_hz={self.rate_hz}: use 1..100 Hz")
         if not self.rate_hz <= self.feedback_rate_hz <= 500.0:
-            raise ValueError(f"feedback_rate_hz={self.feedback_rate_hz}: use {self.rate_hz:g}..500 Hz (at most the physics rate)")
+            raise ValueError(
+                f"feedback_rate_hz={self.feedback_rate_hz}: use {self.rate_hz:g}..500 Hz (at most the physics rate)"
+            )
         w, h = self.image_size
         if not (16 <= w <= 4096 and 16 <= h <= 4096):
             raise ValueError(f"image_size {w}x{h}: each side must be 16..4096 px")
@@ -127,8 +130,15 @@ class CollectSummary:
             t.add_column(col, no_wrap=True, justify="left" if col in ("episode", "arm", "outcome") else "right")
         for r in self.results:
             outcome = r.outcome if r.kept else f"{r.outcome} (not kept)"
-            t.add_row(r.name, r.arm, outcome, str(r.frames), f"{r.duration_s:.1f}", f"{r.wall_s:.1f}",
-                      f"{r.bytes / 1e6:.2f}" if r.kept else "-")
+            t.add_row(
+                r.name,
+                r.arm,
+                outcome,
+                str(r.frames),
+                f"{r.duration_s:.1f}",
+                f"{r.wall_s:.1f}",
+                f"{r.bytes / 1e6:.2f}" if r.kept else "-",
+            )
         console.print(t)
         for r in self.results:
             if r.reason:
@@ -139,7 +149,10 @@ class CollectSummary:
         console.print(
             f"{s['episodes']} episodes, {s['successes']} successes ({100 * s['successes'] / max(s['episodes'], 1):.0f}%), "
             f"{s['kept']} kept: {s['frames']} frames, {s['recorded_s']:.1f} s recorded, {s['megabytes']:.1f} MB, "
-            f"{s['wall_s_per_episode']:.1f} s wall per episode", markup=False, highlight=False)
+            f"{s['wall_s_per_episode']:.1f} s wall per episode",
+            markup=False,
+            highlight=False,
+        )
 
 
 def parse_image_size(text: str) -> tuple[int, int]:
@@ -161,7 +174,9 @@ def _steps_at(rate_hz: float, timestep: float):
     return lambda k: int(math.ceil(k * per - 1e-6))
 
 
-def ground_truth_subtasks(plan_subtasks: tuple[Subtask, ...], num_frames: int, instruction: str) -> tuple[tuple[Subtask, ...], list[str]]:
+def ground_truth_subtasks(
+    plan_subtasks: tuple[Subtask, ...], num_frames: int, instruction: str
+) -> tuple[tuple[Subtask, ...], list[str]]:
     """The expert's segmentation stretched to `num_frames`, its objects named as the instruction
     names them (a paraphrase says "red block": method.md wants the instruction's names), else as
     the layout describes them. Returns (subtasks, problems left after the best naming)."""
@@ -229,12 +244,19 @@ class DemoCollector:
         obs = sim.reset(task.name, seed, cfg.perturbation, render=False)
         lay = sim.layout
         obj, tgt = lay.object(task.moved_object), lay.object(task.target_object)
-        expert = PickPlaceExpert(self.kin, ExpertConfig(rate_hz=cfg.rate_hz, object_name=obj.description, target_name=tgt.description))
+        expert = PickPlaceExpert(
+            self.kin, ExpertConfig(rate_hz=cfg.rate_hz, object_name=obj.description, target_name=tgt.description)
+        )
         poses = sim.object_poses()
         reason = ""
         try:
-            plan = expert.plan(obs.joint_position, lay.arm, pose_matrix(poses[obj.name]), pose_matrix(poses[tgt.name]),
-                               torso=sim.torso_position())
+            plan = expert.plan(
+                obs.joint_position,
+                lay.arm,
+                pose_matrix(poses[obj.name]),
+                pose_matrix(poses[tgt.name]),
+                torso=sim.torso_position(),
+            )
             targets = np.asarray(plan.targets)
             n_plan = len(targets)
             n_frames = n_plan + int(round(cfg.settle_s * cfg.rate_hz))
@@ -248,9 +270,16 @@ class DemoCollector:
             operator_notes=f"scripted expert seed {seed}",
             source=SCRIPTED_EXPERT,
             operator=SCRIPTED_EXPERT,
-            extra={"sim_task": task.name, "sim_seed": str(seed), "sim_perturbation": lay.perturbation, "sim_arm": lay.arm,
-                   "expert_rate_hz": f"{cfg.rate_hz:g}", "feedback_rate_hz": f"{cfg.feedback_rate_hz:g}",
-                   "command_rate_hz": f"{cfg.rate_hz:g}", "sim_layout": json.dumps(lay.to_dict())},
+            extra={
+                "sim_task": task.name,
+                "sim_seed": str(seed),
+                "sim_perturbation": lay.perturbation,
+                "sim_arm": lay.arm,
+                "expert_rate_hz": f"{cfg.rate_hz:g}",
+                "feedback_rate_hz": f"{cfg.feedback_rate_hz:g}",
+                "command_rate_hz": f"{cfg.rate_hz:g}",
+                "sim_layout": json.dumps(lay.to_dict()),
+            },
         )
         rec = VendorTopicRecorder(path, meta, cfg.cameras, cfg.jpeg_quality)
         dt = sim.config.timestep
@@ -285,9 +314,12 @@ class DemoCollector:
                     k += 1
             success = plan is not None and sim.is_success()
             if plan is not None and not success:
-                reason = (f"the {obj.description} was not lifted (grasp missed or slipped)" if lifted is False
-                          else f"the {obj.description} did not end up in the {tgt.description} "
-                               f"(final position {np.round(sim.object_poses()[obj.name][:3], 3).tolist()})")
+                reason = (
+                    f"the {obj.description} was not lifted (grasp missed or slipped)"
+                    if lifted is False
+                    else f"the {obj.description} did not end up in the {tgt.description} "
+                    f"(final position {np.round(sim.object_poses()[obj.name][:3], 3).tolist()})"
+                )
         except BaseException:
             rec.abort()
             raise
@@ -298,8 +330,12 @@ class DemoCollector:
         if plan is not None:
             subtasks, problems = ground_truth_subtasks(plan.subtasks, n_frames, lay.instruction)
             if problems:  # kept (the boundaries are right), but the annotation validator would refuse the names
-                notes.append(f"ground-truth subtasks do not validate against '{lay.instruction}': {'; '.join(problems)}")
-        result = EpisodeResult(name, seed, lay.arm, outcome, reason, n_frames, n_frames / cfg.rate_hz, subtasks=subtasks, notes=notes)
+                notes.append(
+                    f"ground-truth subtasks do not validate against '{lay.instruction}': {'; '.join(problems)}"
+                )
+        result = EpisodeResult(
+            name, seed, lay.arm, outcome, reason, n_frames, n_frames / cfg.rate_hz, subtasks=subtasks, notes=notes
+        )
         if keep:
             notes = meta.operator_notes + (f"; {reason}" if reason else "")
             rec.close(outcome, notes, **({"failure_reason": reason} if reason else {}))
@@ -311,11 +347,23 @@ class DemoCollector:
         result.wall_s = time.perf_counter() - wall0
         return result
 
-    def _write_sidecar(self, path: Path, plan, subtasks: tuple[Subtask, ...], n_frames: int, instruction: str, outcome: str,
-                       notes: list[str]) -> None:
+    def _write_sidecar(
+        self,
+        path: Path,
+        plan,
+        subtasks: tuple[Subtask, ...],
+        n_frames: int,
+        instruction: str,
+        outcome: str,
+        notes: list[str],
+    ) -> None:
         ann = Annotation(subtasks, SCRIPTED_EXPERT)
         doc = ann.to_sidecar(
-            num_frames=n_frames, fps=float(self.config.rate_hz), instruction=instruction, source=path.name, outcome=outcome,
+            num_frames=n_frames,
+            fps=float(self.config.rate_hz),
+            instruction=instruction,
+            source=path.name,
+            outcome=outcome,
             notes=notes,
             phases=[{"name": p.name, "start_frame": p.start_frame, "end_frame": p.end_frame} for p in plan.phases],
         )
@@ -350,8 +398,10 @@ def collect_demos(
         clash = [p for p in files if p.exists() or sidecar_path(p).exists()]
         if clash:
             collector.close()
-            raise ValueError(f"{clash[0]} already exists ({len(clash)} of the {episodes} episodes): "
-                             "pick another --out or --seed, or pass --overwrite")
+            raise ValueError(
+                f"{clash[0]} already exists ({len(clash)} of the {episodes} episodes): "
+                "pick another --out or --seed, or pass --overwrite"
+            )
     out.mkdir(parents=True, exist_ok=True)
     summary = CollectSummary(collector.task.name, out)
     from tqdm import tqdm
@@ -370,7 +420,9 @@ def collect_demos(
     return summary
 
 
-def collect_command(task: str, episodes: int, out: Path, seed: int = 0, config: CollectConfig = CollectConfig(), console=None) -> int:
+def collect_command(
+    task: str, episodes: int, out: Path, seed: int = 0, config: CollectConfig = CollectConfig(), console=None
+) -> int:
     """The CLI: collect, print the summary; exit code 1 if no episode was kept."""
     summary = collect_demos(task, episodes, out, seed, config)
     summary.render(console)

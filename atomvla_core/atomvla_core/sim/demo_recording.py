@@ -13,6 +13,7 @@ Topics, types and QoS come from atomvla_core.data.recording_topics (what recorde
 and extract_episode reads), through the data area's McapEpisodeWriter (ros2 profile, CDR,
 offered_qos_profiles, rosbag2 record).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -41,7 +42,9 @@ JPEG_FORMAT = "rgb8; jpeg compressed bgr8"  # what the vendor driver and atomvla
 class VendorTopicRecorder:
     """Encodes sim state / images / commands as vendor messages and writes them (one episode)."""
 
-    def __init__(self, path: str | Path, metadata: EpisodeMetadata, cameras: tuple[str, ...], jpeg_quality: int = 85) -> None:
+    def __init__(
+        self, path: str | Path, metadata: EpisodeMetadata, cameras: tuple[str, ...], jpeg_quality: int = 85
+    ) -> None:
         if not 1 <= jpeg_quality <= 100:
             raise ValueError(f"jpeg_quality={jpeg_quality}: use 1..100")
         self.cameras = cameras
@@ -64,8 +67,14 @@ class VendorTopicRecorder:
     def feedback(self, t_ns: int, q14: np.ndarray, v14: np.ndarray, effort14: np.ndarray) -> None:
         for s in SIDES:
             a, g = arm_slice(s), gripper_index(s)
-            self._write(feedback_arm(s), cdr.encode_joint_state(t_ns, q14[a], v14[a], effort14[a], self._arm_names[s]), t_ns)
-            self._write(feedback_gripper(s), cdr.encode_joint_state(t_ns, q14[g : g + 1], v14[g : g + 1], (), [f"{s}_gripper"]), t_ns)
+            self._write(
+                feedback_arm(s), cdr.encode_joint_state(t_ns, q14[a], v14[a], effort14[a], self._arm_names[s]), t_ns
+            )
+            self._write(
+                feedback_gripper(s),
+                cdr.encode_joint_state(t_ns, q14[g : g + 1], v14[g : g + 1], (), [f"{s}_gripper"]),
+                t_ns,
+            )
 
     def camera_frames(self, t_ns: int, images: dict[str, np.ndarray]) -> int:
         """JPEG-encode and write one frame per camera; returns the JPEG bytes written."""
@@ -73,8 +82,12 @@ class VendorTopicRecorder:
 
         n = 0
         for cam in self.cameras:
-            jpeg = simplejpeg.encode_jpeg(np.ascontiguousarray(images[cam]), quality=self.jpeg_quality, colorspace="RGB")
-            self._write(CAMERA_TOPICS[cam], cdr.encode_compressed_image(t_ns, jpeg, JPEG_FORMAT, CAMERA_FRAME_IDS[cam]), t_ns)
+            jpeg = simplejpeg.encode_jpeg(
+                np.ascontiguousarray(images[cam]), quality=self.jpeg_quality, colorspace="RGB"
+            )
+            self._write(
+                CAMERA_TOPICS[cam], cdr.encode_compressed_image(t_ns, jpeg, JPEG_FORMAT, CAMERA_FRAME_IDS[cam]), t_ns
+            )
             n += len(jpeg)
         return n
 
@@ -82,7 +95,9 @@ class VendorTopicRecorder:
         """Both arms and grippers, every frame, as a teleop client streams them."""
         for s in SIDES:
             self._write(command_arm(s), cdr.encode_joint_state(t_ns, q14[arm_slice(s)]), t_ns)
-            self._write(command_gripper(s), cdr.encode_joint_state(t_ns, q14[gripper_index(s) : gripper_index(s) + 1]), t_ns)
+            self._write(
+                command_gripper(s), cdr.encode_joint_state(t_ns, q14[gripper_index(s) : gripper_index(s) + 1]), t_ns
+            )
 
     def close(self, outcome: str, notes: str | None = None, **extra: str) -> Path:
         if extra:

@@ -35,6 +35,7 @@ the previous frame). Segment durations are stretched until every joint stays wit
 `speed_fraction` of the velocity and acceleration limits of load_joint_limits(), and all targets
 stay inside the position limits. A target the arm cannot reach raises PlanningError.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -151,21 +152,33 @@ def _pose(T: np.ndarray, what: str) -> np.ndarray:
 class PickPlaceExpert:
     """Plans pick-and-place joint trajectories with R1LiteKinematics (see the module docstring)."""
 
-    def __init__(self, kinematics: R1LiteKinematics | None = None, config: ExpertConfig = ExpertConfig(),
-                 limits: JointLimits | None = None) -> None:
+    def __init__(
+        self,
+        kinematics: R1LiteKinematics | None = None,
+        config: ExpertConfig = ExpertConfig(),
+        limits: JointLimits | None = None,
+    ) -> None:
         self.kin = kinematics or R1LiteKinematics()
         self.cfg = config
         self.limits = limits or load_joint_limits()
 
     # ------------------------------------------------------------------ public
-    def plan(self, q_now: np.ndarray, side: Side, object_pose: np.ndarray, target_pose: np.ndarray,
-             torso: Sequence[float] | None = None) -> ExpertPlan:
+    def plan(
+        self,
+        q_now: np.ndarray,
+        side: Side,
+        object_pose: np.ndarray,
+        target_pose: np.ndarray,
+        torso: Sequence[float] | None = None,
+    ) -> ExpertPlan:
         cfg = self.cfg
         if side not in SIDES:
             raise PlanningError(f"side must be 'left' or 'right', got {side!r}")
         q_now = np.asarray(q_now, dtype=float)
         if q_now.shape != (ACTION_DIM,) or not np.all(np.isfinite(q_now)):
-            raise PlanningError(f"q_now must be a finite 14-D joint vector (JOINT_NAMES order), got shape {q_now.shape}")
+            raise PlanningError(
+                f"q_now must be a finite 14-D joint vector (JOINT_NAMES order), got shape {q_now.shape}"
+            )
         obj = _pose(object_pose, "object_pose")
         tgt = _pose(target_pose, "target_pose")
         q_start = self.limits.clip(q_now)  # a state a hair outside the limits must not poison the plan
@@ -182,8 +195,7 @@ class PickPlaceExpert:
         segs.append(("descend", descend))
         segs.append(("close", self._gripper_segment(q, gi, GRIPPER_CLOSED)))
         q = segs[-1][1][-1].copy()
-        lift, q = self._line(q, side, grasp_T, cfg.lift_height * up, torso, "lift the object",
-                             start_offset=np.zeros(3))
+        lift, q = self._line(q, side, grasp_T, cfg.lift_height * up, torso, "lift the object", start_offset=np.zeros(3))
         segs.append(("lift", lift))
 
         # place: keep the grasp orientation if possible (the object hangs the same way)
@@ -192,8 +204,15 @@ class PickPlaceExpert:
         q_above, release_T = self._place_solution(q, side, grasp_T, above, torso)
         segs.append(("move", self._joint_segment(q, q_above)))
         q = q_above
-        lower, q = self._line(q, side, release_T, -cfg.transport_clearance * up, torso, "lower into the target",
-                              start_offset=cfg.transport_clearance * up)
+        lower, q = self._line(
+            q,
+            side,
+            release_T,
+            -cfg.transport_clearance * up,
+            torso,
+            "lower into the target",
+            start_offset=cfg.transport_clearance * up,
+        )
         segs.append(("lower", lower))
         segs.append(("open", self._gripper_segment(q, gi, GRIPPER_OPEN)))
         q = segs[-1][1][-1].copy()
@@ -216,12 +235,21 @@ class PickPlaceExpert:
             Subtask(f"Place the {cfg.object_name} into the {cfg.target_name}", pick_end + 1, len(targets) - 1),
         )
         targets.setflags(write=False)
-        return ExpertPlan(side=side, dt=cfg.dt, targets=targets, phases=tuple(phases), subtasks=subtasks,
-                          grasp_pose=grasp_T, release_pose=release_T,
-                          grasp_frame=phases[PHASES.index("close")].start_frame)
+        return ExpertPlan(
+            side=side,
+            dt=cfg.dt,
+            targets=targets,
+            phases=tuple(phases),
+            subtasks=subtasks,
+            grasp_pose=grasp_T,
+            release_pose=release_T,
+            grasp_frame=phases[PHASES.index("close")].start_frame,
+        )
 
     # ------------------------------------------------------------------ grasp / place choice
-    def _choose_grasp(self, q: np.ndarray, side: Side, obj: np.ndarray, torso) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _choose_grasp(
+        self, q: np.ndarray, side: Side, obj: np.ndarray, torso
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pick the reachable grasp orientation with the heading nearest cfg.nominal_heading (or, when
         that is None, the one whose pre-grasp is closest to the current arm pose)."""
         cfg = self.cfg
@@ -261,11 +289,13 @@ class PickPlaceExpert:
             raise PlanningError(
                 f"the {side} arm cannot grasp the object at {np.round(obj[:3, 3], 3).tolist()} (m, base_link) "
                 f"from above with any of the pitches {cfg.pitches}; move the object into the workspace "
-                "(see robot_description/README.md) or use the other arm")
+                "(see robot_description/README.md) or use the other arm"
+            )
         return best[1], best[2], best[3]
 
-    def _place_solution(self, q: np.ndarray, side: Side, grasp_T: np.ndarray, above: np.ndarray,
-                        torso) -> tuple[np.ndarray, np.ndarray]:
+    def _place_solution(
+        self, q: np.ndarray, side: Side, grasp_T: np.ndarray, above: np.ndarray, torso
+    ) -> tuple[np.ndarray, np.ndarray]:
         """IK above the target keeping the grasp orientation, else the grasp rotated about z."""
         for off in (0.0, np.pi / 2, -np.pi / 2, np.pi):
             c, s = np.cos(off), np.sin(off)
@@ -286,7 +316,8 @@ class PickPlaceExpert:
                 return qa, release
         raise PlanningError(
             f"the {side} arm cannot reach above the target at {np.round(above, 3).tolist()} (m, base_link) "
-            "with the object held; move the target into the workspace or use the other arm")
+            "with the object held; move the target into the workspace or use the other arm"
+        )
 
     # ------------------------------------------------------------------ segments
     def _n_frames(self, duration: float) -> int:
@@ -311,8 +342,16 @@ class PickPlaceExpert:
         seg[n_move:, gi] = value
         return seg
 
-    def _line(self, q: np.ndarray, side: Side, T_ref: np.ndarray, offset: np.ndarray, torso, what: str,
-              start_offset: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _line(
+        self,
+        q: np.ndarray,
+        side: Side,
+        T_ref: np.ndarray,
+        offset: np.ndarray,
+        torso,
+        what: str,
+        start_offset: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Straight line of the grasp centre from T_ref + start_offset to T_ref + start_offset + offset.
 
         start_offset defaults to -offset (the line ends at T_ref). Returns (frames, last q).
@@ -332,7 +371,8 @@ class PickPlaceExpert:
                 if not r.success:
                     raise PlanningError(
                         f"{what}: the {side} arm cannot follow the straight line at "
-                        f"{np.round(T[:3, 3], 3).tolist()} (IK error {r.pos_err * 1e3:.1f} mm)")
+                        f"{np.round(T[:3, 3], 3).tolist()} (IK error {r.pos_err * 1e3:.1f} mm)"
+                    )
                 if np.any(np.abs(r.q[sl] - qi[sl]) > vmax):
                     ok = False
                 qi = r.q

@@ -13,6 +13,7 @@ A real grasp = held while lifted at some sample; its time = the start of that co
 `grasp_offset` shifts the object pose the expert plans on (not the object), so the fingers close
 beside or above it: a failed grasp with a plausible motion.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -53,8 +54,16 @@ class GraspTrace:
         return float(self.time[k])
 
 
-def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cube_to_bowl", sample_hz: float = 100.0,
-                       settle_s: float = 1.0, lift_min: float = 0.01, sim=None, kin=None) -> GraspTrace:
+def expert_grasp_trace(
+    seed: int,
+    grasp_offset=(0.0, 0.0, 0.0),
+    task: str = "cube_to_bowl",
+    sample_hz: float = 100.0,
+    settle_s: float = 1.0,
+    lift_min: float = 0.01,
+    sim=None,
+    kin=None,
+) -> GraspTrace:
     """One episode (see the module docstring). Pass `sim` / `kin` to reuse them over episodes.
     Raises atomvla_core.sim.expert.PlanningError if the (offset) plan is unreachable."""
     from atomvla_core.robot.kinematics import R1LiteKinematics
@@ -71,8 +80,9 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
     aim = pose_matrix(poses[t.moved_object])
     aim[:3, 3] += np.asarray(grasp_offset, dtype=float)
     ecfg = ExpertConfig()
-    plan = PickPlaceExpert(kin, ecfg).plan(obs.joint_position, side, aim, pose_matrix(poses[t.target_object]),
-                                           torso=sim.torso_position())
+    plan = PickPlaceExpert(kin, ecfg).plan(
+        obs.joint_position, side, aim, pose_matrix(poses[t.target_object]), torso=sim.torso_position()
+    )
     m, d, ix = sim.model, sim.data, sim.index
     obj = ix.body[t.moved_object]
     pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{side}_gripper_finger_link{i}_pad") for i in (1, 2)]
@@ -97,7 +107,9 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
             q = sim.joint_position()
             g = d.contact.geom[: d.ncon]
             gb = m.geom_bodyid[g] if len(g) else np.zeros((0, 2), int)
-            touch = [bool(np.any(((g[:, 0] == p) & (gb[:, 1] == obj)) | ((g[:, 1] == p) & (gb[:, 0] == obj)))) for p in pads]
+            touch = [
+                bool(np.any(((g[:, 0] == p) & (gb[:, 1] == obj)) | ((g[:, 1] == p) & (gb[:, 0] == obj)))) for p in pads
+            ]
             rows_t.append(sim.time)
             rows_g.append((q[gripper_index("left")], q[gripper_index("right")]))
             rows_v.append(sim.joint_velocity())
@@ -105,10 +117,17 @@ def expert_grasp_trace(seed: int, grasp_offset=(0.0, 0.0, 0.0), task: str = "cub
             rows_l.append(float(d.xpos[obj][2]) > z_rest + lift_min)
             j += 1
     return GraspTrace(
-        seed=seed, side=side, grasp_offset=tuple(float(x) for x in grasp_offset), time=np.asarray(rows_t),
-        gripper=np.asarray(rows_g, float), joint_velocity=np.asarray(rows_v), held=np.asarray(rows_h),
-        lifted=np.asarray(rows_l), close_time=plan.phase("close").start_frame * plan.dt,
-        pick_end_time=(plan.phase("lift").end_frame + 1) * plan.dt, success=sim.is_success(),
+        seed=seed,
+        side=side,
+        grasp_offset=tuple(float(x) for x in grasp_offset),
+        time=np.asarray(rows_t),
+        gripper=np.asarray(rows_g, float),
+        joint_velocity=np.asarray(rows_v),
+        held=np.asarray(rows_h),
+        lifted=np.asarray(rows_l),
+        close_time=plan.phase("close").start_frame * plan.dt,
+        pick_end_time=(plan.phase("lift").end_frame + 1) * plan.dt,
+        success=sim.is_success(),
     )
 
 

@@ -4,6 +4,7 @@ A `TaskLayout` is plain data (no MuJoCo): the task samples it from a seed, a per
 it, and `scene.build_scene_spec` turns it into bodies. All positions are in the world frame, which
 is the robot's base_link frame (the base is fixed at the origin; x forward, y left, z up).
 """
+
 from __future__ import annotations
 
 import math
@@ -28,14 +29,21 @@ class Region:
     reach_radius: float = 0.0
 
     def contains(self, xy: np.ndarray | tuple[float, float], margin: float = 0.0) -> bool:
-        in_rect = (self.x[0] + margin <= xy[0] <= self.x[1] - margin) and (self.y[0] + margin <= xy[1] <= self.y[1] - margin)
+        in_rect = (self.x[0] + margin <= xy[0] <= self.x[1] - margin) and (
+            self.y[0] + margin <= xy[1] <= self.y[1] - margin
+        )
         if not in_rect or self.reach_centre is None:
             return in_rect
         return math.hypot(xy[0] - self.reach_centre[0], xy[1] - self.reach_centre[1]) <= self.reach_radius - margin
 
     def sample(self, rng: np.random.Generator, margin: float = 0.0) -> np.ndarray:
         for _ in range(1000):  # rejection sampling: deterministic for a given rng state
-            xy = np.array([rng.uniform(self.x[0] + margin, self.x[1] - margin), rng.uniform(self.y[0] + margin, self.y[1] - margin)])
+            xy = np.array(
+                [
+                    rng.uniform(self.x[0] + margin, self.x[1] - margin),
+                    rng.uniform(self.y[0] + margin, self.y[1] - margin),
+                ]
+            )
             if self.contains(xy, margin):
                 return xy
         raise ValueError(f"region {self} is empty with margin {margin}")
@@ -76,7 +84,9 @@ class Workspace:
     left: Region = Region(x=(0.43, 0.62), y=(0.04, 0.48), reach_centre=SHOULDER_XY["left"], reach_radius=0.48)
     right: Region = Region(x=(0.43, 0.62), y=(-0.48, -0.04), reach_centre=SHOULDER_XY["right"], reach_radius=0.48)
     left_extended: Region = Region(x=(0.42, 0.64), y=(0.0, 0.52), reach_centre=SHOULDER_XY["left"], reach_radius=0.51)
-    right_extended: Region = Region(x=(0.42, 0.64), y=(-0.52, 0.0), reach_centre=SHOULDER_XY["right"], reach_radius=0.51)
+    right_extended: Region = Region(
+        x=(0.42, 0.64), y=(-0.52, 0.0), reach_centre=SHOULDER_XY["right"], reach_radius=0.51
+    )
 
     def region(self, side: Side, extended: bool = False) -> Region:
         if side == "left":

@@ -8,6 +8,7 @@
 - all:        all four at once
 Each gets its own seeded random stream, so e.g. `height` and `all` raise the target identically.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,7 +59,9 @@ class PositionShift(Perturbation):
                 if region.contains(xy) and far_enough(xy, obj.footprint_radius, others, self.gap):
                     break
             else:
-                raise RuntimeError(f"position perturbation: no free spot {self.min_shift}-{self.max_shift} m from {name} in {region}")
+                raise RuntimeError(
+                    f"position perturbation: no free spot {self.min_shift}-{self.max_shift} m from {name} in {region}"
+                )
             layout = layout.with_object(replace(obj, pos=(float(xy[0]), float(xy[1]), obj.pos[2])))
         return layout
 
@@ -66,11 +69,33 @@ class PositionShift(Perturbation):
 # Objects that no nominal task uses (LIBERO-PRO "unseen objects"): shape, size and colour differ
 # from the task objects so a policy that keys on "red cube" / "bowl" should ignore them.
 DISTRACTOR_CATALOGUE: tuple[ObjectSpec, ...] = (
-    ObjectSpec("distractor_green_cylinder", "cylinder", "green cylinder", (0.025, 0.04), (0, 0, 0), 0.0, (0.15, 0.65, 0.2, 1), 0.08),
+    ObjectSpec(
+        "distractor_green_cylinder",
+        "cylinder",
+        "green cylinder",
+        (0.025, 0.04),
+        (0, 0, 0),
+        0.0,
+        (0.15, 0.65, 0.2, 1),
+        0.08,
+    ),
     ObjectSpec("distractor_yellow_ball", "sphere", "yellow ball", (0.028,), (0, 0, 0), 0.0, (0.95, 0.85, 0.1, 1), 0.05),
-    ObjectSpec("distractor_blue_box", "box", "blue box", (0.05, 0.03, 0.025), (0, 0, 0), 0.0, (0.15, 0.3, 0.85, 1), 0.1),
-    ObjectSpec("distractor_purple_capsule", "capsule", "purple marker", (0.012, 0.05), (0, 0, 0), 0.0, (0.55, 0.2, 0.7, 1), 0.03),
-    ObjectSpec("distractor_orange_block", "box", "orange block", (0.02, 0.02, 0.04), (0, 0, 0), 0.0, (0.95, 0.5, 0.1, 1), 0.06),
+    ObjectSpec(
+        "distractor_blue_box", "box", "blue box", (0.05, 0.03, 0.025), (0, 0, 0), 0.0, (0.15, 0.3, 0.85, 1), 0.1
+    ),
+    ObjectSpec(
+        "distractor_purple_capsule",
+        "capsule",
+        "purple marker",
+        (0.012, 0.05),
+        (0, 0, 0),
+        0.0,
+        (0.55, 0.2, 0.7, 1),
+        0.03,
+    ),
+    ObjectSpec(
+        "distractor_orange_block", "box", "orange block", (0.02, 0.02, 0.04), (0, 0, 0), 0.0, (0.95, 0.5, 0.1, 1), 0.06
+    ),
 )
 
 
@@ -110,8 +135,12 @@ class TargetHeight(Perturbation):
     def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
         target = layout.object(task.target_object)
         h = float(rng.uniform(*self.height))
-        platform = Platform(name=f"{target.name}_platform", centre_xy=(target.pos[0], target.pos[1]),
-                            radius=target.footprint_radius + self.pad, height=h)
+        platform = Platform(
+            name=f"{target.name}_platform",
+            centre_xy=(target.pos[0], target.pos[1]),
+            radius=target.footprint_radius + self.pad,
+            height=h,
+        )
         raised = target.moved_to(target.xy, layout.workspace.table.height + h)
         return replace(layout.with_object(raised), platforms=layout.platforms + (platform,))
 
@@ -143,8 +172,11 @@ PERTURBATIONS: dict[str, Perturbation] = {
     "distractor": Distractors("distractor", "2-3 unseen objects on the table"),
     "height": TargetHeight("height", "target raised on a 5-10 cm platform"),
     "paraphrase": Paraphrase("paraphrase", "instruction replaced by a paraphrase"),
-    "all": Combined("all", "position, distractor, height and paraphrase together",
-                    parts=("position", "height", "distractor", "paraphrase")),
+    "all": Combined(
+        "all",
+        "position, distractor, height and paraphrase together",
+        parts=("position", "height", "distractor", "paraphrase"),
+    ),
 }
 
 

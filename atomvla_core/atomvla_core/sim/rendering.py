@@ -6,6 +6,7 @@ its own thread from a qpos snapshot while physics keeps stepping. Each MuJoCo re
 GL context bound to the thread that made it: create, use and close a SceneRenderer in one thread.
 Set MUJOCO_GL=egl (or osmesa) before mujoco is imported for headless machines.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -60,7 +61,9 @@ class SceneRenderer:
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), w)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), h)
         model.vis.quality.offsamples = 4 if config.antialias else 0  # read when a renderer is made
-        self._cam_id = {k: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAMES[k]) for k in config.cameras}
+        self._cam_id = {
+            k: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAMES[k]) for k in config.cameras
+        }
         missing = [CAMERA_NAMES[k] for k, i in self._cam_id.items() if i < 0]
         if missing:
             raise ValueError(f"robot MJCF has no cameras {missing}")
@@ -71,7 +74,9 @@ class SceneRenderer:
     def camera_keys(self) -> tuple[str, ...]:
         return tuple(self._renderers)
 
-    def render(self, qpos: np.ndarray, cameras: Iterable[str] | None = None, mocap: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    def render(
+        self, qpos: np.ndarray, cameras: Iterable[str] | None = None, mocap: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> dict[str, np.ndarray]:
         """Images (H, W, 3) uint8 RGB for `cameras` (default: all configured) at joint state `qpos`."""
         d = self._data
         d.qpos[:] = qpos

@@ -5,6 +5,7 @@ attached (not copied) into a world spec, so robot names (bodies = URDF links, jo
 cameras, sites) stay exactly as in robot_description. `SceneIndex` resolves the ids the
 simulator needs once per compiled model.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,7 +32,9 @@ def default_robot_mjcf() -> Path:
     from robot_description import MJCF_PATH
 
     if not Path(MJCF_PATH).is_file():
-        raise FileNotFoundError(f"robot MJCF not found at {MJCF_PATH}; reinstall robot_description (pip install -e robot_description)")
+        raise FileNotFoundError(
+            f"robot MJCF not found at {MJCF_PATH}; reinstall robot_description (pip install -e robot_description)"
+        )
     return Path(MJCF_PATH)
 
 
@@ -54,15 +57,36 @@ def _yaw_quat(yaw: float) -> list[float]:
 
 
 def _add_floor_and_lights(spec: mujoco.MjSpec) -> None:
-    spec.add_texture(name="floor_grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-                     rgb1=[0.42, 0.44, 0.46], rgb2=[0.36, 0.38, 0.40], width=256, height=256)
+    spec.add_texture(
+        name="floor_grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        rgb1=[0.42, 0.44, 0.46],
+        rgb2=[0.36, 0.38, 0.40],
+        width=256,
+        height=256,
+    )
     spec.add_material(name="floor_mat", textures=["", "floor_grid"], texrepeat=[8, 8], reflectance=0.0)
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[4, 4, 0.05], material="floor_mat")
     # One shadow-casting key light (shadows are switched per render) plus a soft fill.
-    spec.worldbody.add_light(name="key_light", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0.5, 0.6, 2.5],
-                             dir=[0.1, -0.3, -1.0], diffuse=[0.65, 0.65, 0.65], specular=[0.1, 0.1, 0.1], castshadow=True)
-    spec.worldbody.add_light(name="fill_light", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[1.5, -1.0, 2.0],
-                             dir=[-0.5, 0.4, -1.0], diffuse=[0.3, 0.3, 0.3], specular=[0, 0, 0], castshadow=False)
+    spec.worldbody.add_light(
+        name="key_light",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        pos=[0.5, 0.6, 2.5],
+        dir=[0.1, -0.3, -1.0],
+        diffuse=[0.65, 0.65, 0.65],
+        specular=[0.1, 0.1, 0.1],
+        castshadow=True,
+    )
+    spec.worldbody.add_light(
+        name="fill_light",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        pos=[1.5, -1.0, 2.0],
+        dir=[-0.5, 0.4, -1.0],
+        diffuse=[0.3, 0.3, 0.3],
+        specular=[0, 0, 0],
+        castshadow=False,
+    )
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.2, 0.2, 0.2]
 
@@ -71,20 +95,36 @@ def _add_table(spec: mujoco.MjSpec, table: TableConfig) -> None:
     top_t = 0.04
     cx, cy = table.centre
     body = spec.worldbody.add_body(name="table", pos=[cx, cy, 0.0])
-    body.add_geom(name="table_top", type=mujoco.mjtGeom.mjGEOM_BOX, size=[table.depth / 2, table.width / 2, top_t / 2],
-                  pos=[0, 0, table.height - top_t / 2], rgba=list(table.rgba), friction=[1.0, 0.005, 0.0001])
+    body.add_geom(
+        name="table_top",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[table.depth / 2, table.width / 2, top_t / 2],
+        pos=[0, 0, table.height - top_t / 2],
+        rgba=list(table.rgba),
+        friction=[1.0, 0.005, 0.0001],
+    )
     leg_h = (table.height - top_t) / 2
     for sx in (-1, 1):
         for sy in (-1, 1):
-            body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.025, 0.025, leg_h],
-                          pos=[sx * (table.depth / 2 - 0.04), sy * (table.width / 2 - 0.04), leg_h],
-                          rgba=[0.3, 0.25, 0.2, 1], contype=0, conaffinity=0)
+            body.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[0.025, 0.025, leg_h],
+                pos=[sx * (table.depth / 2 - 0.04), sy * (table.width / 2 - 0.04), leg_h],
+                rgba=[0.3, 0.25, 0.2, 1],
+                contype=0,
+                conaffinity=0,
+            )
 
 
 def _add_platform(spec: mujoco.MjSpec, p: Platform, table_height: float) -> None:
     body = spec.worldbody.add_body(name=p.name, pos=[p.centre_xy[0], p.centre_xy[1], table_height + p.height / 2])
-    body.add_geom(name=f"{p.name}_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[p.radius, p.height / 2, 0],
-                  rgba=list(p.rgba), friction=[1.0, 0.005, 0.0001])
+    body.add_geom(
+        name=f"{p.name}_geom",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[p.radius, p.height / 2, 0],
+        rgba=list(p.rgba),
+        friction=[1.0, 0.005, 0.0001],
+    )
 
 
 def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
@@ -99,13 +139,26 @@ def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
         body.add_geom(name=f"{o.name}_geom", type=G.mjGEOM_BOX, size=list(o.size), mass=o.mass, **common)
     elif o.kind == "sphere":
         # condim 6: rolling friction, so a ball does not roll off the table forever
-        body.add_geom(name=f"{o.name}_geom", type=G.mjGEOM_SPHERE, size=[o.size[0], 0, 0], mass=o.mass,
-                      **{**common, "condim": 6, "friction": [1.0, 0.01, 0.002]})
+        body.add_geom(
+            name=f"{o.name}_geom",
+            type=G.mjGEOM_SPHERE,
+            size=[o.size[0], 0, 0],
+            mass=o.mass,
+            **{**common, "condim": 6, "friction": [1.0, 0.01, 0.002]},
+        )
     elif o.kind == "cylinder":
-        body.add_geom(name=f"{o.name}_geom", type=G.mjGEOM_CYLINDER, size=[o.size[0], o.size[1], 0], mass=o.mass, **common)
+        body.add_geom(
+            name=f"{o.name}_geom", type=G.mjGEOM_CYLINDER, size=[o.size[0], o.size[1], 0], mass=o.mass, **common
+        )
     elif o.kind == "capsule":
-        body.add_geom(name=f"{o.name}_geom", type=G.mjGEOM_CAPSULE, size=[o.size[0], o.size[1], 0], mass=o.mass,
-                      quat=[math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0], **{**common, "condim": 6, "friction": [1.0, 0.01, 0.002]})
+        body.add_geom(
+            name=f"{o.name}_geom",
+            type=G.mjGEOM_CAPSULE,
+            size=[o.size[0], o.size[1], 0],
+            mass=o.mass,
+            quat=[math.cos(math.pi / 4), 0, math.sin(math.pi / 4), 0],
+            **{**common, "condim": 6, "friction": [1.0, 0.01, 0.002]},
+        )
     elif o.kind == "bowl":
         _add_bowl_geoms(body, o, common)
     else:
@@ -118,16 +171,27 @@ def _add_bowl_geoms(body: mujoco.MjsBody, o: ObjectSpec, common: dict) -> None:
     inner_r, wall_h, t = o.size
     n_walls = 16
     m_each = o.mass / (n_walls + 1)
-    body.add_geom(name=f"{o.name}_bottom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[inner_r + t, BOWL_BOTTOM_THICKNESS / 2, 0],
-                  pos=[0, 0, -BOWL_BOTTOM_THICKNESS / 2], mass=m_each, **common)
+    body.add_geom(
+        name=f"{o.name}_bottom",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[inner_r + t, BOWL_BOTTOM_THICKNESS / 2, 0],
+        pos=[0, 0, -BOWL_BOTTOM_THICKNESS / 2],
+        mass=m_each,
+        **common,
+    )
     r_mid = inner_r + t / 2
     half_len = math.pi * (inner_r + t) / n_walls * 1.08  # slight overlap: no gaps between segments
     for k in range(n_walls):
         a = 2 * math.pi * k / n_walls
         # walls stand on the bottom disc (z = 0 up to the rim): only the disc touches the table
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[t / 2, half_len, wall_h / 2],
-                      pos=[r_mid * math.cos(a), r_mid * math.sin(a), wall_h / 2],
-                      quat=_yaw_quat(a), mass=m_each, **common)
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[t / 2, half_len, wall_h / 2],
+            pos=[r_mid * math.cos(a), r_mid * math.sin(a), wall_h / 2],
+            quat=_yaw_quat(a),
+            mass=m_each,
+            **common,
+        )
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
@@ -135,7 +199,9 @@ def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
         return spec.compile()
 
 
-def build_scene_spec(layout: TaskLayout, robot_mjcf: str | Path | None = None, timestep: float = 0.002) -> mujoco.MjSpec:
+def build_scene_spec(
+    layout: TaskLayout, robot_mjcf: str | Path | None = None, timestep: float = 0.002
+) -> mujoco.MjSpec:
     """World spec for one episode layout, with the robot attached at the origin."""
     spec = mujoco.MjSpec()
     spec.modelname = f"atomvla_{layout.task}"
@@ -200,9 +266,16 @@ class SceneIndex:
         bodies = {n: need(B, n, "body") for n in (*layout.object_names, *(p.name for p in layout.platforms), "table")}
         obj_j = {o: need(J, f"{o}_joint", "joint") for o in layout.object_names}
         return cls(
-            model=model, layout=layout, body=bodies, geom_is_robot=geom_is_robot,
-            arm_qpos=arm_qpos, arm_dof=arm_dof, finger_qpos=finger_qpos, finger_dof=finger_dof,
-            torso_qpos=model.jnt_qposadr[torso].copy(), torso_dof=model.jnt_dofadr[torso].copy(),
+            model=model,
+            layout=layout,
+            body=bodies,
+            geom_is_robot=geom_is_robot,
+            arm_qpos=arm_qpos,
+            arm_dof=arm_dof,
+            finger_qpos=finger_qpos,
+            finger_dof=finger_dof,
+            torso_qpos=model.jnt_qposadr[torso].copy(),
+            torso_dof=model.jnt_dofadr[torso].copy(),
             torso_actuators=np.array([need(A, n, "actuator") for n in TORSO_JOINTS]),
             actuators14=np.array([need(A, n, "actuator") for n in JOINT_NAMES]),
             object_qpos={o: int(model.jnt_qposadr[j]) for o, j in obj_j.items()},
@@ -222,4 +295,6 @@ class SceneIndex:
 
     def object_poses(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """Object name -> (7,) [x, y, z, qw, qx, qy, qz] in the world frame."""
-        return {o: np.concatenate([data.xpos[self.body[o]], data.xquat[self.body[o]]]) for o in self.layout.object_names}
+        return {
+            o: np.concatenate([data.xpos[self.body[o]], data.xquat[self.body[o]]]) for o in self.layout.object_names
+        }

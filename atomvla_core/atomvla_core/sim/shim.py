@@ -2,6 +2,7 @@
 vendor command checks, warning throttling, wall-clock pacing of the physics and periodic
 schedules. Every clock is passed in (seconds), so tests drive them with synthetic time.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,7 +24,9 @@ class CommandRejected(ValueError):
         self.reason = reason
 
 
-def check_arm_command(side: Side, positions: list[float] | np.ndarray, limits: JointLimits, tol: float = 1e-6) -> np.ndarray:
+def check_arm_command(
+    side: Side, positions: list[float] | np.ndarray, limits: JointLimits, tol: float = 1e-6
+) -> np.ndarray:
     """A /motion_target/target_joint_state_arm_<side> position list -> 6 targets, or CommandRejected."""
     q = np.asarray(positions, dtype=float).ravel()
     if q.shape != (ARM_DOF,):
@@ -34,7 +37,9 @@ def check_arm_command(side: Side, positions: list[float] | np.ndarray, limits: J
     bad = np.flatnonzero((q < lo - tol) | (q > hi + tol))
     if bad.size:
         j = int(bad[0])
-        raise CommandRejected(OUT_OF_RANGE, f"{side}_arm_joint{j + 1} = {q[j]:.4f} rad outside [{lo[j]:.4f}, {hi[j]:.4f}]")
+        raise CommandRejected(
+            OUT_OF_RANGE, f"{side}_arm_joint{j + 1} = {q[j]:.4f} rad outside [{lo[j]:.4f}, {hi[j]:.4f}]"
+        )
     return np.clip(q, lo, hi)
 
 

@@ -15,6 +15,7 @@ Success (Observation.success, is_success()) is dwelled: at 100 Hz of sim time th
 contact; also Observation.in_target / in_target()), the object's speed and the task arm's measured
 gripper, so only an object left at rest in the target, released, for SimConfig.success.dwell_s counts.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -105,7 +106,9 @@ class SimRobot:
         self._success = SuccessMonitor(self.config.success)
 
     # ---- episode
-    def reset(self, task: str = "cube_to_bowl", seed: int = 0, perturbation: str = "none", render: bool = True) -> Observation:
+    def reset(
+        self, task: str = "cube_to_bowl", seed: int = 0, perturbation: str = "none", render: bool = True
+    ) -> Observation:
         self.task = get_task(task)
         self.layout = make_layout(task, seed, perturbation)
         spec = build_scene_spec(self.layout, self.config.robot_mjcf, self.config.timestep)
@@ -116,7 +119,9 @@ class SimRobot:
             self._renderer.close()
             self._renderer = None
         m, d, ix = self.model, self.data, self.index
-        torso = np.asarray(self.config.torso_position if self.config.torso_position is not None else default_torso_position())
+        torso = np.asarray(
+            self.config.torso_position if self.config.torso_position is not None else default_torso_position()
+        )
         q0 = home_position()
         d.qpos[ix.torso_qpos] = torso
         for side in SIDES:

@@ -13,6 +13,7 @@ open (measured position >= `gripper_open_min`) and no robot geom touched the obj
 
 Time is whatever the caller feeds (sim seconds); no clock is read here.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,7 +60,9 @@ class SuccessMonitor:
     def update(self, t: float, inside: bool, speed: float, gripper: float, touching: bool) -> bool:
         """Feed one sample at sim time `t`; returns `success` (condition held for >= dwell_s)."""
         if self._last_t is not None and t < self._last_t:
-            raise ValueError(f"SuccessMonitor: time went back from {self._last_t} to {t}; call reset() on a new episode")
+            raise ValueError(
+                f"SuccessMonitor: time went back from {self._last_t} to {t}; call reset() on a new episode"
+            )
         self._last_t = t
         if self.condition(inside, speed, gripper, touching):
             if self._since is None:

@@ -4,6 +4,7 @@
 from `seed` (the same for every perturbation, so a perturbed episode differs from its nominal
 twin only by the perturbation) and then applies the perturbation with its own seeded stream.
 """
+
 from __future__ import annotations
 
 import math
@@ -48,12 +49,24 @@ class Task:
 
 
 RED_CUBE = ObjectSpec(
-    name="red_cube", kind="cube", description="red cube", size=(0.02,), pos=(0.0, 0.0, 0.0), yaw=0.0,
-    rgba=(0.85, 0.08, 0.08, 1.0), mass=0.05,
+    name="red_cube",
+    kind="cube",
+    description="red cube",
+    size=(0.02,),
+    pos=(0.0, 0.0, 0.0),
+    yaw=0.0,
+    rgba=(0.85, 0.08, 0.08, 1.0),
+    mass=0.05,
 )
 BOWL = ObjectSpec(
-    name="bowl", kind="bowl", description="bowl", size=(0.065, 0.045, 0.008), pos=(0.0, 0.0, 0.0), yaw=0.0,
-    rgba=(0.92, 0.92, 0.88, 1.0), mass=0.25,
+    name="bowl",
+    kind="bowl",
+    description="bowl",
+    size=(0.065, 0.045, 0.008),
+    pos=(0.0, 0.0, 0.0),
+    yaw=0.0,
+    rgba=(0.92, 0.92, 0.88, 1.0),
+    mass=0.25,
 )
 
 
@@ -88,8 +101,13 @@ class CubeToBowl(Task):
             raise RuntimeError(f"{self.name}: no bowl position {self.min_gap} m clear of the cube in {region}")
         bowl = BOWL.moved_to(bowl_xy, top)
         return TaskLayout(
-            task=self.name, seed=seed, perturbation="none", arm=side, instruction=self.instruction,
-            objects=(cube, bowl), workspace=self.workspace,
+            task=self.name,
+            seed=seed,
+            perturbation="none",
+            arm=side,
+            instruction=self.instruction,
+            objects=(cube, bowl),
+            workspace=self.workspace,
         )
 
     def in_target(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex) -> bool:
@@ -116,8 +134,12 @@ _PARAPHRASES = (
 
 TASKS: dict[str, Task] = {
     "cube_to_bowl": CubeToBowl(name="cube_to_bowl", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES),
-    "cube_to_bowl_left": CubeToBowl(name="cube_to_bowl_left", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="left"),
-    "cube_to_bowl_right": CubeToBowl(name="cube_to_bowl_right", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="right"),
+    "cube_to_bowl_left": CubeToBowl(
+        name="cube_to_bowl_left", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="left"
+    ),
+    "cube_to_bowl_right": CubeToBowl(
+        name="cube_to_bowl_right", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="right"
+    ),
 }
 
 

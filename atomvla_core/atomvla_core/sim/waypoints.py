@@ -6,6 +6,7 @@ smooth-stop) profile per segment, each segment long enough that no joint exceeds
 `demo_waypoints()` moves both arms forward, closes and opens the grippers, turns the wrists and
 returns home: poses that stay clear of the table and of each other in the cube_to_bowl scene.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,8 +59,14 @@ class _Segment:
 
 
 class WaypointTrajectory:
-    def __init__(self, start: np.ndarray, waypoints: list[Waypoint], limits: JointLimits, speed_fraction: float = 0.6,
-                 min_move_s: float = 0.3) -> None:
+    def __init__(
+        self,
+        start: np.ndarray,
+        waypoints: list[Waypoint],
+        limits: JointLimits,
+        speed_fraction: float = 0.6,
+        min_move_s: float = 0.3,
+    ) -> None:
         if not 0 < speed_fraction <= 1:
             raise ValueError(f"speed_fraction must be in (0, 1], got {speed_fraction}")
         q = np.asarray(start, dtype=float)

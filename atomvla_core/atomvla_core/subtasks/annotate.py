@@ -4,6 +4,7 @@ The sidecar: {"tasks": [{"instruction", "start_frame", "end_frame"}, ...], "anno
 "repairs", "num_frames", "fps", "instruction", "source"} (frames of the extraction at that fps). Dataset export reads it back with
 `load_sidecar_subtasks(mcap_path)`.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -37,13 +38,17 @@ def sidecar_path(episode_file: str | Path) -> Path:
 
 
 def write_sidecar(path: Path, annotation: Annotation, episode: Episode, source: str) -> None:
-    doc = annotation.to_sidecar(num_frames=len(episode), fps=float(episode.fps), instruction=episode.instruction, source=source)
+    doc = annotation.to_sidecar(
+        num_frames=len(episode), fps=float(episode.fps), instruction=episode.instruction, source=source
+    )
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2) + "\n")
     os.replace(tmp, path)
 
 
-def load_sidecar_subtasks(episode_file: str | Path, num_frames: int | None = None, instruction: str | None = None) -> list[Subtask] | None:
+def load_sidecar_subtasks(
+    episode_file: str | Path, num_frames: int | None = None, instruction: str | None = None
+) -> list[Subtask] | None:
     """The subtasks annotated for an episode file (None when it has no sidecar). With num_frames
     and instruction given, the sidecar is checked against the episode (ValueError if it differs)."""
     p = sidecar_path(episode_file)
@@ -54,7 +59,9 @@ def load_sidecar_subtasks(episode_file: str | Path, num_frames: int | None = Non
     if num_frames is not None and instruction is not None:
         problems = check_invariants(subs, num_frames, instruction)
         if problems:
-            raise ValueError(f"{p}: does not fit its episode ({num_frames} frames, '{instruction}'): {'; '.join(problems)}")
+            raise ValueError(
+                f"{p}: does not fit its episode ({num_frames} frames, '{instruction}'): {'; '.join(problems)}"
+            )
     return subs
 
 
@@ -141,7 +148,9 @@ def annotate_episodes(
     from tqdm import tqdm
 
     summary = AnnotateSummary()
-    for name, load in tqdm(list(items) if total is None else items, total=total, desc="annotate", unit="ep", disable=not progress):
+    for name, load in tqdm(
+        list(items) if total is None else items, total=total, desc="annotate", unit="ep", disable=not progress
+    ):
         try:
             ep = load()
         except Exception as e:  # noqa: BLE001 - a corrupt file is reported, the rest go on
@@ -179,11 +188,15 @@ def annotate_directory(
     summary = annotate_episodes(
         ((f.name, (lambda f=f: loader(f))) for f in todo), annotator, write, progress=progress, total=len(todo)
     )
-    summary.outcomes[:0] = [EpisodeOutcome(f.name, "skipped", f"{sidecar_path(f).name} exists (--overwrite to redo)") for f in skipped]
+    summary.outcomes[:0] = [
+        EpisodeOutcome(f.name, "skipped", f"{sidecar_path(f).name} exists (--overwrite to redo)") for f in skipped
+    ]
     return summary
 
 
-def make_annotator(kind: str, *, base_url: str | None = None, model: str | None = None, cache_dir: Path | None = None, frames: int = 12) -> Annotator:
+def make_annotator(
+    kind: str, *, base_url: str | None = None, model: str | None = None, cache_dir: Path | None = None, frames: int = 12
+) -> Annotator:
     if kind == "heuristic":
         from atomvla_core.subtasks.heuristic import HeuristicAnnotator
 

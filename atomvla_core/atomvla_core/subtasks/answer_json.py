@@ -1,4 +1,5 @@
 """Reading an annotator's JSON answer {"tasks": [...]} out of whatever text a model returned."""
+
 from __future__ import annotations
 
 import json

@@ -10,6 +10,7 @@ the last step runs to the end of the episode. Names come from the instruction (i
 Open/Close/Push: approach ("Move arm to the X") up to the grasp of the handle, or, without a
 gripper event, up to the longest pause in arm motion (contact), then the action itself.
 """
+
 from __future__ import annotations
 
 import logging
@@ -141,7 +142,9 @@ class _Motion:
                 q = ep.state[:, arm_slice(side)]
             v = arm_speed(q, ep.fps, cfg.smooth_s)
             self.speed[side] = v
-            self.thr[side] = max(cfg.min_move_speed, cfg.move_speed_frac * float(np.percentile(v, 95)) if len(v) else 0.0)
+            self.thr[side] = max(
+                cfg.min_move_speed, cfg.move_speed_frac * float(np.percentile(v, 95)) if len(v) else 0.0
+            )
 
     def resumes_after(self, side: str, frame: int, limit: int) -> int:
         """Last frame of the pause that contains/follows `frame`: the arm moves from the next one."""
@@ -259,7 +262,9 @@ class HeuristicAnnotator:
             else:
                 assert g is not None
                 if g.open_frame is None:
-                    raise HeuristicAnnotationError(f"'{s.text()}': the {g.side} gripper never opens after its grasp at frame {g.close_frame}")
+                    raise HeuristicAnnotationError(
+                        f"'{s.text()}': the {g.side} gripper never opens after its grasp at frame {g.close_frame}"
+                    )
                 nxt = next((x.close_frame for x in grasps if x.close_frame > g.open_frame), T - 1)
                 bounds.append(motion.resumes_after(g.side, g.open_frame, nxt))
         return bounds
@@ -278,9 +283,13 @@ class HeuristicAnnotator:
         return pause
 
 
-def boundary_errors(predicted: "list[Subtask] | tuple[Subtask, ...]", truth: "list[Subtask] | tuple[Subtask, ...]") -> np.ndarray:
+def boundary_errors(
+    predicted: "list[Subtask] | tuple[Subtask, ...]", truth: "list[Subtask] | tuple[Subtask, ...]"
+) -> np.ndarray:
     """|predicted - true| end frame of every interior boundary (the last end is T-1 in both).
     Raises ValueError when the two segmentations have different numbers of subtasks."""
     if len(predicted) != len(truth):
         raise ValueError(f"{len(predicted)} predicted subtasks vs {len(truth)} in the ground truth")
-    return np.asarray([abs(p.end_frame - t.end_frame) for p, t in zip(predicted[:-1], truth[:-1], strict=True)], dtype=int)
+    return np.asarray(
+        [abs(p.end_frame - t.end_frame) for p, t in zip(predicted[:-1], truth[:-1], strict=True)], dtype=int
+    )

@@ -5,6 +5,7 @@
     "pick up the apple", "open the drawer", "push the box to the left", "move the arm to the bowl"
 Clauses joined by "and"/"then"/"," are read in order; "it" refers to the last object named.
 """
+
 from __future__ import annotations
 
 import re

@@ -5,6 +5,7 @@ index. The answer is parsed, validated and repaired (validate.py); a rejected an
 once with the reason. Accepted answers are cached per episode, keyed by a hash of the sampled
 frames, the instruction, the model and the prompt version.
 """
+
 from __future__ import annotations
 
 import base64
@@ -65,14 +66,18 @@ def _jpeg(img: np.ndarray, max_side: int, quality: int) -> bytes:
     h, w = img.shape[:2]
     s = max_side / max(h, w)
     if s < 1.0:
-        img = np.asarray(Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.Resampling.BILINEAR))
+        img = np.asarray(
+            Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.Resampling.BILINEAR)
+        )
     return simplejpeg.encode_jpeg(np.ascontiguousarray(img), quality=quality, colorspace="RGB")
 
 
 class LLMAnnotator:
     name = "llm"
 
-    def __init__(self, client: ChatClient, config: LLMAnnotatorConfig = LLMAnnotatorConfig(), cache_dir: Path | None = None) -> None:
+    def __init__(
+        self, client: ChatClient, config: LLMAnnotatorConfig = LLMAnnotatorConfig(), cache_dir: Path | None = None
+    ) -> None:
         self.client = client
         self.config = config
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -85,7 +90,9 @@ class LLMAnnotator:
         cam = self.config.camera
         if cam not in episode.images or len(episode.images[cam]) == 0:
             have = ", ".join(episode.images) or "none"
-            raise AnnotationError(f"episode has no '{cam}' camera frames (cameras: {have}); the LLM annotator needs them")
+            raise AnnotationError(
+                f"episode has no '{cam}' camera frames (cameras: {have}); the LLM annotator needs them"
+            )
         idx = sample_frame_indices(len(episode), self.config.num_frames)
         return idx, episode.images[cam][idx]
 
@@ -114,7 +121,10 @@ class LLMAnnotator:
             b64 = base64.b64encode(_jpeg(img, self.config.image_max_side, self.config.jpeg_quality)).decode()
             parts.append({"type": "text", "text": f"Frame {i}:"})
             parts.append(
-                {"type": "image_url", "image_url": {"url": f"data:image/jpeg;base64,{b64}", "detail": self.config.image_detail}}
+                {
+                    "type": "image_url",
+                    "image_url": {"url": f"data:image/jpeg;base64,{b64}", "detail": self.config.image_detail},
+                }
             )
         return [{"role": "system", "content": ANNOTATION_SYSTEM}, {"role": "user", "content": parts}]
 
@@ -137,8 +147,13 @@ class LLMAnnotator:
 
     def _write_cache(self, key: str, answer: str, episode: Episode) -> None:
         self.cache_dir.mkdir(parents=True, exist_ok=True)
-        doc = {"answer": answer, "model": self.model, "prompt_version": PROMPT_VERSION,
-               "instruction": episode.instruction, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+        doc = {
+            "answer": answer,
+            "model": self.model,
+            "prompt_version": PROMPT_VERSION,
+            "instruction": episode.instruction,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        }
         tmp = self._cache_path(key).with_suffix(".tmp")
         tmp.write_text(json.dumps(doc, indent=1))
         os.replace(tmp, self._cache_path(key))
@@ -161,7 +176,10 @@ class LLMAnnotator:
                     suffix = f" (after {attempt} re-ask{'s' if attempt != 1 else ''})" if attempt else ""
                     raise type(e)(e.reason + suffix, e.index) from None
                 log.info("answer rejected (%s); re-asking", e.reason)
-                msgs = msgs + [{"role": "assistant", "content": answer}, {"role": "user", "content": reask_text(e.reason, len(episode))}]
+                msgs = msgs + [
+                    {"role": "assistant", "content": answer},
+                    {"role": "user", "content": reask_text(e.reason, len(episode))},
+                ]
                 continue
             self._write_cache(key, answer, episode)
             return Annotation(res.subtasks, self.name, self.model, res.repairs)

@@ -3,6 +3,7 @@
 stdlib only (urllib). The API key comes from the environment only and is redacted from every
 message this module logs or raises; retries back off exponentially on 429/5xx/timeouts.
 """
+
 from __future__ import annotations
 
 import http.client
@@ -145,7 +146,9 @@ class OpenAIChatClient:
             content = doc["choices"][0]["message"]["content"]
         except (ValueError, KeyError, IndexError, TypeError):
             excerpt = " ".join(payload[:200].decode("utf-8", "replace").split())
-            raise LLMError(self._redact(f"{self._url} answered without choices[0].message.content: '{excerpt}'")) from None
+            raise LLMError(
+                self._redact(f"{self._url} answered without choices[0].message.content: '{excerpt}'")
+            ) from None
         if isinstance(content, list):  # content parts
             content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
         if not isinstance(content, str):

@@ -12,6 +12,7 @@ Plan file (YAML or JSON), either form:
         timeouts_s: [20, 25]          # optional, per step
     # or a plain mapping   "put the red cube into the bowl": [Pick up the red cube, ...]
 """
+
 from __future__ import annotations
 
 import json
@@ -85,7 +86,11 @@ def _plans_in(doc: Any) -> list[tuple[str, list[str], list | None]]:
     out = []
     if isinstance(doc, list):
         for k, entry in enumerate(doc):
-            if not (isinstance(entry, dict) and isinstance(entry.get("instruction"), str) and isinstance(entry.get("steps"), list)):
+            if not (
+                isinstance(entry, dict)
+                and isinstance(entry.get("instruction"), str)
+                and isinstance(entry.get("steps"), list)
+            ):
                 raise PlanError(f"plan entry {k + 1} needs 'instruction' (text) and 'steps' (list)")
             out.append((entry["instruction"], [str(s) for s in entry["steps"]], entry.get("timeouts_s")))
     elif isinstance(doc, dict):
@@ -152,7 +157,9 @@ def plan_with_llm(instruction: str, client) -> SubtaskPlan:
     return SubtaskPlan(instruction, canon, f"llm:{getattr(client, 'model', '?')}")
 
 
-def make_plan(instruction: str, *, plan_file: str | Path | None = None, llm_client=None, use_templates: bool = True) -> SubtaskPlan:
+def make_plan(
+    instruction: str, *, plan_file: str | Path | None = None, llm_client=None, use_templates: bool = True
+) -> SubtaskPlan:
     """First plan that works: plan file, then LLM planner, then templates. PlanError lists why each failed."""
     errors: list[str] = []
     if plan_file:

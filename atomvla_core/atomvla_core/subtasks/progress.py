@@ -13,6 +13,7 @@ Advance rules per subtask verb:
     any       : after the subtask's timeout: advance (on_timeout="advance") or only flag it.
 Manual advance and reset are there for the operator (services of the node).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -58,7 +59,9 @@ class ProgressConfig:
         if not self.gripper_closed_below < self.gripper_open_above:
             raise ValueError("gripper_closed_below must be below gripper_open_above (hysteresis)")
         if not 0.0 <= self.empty_closed_below < self.gripper_closed_below:
-            raise ValueError("empty_closed_below must be in 0..gripper_closed_below (an object stops the gripper between them)")
+            raise ValueError(
+                "empty_closed_below must be in 0..gripper_closed_below (an object stops the gripper between them)"
+            )
         if self.pick_lift_s < 0:
             raise ValueError(f"pick_lift_s={self.pick_lift_s}: use >= 0 s")
         if not self.grasp_still_band > 0:
@@ -325,8 +328,10 @@ class SubtaskProgressTracker:
                     if now - since < cfg.pick_lift_s - 1e-9:
                         continue  # in hand, still lifting
                     self._active_side = side
-                    return (f"{side} gripper closed and held {now - since + cfg.grasp_hold_s:.2f} s at "
-                            f"{det.value:.0f} (object in hand, lifted)")
+                    return (
+                        f"{side} gripper closed and held {now - since + cfg.grasp_hold_s:.2f} s at "
+                        f"{det.value:.0f} (object in hand, lifted)"
+                    )
                 if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
                     return f"{side} gripper fully closed for {held:.2f} s (no object detected)"

@@ -2,6 +2,7 @@
 
 Bump PROMPT_VERSION whenever a prompt's wording changes: it is part of the annotation cache key.
 """
+
 from __future__ import annotations
 
 PROMPT_VERSION = "atomvla-subtasks-v1"
@@ -43,7 +44,9 @@ Answer with JSON only, no prose and no code fences, exactly in this shape:
            {{"instruction": "Place the red cube into the bowl", "start_frame": 58, "end_frame": 140}}]}}"""
 
 
-def annotation_user_text(instruction: str, num_frames: int, fps: float, objects: tuple[str, ...], frame_indices: list[int]) -> str:
+def annotation_user_text(
+    instruction: str, num_frames: int, fps: float, objects: tuple[str, ...], frame_indices: list[int]
+) -> str:
     named = ", ".join(f'"{o}"' for o in objects) or "(none found)"
     return (
         f'High-level instruction: "{instruction}"\n'

@@ -1,4 +1,5 @@
 """Atomic subtask annotations: one episode is covered by 2-5 contiguous subtasks (method.md)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -11,6 +11,7 @@ Invariants of a valid segmentation of an episode with T frames:
 Repairs are made only where exactly one fix is possible, and each is reported in words; anything
 else raises SubtaskValidationError with the reason.
 """
+
 from __future__ import annotations
 
 import math
@@ -100,7 +101,9 @@ def _coerce(raw: Sequence[Mapping | Subtask], num_frames: int, notes: list[str])
         if e is None:
             nxt = rows[i + 1][1] if i + 1 < len(rows) else num_frames
             if nxt is None:
-                raise SubtaskValidationError(f"subtask {pos} '{instr}' has no end_frame and the next has no start_frame", pos)
+                raise SubtaskValidationError(
+                    f"subtask {pos} '{instr}' has no end_frame and the next has no start_frame", pos
+                )
             row[2] = nxt - 1
             notes.append(f"subtask {pos} end_frame missing: set to {row[2]}")
         if s is None:
@@ -154,7 +157,9 @@ def _read_steps(rows, instruction: str, mentions: tuple[str, ...], notes: list[s
             if o not in PRONOUNS:
                 return o
             if last_obj is None:
-                raise SubtaskValidationError(f"subtask {pos} '{instr.strip()}' says '{o}' before any object was picked", pos)
+                raise SubtaskValidationError(
+                    f"subtask {pos} '{instr.strip()}' says '{o}' before any object was picked", pos
+                )
             local.append(f"'{o}' -> '{last_obj}'")
             return last_obj
 
@@ -204,7 +209,9 @@ def _merge(items: list[_Item], notes: list[str]) -> list[_Item]:
 def _frames(items: list[_Item], T: int, cfg: ValidationConfig, notes: list[str]) -> None:
     for it in items:
         if it.start > T - 1:
-            raise SubtaskValidationError(f"{it.label} starts at frame {it.start} but the episode has only {T} frames (0..{T - 1})", it.srcs[0])
+            raise SubtaskValidationError(
+                f"{it.label} starts at frame {it.start} but the episode has only {T} frames (0..{T - 1})", it.srcs[0]
+            )
         if it.end > T - 1:
             notes.append(f"{it.label} end_frame {it.end} clipped to the last frame {T - 1}")
             it.end = T - 1
@@ -212,12 +219,18 @@ def _frames(items: list[_Item], T: int, cfg: ValidationConfig, notes: list[str])
     edge = int(cfg.max_edge_gap_frac * T)
     if first.start > 0:
         if first.start > edge:
-            raise SubtaskValidationError(f"frames 0..{first.start - 1} are not covered (more than {cfg.max_edge_gap_frac:.0%} of the episode)", first.srcs[0])
+            raise SubtaskValidationError(
+                f"frames 0..{first.start - 1} are not covered (more than {cfg.max_edge_gap_frac:.0%} of the episode)",
+                first.srcs[0],
+            )
         notes.append(f"{first.label} start {first.start} extended to frame 0")
         first.start = 0
     if last.end < T - 1:
         if T - 1 - last.end > edge:
-            raise SubtaskValidationError(f"frames {last.end + 1}..{T - 1} are not covered (more than {cfg.max_edge_gap_frac:.0%} of the episode)", last.srcs[0])
+            raise SubtaskValidationError(
+                f"frames {last.end + 1}..{T - 1} are not covered (more than {cfg.max_edge_gap_frac:.0%} of the episode)",
+                last.srcs[0],
+            )
         notes.append(f"{last.label} end {last.end} extended to the last frame {T - 1}")
         last.end = T - 1
     for a, b in zip(items, items[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
@@ -269,7 +282,8 @@ def validate_subtasks(
     for a, b in zip(order, order[1:], strict=False):  # strict=False: pairwise (the [1:] side is one shorter)
         if fixed[a][1] == fixed[b][1]:
             raise SubtaskValidationError(
-                f"subtasks {fixed[a][3]} and {fixed[b][3]} both start at frame {fixed[a][1]}: their order is ambiguous", fixed[b][3]
+                f"subtasks {fixed[a][3]} and {fixed[b][3]} both start at frame {fixed[a][1]}: their order is ambiguous",
+                fixed[b][3],
             )
     if order != list(range(len(fixed))):
         notes.append("subtasks reordered by start_frame")
@@ -280,7 +294,9 @@ def validate_subtasks(
     n = len(items)
     if not config.min_subtasks <= n <= config.max_subtasks:
         after = " after merging" if n != len(raw) else ""
-        raise SubtaskValidationError(f"{n} subtask{'s' if n != 1 else ''}{after}; method.md needs {config.min_subtasks}-{config.max_subtasks}")
+        raise SubtaskValidationError(
+            f"{n} subtask{'s' if n != 1 else ''}{after}; method.md needs {config.min_subtasks}-{config.max_subtasks}"
+        )
     if notes and not repair:
         raise SubtaskValidationError(f"needs repair: {notes[0]}")
     out = tuple(Subtask(it.step.text(), it.start, it.end) for it in items)
@@ -317,7 +333,9 @@ def check_invariants(
             out.append(f"subtask {i} frames are not integers")
         elif s.start_frame > s.end_frame:
             out.append(f"subtask {i} starts after it ends")
-    for i, (a, b) in enumerate(zip(subs, subs[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
+    for i, (a, b) in enumerate(
+        zip(subs, subs[1:], strict=False), 1
+    ):  # strict=False: pairwise (the [1:] side is one shorter)
         if b.start_frame != a.end_frame + 1:
             out.append(f"subtasks {i} and {i + 1} are not contiguous ({a.end_frame} -> {b.start_frame})")
     mentions = object_mentions(instruction)
@@ -329,10 +347,18 @@ def check_invariants(
             out.append(f"subtask {i}: {e}")
             steps.append(None)
             continue
-        if ps.step is None or ps.notes or ps.step.text() != s.instruction or ps.step.obj in PRONOUNS or ps.step.target in PRONOUNS:
+        if (
+            ps.step is None
+            or ps.notes
+            or ps.step.text() != s.instruction
+            or ps.step.obj in PRONOUNS
+            or ps.step.target in PRONOUNS
+        ):
             out.append(f"subtask {i} '{s.instruction}' is not in canonical vocabulary form")
         steps.append(ps.step)
-    for i, (sa, sb) in enumerate(zip(steps, steps[1:], strict=False), 1):  # strict=False: pairwise (the [1:] side is one shorter)
+    for i, (sa, sb) in enumerate(
+        zip(steps, steps[1:], strict=False), 1
+    ):  # strict=False: pairwise (the [1:] side is one shorter)
         if sa is not None and sb is not None and (why := mergeable(sa, sb)):
             out.append(f"subtasks {i} and {i + 1} should be one ({why})")
     return out

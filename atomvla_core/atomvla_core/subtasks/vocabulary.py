@@ -7,6 +7,7 @@ Canonical forms (what the policy is trained and run with):
     "Open the <object>" / "Close the <object>" / "Push the <object>"
 <object> and <target> are noun phrases of the high-level instruction ("red cube", "left plate").
 """
+
 from __future__ import annotations
 
 import re
@@ -19,14 +20,17 @@ PLACE_PREPOSITIONS = ("into", "on")
 ARTICLES = frozenset({"the", "a", "an", "this", "that"})
 PRONOUNS = frozenset({"it", "them", "its"})
 # Words that separate noun phrases in an instruction: verbs, prepositions, conjunctions, fillers.
-_SEPARATORS = frozenset(
-    """
+_SEPARATORS = (
+    frozenset(
+        """
     put place pick picks picking grasp grab lift take move moves open close shut push press pull drop set
     stack insert bring transfer reach approach go release slide turn hang pour wipe fold put down lay
     up down into in inside onto on top of to toward towards from at with under over next behind front near
     above below beside between off out away and then it them its please carefully gently slowly quickly
     """.split()
-) | ARTICLES
+    )
+    | ARTICLES
+)
 
 
 def normalize_text(text: str) -> str:
@@ -108,9 +112,7 @@ def resolve_object(phrase: str, mentions: tuple[str, ...], what: str, instructio
     if len(ends) > 1:
         options = " and ".join(f"'{m}'" for m in ends)
         raise VocabularyError(f"{what} '{p}' is ambiguous: the instruction names {options}")
-    raise VocabularyError(
-        f"{what} '{p}' is not named in the instruction '{instruction}' (its objects: {listing})"
-    )
+    raise VocabularyError(f"{what} '{p}' is not named in the instruction '{instruction}' (its objects: {listing})")
 
 
 _PREP_INTO = r"into|inside of|inside|in"

@@ -4,6 +4,7 @@ The reader decodes lazily; SFT visits every frame many times, so the episodes ar
 and their images resized to the policy's resolution on load (3 cameras at 224x224 are ~450 kB a
 frame, instead of ~4 MB at the recorded 1280x720 + 2 x 640x360).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,8 +24,9 @@ def _resize_frames(frames: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
     return np.stack([resize_to_model(f, w, h) for f in frames])
 
 
-def load_dataset_episodes(path: str | Path, cameras: Sequence[str], image_size: tuple[int, int] | None = None,
-                          progress: bool = True) -> list[Episode]:
+def load_dataset_episodes(
+    path: str | Path, cameras: Sequence[str], image_size: tuple[int, int] | None = None, progress: bool = True
+) -> list[Episode]:
     """All episodes of the dataset at `path` with the given cameras, images resized to image_size (H, W)."""
     from tqdm import tqdm
 

@@ -7,6 +7,7 @@ init_distributed() reads torchrun's environment (RANK, WORLD_SIZE, LOCAL_RANK, M
 without it the run is a single process and every helper here is a no-op. Backend: NCCL on CUDA,
 gloo on CPU. Only the main process (rank 0) writes files and shows progress.
 """
+
 from __future__ import annotations
 
 import os

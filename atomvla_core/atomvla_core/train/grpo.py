@@ -13,6 +13,7 @@ Only head.* parameters are trained; the result is a normal policy checkpoint (mo
 Under torchrun each process takes its share of every step's states (like SFT) and the head's
 gradients are averaged by DDP.
 """
+
 from __future__ import annotations
 
 import copy
@@ -31,9 +32,23 @@ from torch import nn
 from atomvla_core.data.episode import Episode
 from atomvla_core.model.checkpoint import load_policy, read_checkpoint_config, save_policy
 from atomvla_core.model.policy import AtomVLAPolicy, PolicyContext
-from atomvla_core.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, shutdown_distributed, wrap_ddp
+from atomvla_core.train.distributed import (
+    DistInfo,
+    all_reduce_mean,
+    barrier,
+    init_distributed,
+    shutdown_distributed,
+    wrap_ddp,
+)
 from atomvla_core.model.flow import time_grid
-from atomvla_core.train.grpo_sde import FlowSDESampler, chain_log_probs, gaussian_step_kl, group_advantages, grpo_loss, sde_mean
+from atomvla_core.train.grpo_sde import (
+    FlowSDESampler,
+    chain_log_probs,
+    gaussian_step_kl,
+    group_advantages,
+    grpo_loss,
+    sde_mean,
+)
 from atomvla_core.train.metrics import METRICS_FILE, MetricsLog
 from atomvla_core.world_model.reward import RewardWeights, StateTargets, SubgoalReward, state_targets
 
@@ -64,9 +79,13 @@ class GRPOConfig:
         if self.steps < 1 or self.states_per_step < 1 or self.state_stride < 1:
             raise ValueError("steps, states_per_step and state_stride must be >= 1")
         if self.num_candidates < 2:
-            raise ValueError(f"GRPO needs >= 2 candidates per state to normalise within a group, got {self.num_candidates}")
+            raise ValueError(
+                f"GRPO needs >= 2 candidates per state to normalise within a group, got {self.num_candidates}"
+            )
         if self.noise_level <= 0:
-            raise ValueError(f"noise_level must be > 0 (0 is the ODE, which has no log-probabilities), got {self.noise_level}")
+            raise ValueError(
+                f"noise_level must be > 0 (0 is the ODE, which has no log-probabilities), got {self.noise_level}"
+            )
         if self.kl_weight < 0 or self.lr <= 0:
             raise ValueError("kl_weight must be >= 0 and lr > 0")
 
@@ -97,8 +116,10 @@ class StateBank:
         for s in range(0, len(frames), batch):
             ts = frames[s : s + batch]
             ctx = policy.encode_observations(
-                [{c: ep.images[c][t] for c in cams} for t in ts], ep.state[ts],
-                [ep.instruction] * len(ts), [ep.subtask_at(t) for t in ts],
+                [{c: ep.images[c][t] for c in cams} for t in ts],
+                ep.state[ts],
+                [ep.instruction] * len(ts),
+                [ep.subtask_at(t) for t in ts],
             )
             for i, t in enumerate(ts):
                 self.ids.append((e, t))
@@ -161,8 +182,14 @@ class GRPOObjective(nn.Module):
         self.noise_level = noise_level
         self.kl_weight = kl_weight
 
-    def forward(self, features: torch.Tensor, mask: torch.Tensor, state: torch.Tensor, chain: torch.Tensor,
-                advantages: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def forward(
+        self,
+        features: torch.Tensor,
+        mask: torch.Tensor,
+        state: torch.Tensor,
+        chain: torch.Tensor,
+        advantages: torch.Tensor,
+    ) -> tuple[torch.Tensor, ...]:
         ctx = PolicyContext(features, mask, state)
         means = all_step_means(self.head, ctx, chain, self.noise_level)
         with torch.no_grad():
@@ -187,8 +214,11 @@ def _step_draws(
     noise = torch.randn((total, K, *chunk), generator=g)
     step_noise = torch.randn((num_steps, total, K, *chunk), generator=g)
     mine = slice(info.rank, None, info.world_size)
-    return ([int(i) for i in picks[mine]], noise[mine].reshape(-1, *chunk),
-            step_noise[:, mine].reshape(num_steps, -1, *chunk))
+    return (
+        [int(i) for i in picks[mine]],
+        noise[mine].reshape(-1, *chunk),
+        step_noise[:, mine].reshape(num_steps, -1, *chunk),
+    )
 
 
 def train_grpo(
@@ -252,11 +282,14 @@ def train_grpo(
     if out is not None and info.is_main and (Path(out) / METRICS_FILE).is_file():
         (Path(out) / METRICS_FILE).unlink()
     history: list[dict[str, float]] = []
-    bar = tqdm(range(cfg.steps), desc="grpo", unit="step", disable=not (cfg.progress and info.is_main), dynamic_ncols=True)
+    bar = tqdm(
+        range(cfg.steps), desc="grpo", unit="step", disable=not (cfg.progress and info.is_main), dynamic_ncols=True
+    )
     for step in bar:
         t0 = time.perf_counter()
-        idx, noise, step_noise = _step_draws(len(bank), step, cfg, info, num_steps,
-                                             (policy.chunk_size, policy.config.head.action_dim))
+        idx, noise, step_noise = _step_draws(
+            len(bank), step, cfg, info, num_steps, (policy.chunk_size, policy.config.head.action_dim)
+        )
         ctx = bank.context(idx, device).repeat(K)
         policy.head.eval()
         with torch.no_grad():
@@ -271,17 +304,37 @@ def train_grpo(
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
         optimizer.step()
-        local = torch.stack([
-            loss.detach(), pg, kl, rewards.mean(), rewards.std(dim=1, unbiased=False).mean(),
-            adv.abs().mean(), logp.mean(), (logp - res.log_probs.to(device)).abs().max(),
-            *(terms[k].float().mean().to(device) for k in ("e_sub", "e_goal", "deviation") if k in terms),
-        ]).float()
+        local = torch.stack(
+            [
+                loss.detach(),
+                pg,
+                kl,
+                rewards.mean(),
+                rewards.std(dim=1, unbiased=False).mean(),
+                adv.abs().mean(),
+                logp.mean(),
+                (logp - res.log_probs.to(device)).abs().max(),
+                *(terms[k].float().mean().to(device) for k in ("e_sub", "e_goal", "deviation") if k in terms),
+            ]
+        ).float()
         vals = all_reduce_mean(local, info).tolist()
-        names = ["loss", "pg_loss", "kl", "reward_mean", "reward_group_std", "adv_abs_mean", "log_prob_mean",
-                 "log_prob_recompute_err"] + [k for k in ("e_sub", "e_goal", "deviation") if k in terms]
+        names = [
+            "loss",
+            "pg_loss",
+            "kl",
+            "reward_mean",
+            "reward_group_std",
+            "adv_abs_mean",
+            "log_prob_mean",
+            "log_prob_recompute_err",
+        ] + [k for k in ("e_sub", "e_goal", "deviation") if k in terms]
         rec = dict(zip(names, vals, strict=True))
-        rec.update(step=step + 1, grad_norm=float(grad_norm), lr=cfg.lr,
-                   candidates_per_s=len(idx) * K * info.world_size / max(time.perf_counter() - t0, 1e-9))
+        rec.update(
+            step=step + 1,
+            grad_norm=float(grad_norm),
+            lr=cfg.lr,
+            candidates_per_s=len(idx) * K * info.world_size / max(time.perf_counter() - t0, 1e-9),
+        )
         if not math.isfinite(rec["loss"]):
             raise FloatingPointError(f"GRPO loss is {rec['loss']} at step {step + 1}; lower --lr or --noise-level")
         history.append(rec)
@@ -294,7 +347,9 @@ def train_grpo(
     if out is not None:
         ckpt = Path(out) if info.is_main else None  # only rank 0 writes (and reports) the checkpoint
         if ckpt is not None:
-            inline = (init_meta or {}).get("backbone_weights", "inline") == "inline" or policy.config.backbone.weights_dir is None
+            inline = (init_meta or {}).get(
+                "backbone_weights", "inline"
+            ) == "inline" or policy.config.backbone.weights_dir is None
             scratch = ckpt.with_name(f".{ckpt.name}.metrics.jsonl")
             if (ckpt / METRICS_FILE).is_file():
                 ckpt.parent.mkdir(parents=True, exist_ok=True)
@@ -304,8 +359,13 @@ def train_grpo(
                 if scratch.is_file():
                     scratch.replace(tmp / METRICS_FILE)
 
-            meta = {"trainer": "grpo", "grpo_config": _jsonable(dataclasses.asdict(cfg)), "trained_steps": cfg.steps,
-                    "world_size": info.world_size, **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")}}
+            meta = {
+                "trainer": "grpo",
+                "grpo_config": _jsonable(dataclasses.asdict(cfg)),
+                "trained_steps": cfg.steps,
+                "world_size": info.world_size,
+                **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")},
+            }
             save_policy(policy, ckpt, include_backbone=inline, extra=extra, metadata=meta)
         barrier(info)
     return GRPOResult(ckpt, history)
@@ -335,7 +395,9 @@ def run_grpo_training(
     if (dataset is None) == (not synthetic):
         raise ValueError("give exactly one of --dataset DATASET or --synthetic")
     reward_keys = {"lambda_sub", "lambda_goal", "alpha"}
-    weights = RewardWeights(**{k: overrides.pop(k) for k in list(overrides) if k in reward_keys and overrides[k] is not None})
+    weights = RewardWeights(
+        **{k: overrides.pop(k) for k in list(overrides) if k in reward_keys and overrides[k] is not None}
+    )
     cfg = GRPOConfig(steps=steps, reward=weights, **{k: v for k, v in overrides.items() if v is not None})
     info = init_distributed(cfg.device)
     try:
@@ -346,7 +408,9 @@ def run_grpo_training(
             from atomvla_core.world_model.synthetic import synthetic_episodes as make
 
             h, _ = policy.config.backbone.image_size
-            episodes: Iterable[Episode] = make(synthetic_episodes, seed=cfg.seed + 1000, image_size=max(h, wm.encoder.crop_size))
+            episodes: Iterable[Episode] = make(
+                synthetic_episodes, seed=cfg.seed + 1000, image_size=max(h, wm.encoder.crop_size)
+            )
         else:
             from atomvla_core.train.world_model import load_dataset_episodes
 

@@ -18,6 +18,7 @@ finite at tau -> 1 (g -> 0 cancels the data-end singularity of the score), and a
 log pi(chain) = sum_k log N(x_{k+1}; mu_k, sigma_k^2 dt) (summed over the chunk's elements too), and
 the per-step KL between two such policies on the same x_k is sum ||mu - mu_ref||^2 / (2 sigma_k^2 dt).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,7 +38,9 @@ def sde_std(tau: float | torch.Tensor, dt: float, noise_level: float) -> torch.T
     return noise_level * torch.sqrt((1 - tau) / torch.clamp(tau, min=dt))
 
 
-def sde_mean(x: torch.Tensor, v: torch.Tensor, tau: float | torch.Tensor, dt: float, noise_level: float) -> torch.Tensor:
+def sde_mean(
+    x: torch.Tensor, v: torch.Tensor, tau: float | torch.Tensor, dt: float, noise_level: float
+) -> torch.Tensor:
     """mu_k = x + dt [v - a^2 (x - tau v) / (2 max(tau, dt))]."""
     tau = torch.as_tensor(tau, dtype=x.dtype, device=x.device)
     return x + dt * (v - noise_level**2 * (x - tau * v) / (2 * torch.clamp(tau, min=dt)))

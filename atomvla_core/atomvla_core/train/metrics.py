@@ -1,4 +1,5 @@
 """Training metrics as JSON lines (one record per logged step), readable while the run goes on."""
+
 from __future__ import annotations
 
 import json

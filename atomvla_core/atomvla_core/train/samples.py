@@ -4,6 +4,7 @@ Every frame of every episode is one sample; past an episode's end the chunk repe
 (Episode.action_chunk: the robot holds). The collate function runs the policy's processor and
 normaliser, so DataLoader workers can do that work.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -34,8 +35,10 @@ class EpisodeSampleDataset(Dataset):
         for i, ep in enumerate(episodes):
             missing = [c for c in cameras if c not in ep.images]
             if missing:
-                raise ValueError(f"episode {i} ({ep.instruction!r}) lacks cameras {missing} the policy needs "
-                                 f"(it has {sorted(ep.images)}); choose a config whose cameras match the dataset")
+                raise ValueError(
+                    f"episode {i} ({ep.instruction!r}) lacks cameras {missing} the policy needs "
+                    f"(it has {sorted(ep.images)}); choose a config whose cameras match the dataset"
+                )
         self.episodes = list(episodes)
         self.chunk_size = chunk_size
         self.cameras = tuple(cameras)
@@ -57,8 +60,7 @@ class EpisodeSampleDataset(Dataset):
 
     def states_and_actions(self) -> tuple[np.ndarray, np.ndarray]:
         """All frames' states and actions, for fitting the normaliser."""
-        return (np.concatenate([ep.state for ep in self.episodes]),
-                np.concatenate([ep.action for ep in self.episodes]))
+        return (np.concatenate([ep.state for ep in self.episodes]), np.concatenate([ep.action for ep in self.episodes]))
 
 
 @dataclass
@@ -71,7 +73,9 @@ class TrainBatch:
         return self.state.shape[0]
 
     def to(self, device: torch.device | str) -> "TrainBatch":
-        return TrainBatch({k: v.to(device) for k, v in self.inputs.items()}, self.state.to(device), self.actions.to(device))
+        return TrainBatch(
+            {k: v.to(device) for k, v in self.inputs.items()}, self.state.to(device), self.actions.to(device)
+        )
 
 
 class SampleCollator:
@@ -82,7 +86,9 @@ class SampleCollator:
         self.normalizer = normalizer
 
     def __call__(self, samples: Sequence[PolicySample]) -> TrainBatch:
-        inputs = self.processor([s.images for s in samples], [s.instruction for s in samples], [s.subtask for s in samples])
+        inputs = self.processor(
+            [s.images for s in samples], [s.instruction for s in samples], [s.subtask for s in samples]
+        )
         state = np.stack([s.state for s in samples])
         actions = np.stack([s.actions for s in samples])
         return TrainBatch(

@@ -9,6 +9,7 @@ from a generator seeded by (seed, k) for the whole global batch; each rank takes
 share. So a run's loss curve depends on (data, config, seed), not on how many processes ran it
 or whether it was interrupted and resumed.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -105,11 +106,14 @@ class StepBatchSampler(TorchSampler[list[int]]):
         self.global_batch = batch_size * info.world_size
         self.steps_per_epoch = num_samples // self.global_batch
         if self.steps_per_epoch < 1:
-            raise ValueError(f"the dataset has {num_samples} samples, fewer than one global batch of "
-                             f"{self.global_batch} ({batch_size} x {info.world_size} processes); lower --batch-size")
+            raise ValueError(
+                f"the dataset has {num_samples} samples, fewer than one global batch of "
+                f"{self.global_batch} ({batch_size} x {info.world_size} processes); lower --batch-size"
+            )
         self.batch_size, self.info, self.start, self.end = batch_size, info, start, end
-        self._sampler = DistributedSampler(range(num_samples), num_replicas=info.world_size, rank=info.rank,
-                                           shuffle=True, seed=seed, drop_last=True)
+        self._sampler = DistributedSampler(
+            range(num_samples), num_replicas=info.world_size, rank=info.rank, shuffle=True, seed=seed, drop_last=True
+        )
 
     def __len__(self) -> int:
         return max(0, self.end - self.start)
@@ -121,16 +125,17 @@ class StepBatchSampler(TorchSampler[list[int]]):
             if e != epoch:
                 self._sampler.set_epoch(e)
                 epoch, indices = e, list(self._sampler)
-            yield indices[pos * self.batch_size:(pos + 1) * self.batch_size]
+            yield indices[pos * self.batch_size : (pos + 1) * self.batch_size]
 
 
-def step_noise(seed: int, step: int, global_batch: int, repeats: int, chunk: int, action_dim: int,
-               info: DistInfo) -> tuple[torch.Tensor, torch.Tensor]:
+def step_noise(
+    seed: int, step: int, global_batch: int, repeats: int, chunk: int, action_dim: int, info: DistInfo
+) -> tuple[torch.Tensor, torch.Tensor]:
     """eps (B_local, R, N, A) and tau (B_local, R) of this rank's share of the global batch."""
     g = torch.Generator().manual_seed(seed * 1_000_003 + step)
     eps = torch.randn((global_batch, repeats, chunk, action_dim), generator=g)
     tau = torch.rand((global_batch, repeats), generator=g)
-    return eps[info.rank::info.world_size], tau[info.rank::info.world_size]
+    return eps[info.rank :: info.world_size], tau[info.rank :: info.world_size]
 
 
 def _optimizer(policy: AtomVLAPolicy, cfg: SFTConfig) -> tuple[torch.optim.Optimizer, list[str]]:
@@ -174,8 +179,10 @@ def train_sft(
     """Train (or resume, from `out`) and write the checkpoint to `out`. Run under torchrun for DDP."""
     out = Path(out)
     if not resume and not overwrite and is_policy_checkpoint(out):
-        raise FileExistsError(f"{out} already holds a checkpoint; pass --resume to continue it, --overwrite to "
-                              "start over, or choose another --out")
+        raise FileExistsError(
+            f"{out} already holds a checkpoint; pass --resume to continue it, --overwrite to "
+            "start over, or choose another --out"
+        )
     if out.exists() and not is_policy_checkpoint(out) and (not out.is_dir() or any(out.iterdir())):
         raise FileExistsError(f"--out {out} exists and is not a policy checkpoint; choose a new or empty directory")
     info = init_distributed(cfg.device)
@@ -188,15 +195,24 @@ def train_sft(
             dist.destroy_process_group()
 
 
-def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, cfg: SFTConfig, resume: bool,
-           info: DistInfo, provenance: dict | None = None) -> SFTResult:
+def _train(
+    policy_config: PolicyConfig,
+    episodes: Sequence[Episode],
+    out: Path,
+    cfg: SFTConfig,
+    resume: bool,
+    info: DistInfo,
+    provenance: dict | None = None,
+) -> SFTResult:
     from tqdm import tqdm
 
     device = info.device
     start = 0
     if resume:
         if not (out / TRAIN_STATE_DIR).is_dir():
-            raise FileNotFoundError(f"--resume: {out} has no {TRAIN_STATE_DIR}/ (not a checkpoint written by train sft)")
+            raise FileNotFoundError(
+                f"--resume: {out} has no {TRAIN_STATE_DIR}/ (not a checkpoint written by train sft)"
+            )
         policy = load_policy(out, device=device)
         policy.train()
     else:
@@ -223,8 +239,13 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
 
     model = wrap_ddp(policy, info)
     batches = StepBatchSampler(len(dataset), cfg.batch_size, info, cfg.seed, start, cfg.steps)
-    loader = DataLoader(dataset, batch_sampler=batches, collate_fn=SampleCollator(policy.processor, policy.normalizer),
-                        num_workers=cfg.num_workers, persistent_workers=False)
+    loader = DataLoader(
+        dataset,
+        batch_sampler=batches,
+        collate_fn=SampleCollator(policy.processor, policy.normalizer),
+        num_workers=cfg.num_workers,
+        persistent_workers=False,
+    )
     # Metrics go beside `out` until the first checkpoint exists, then into it (saves swap the directory).
     metrics_path = out / METRICS_FILE
     metrics = MetricsLog(metrics_path if resume else out.with_name(f".{out.name}.metrics.jsonl"), enabled=info.is_main)
@@ -232,7 +253,7 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
         metrics.truncate_after(start)
     elif info.is_main:
         metrics.path.unlink(missing_ok=True)  # left by a run that died before its first save
-    autocast = (torch.autocast(device.type, dtype=torch.bfloat16) if _use_bf16(cfg, device) else nullcontext())
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16) if _use_bf16(cfg, device) else nullcontext()
     include_backbone = bb.trainable or bb.weights_dir is None
     run_info = {"trainer": "sft", "sft_config": dataclasses.asdict(cfg), "world_size": info.world_size}
 
@@ -246,31 +267,47 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
             if live.is_file():
                 shutil.copyfile(live, tmp / METRICS_FILE)
 
-        save_policy(policy, out, include_backbone=include_backbone, extra=extra,
-                    metadata={"trained_steps": step_done, **({"training_data": provenance} if provenance else {})})
+        save_policy(
+            policy,
+            out,
+            include_backbone=include_backbone,
+            extra=extra,
+            metadata={"trained_steps": step_done, **({"training_data": provenance} if provenance else {})},
+        )
         if live != metrics_path:
             live.unlink(missing_ok=True)
             metrics.path = metrics_path
 
     params = [p for p in policy.parameters() if p.requires_grad]
     losses: list[float] = []
-    bar = tqdm(total=cfg.steps, initial=start, desc="sft", unit="step", disable=not (cfg.progress and info.is_main),
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=cfg.steps,
+        initial=start,
+        desc="sft",
+        unit="step",
+        disable=not (cfg.progress and info.is_main),
+        dynamic_ncols=True,
+    )
     t_last = time.perf_counter()
     step = start
     end = min(cfg.steps, cfg.stop_after) if cfg.stop_after else cfg.steps
-    for step, batch in zip(range(start, end), loader, strict=False):  # strict=False: the loader covers start..steps; --stop-after ends earlier on purpose
+    for step, batch in zip(
+        range(start, end), loader, strict=False
+    ):  # strict=False: the loader covers start..steps; --stop-after ends earlier on purpose
         batch = batch.to(device)
         lr = learning_rate(cfg, step)
         for g in optimizer.param_groups:
             g["lr"] = lr
-        noise, tau = step_noise(cfg.seed, step, batches.global_batch, cfg.diffusion_repeats, head.chunk_size,
-                                head.action_dim, info)
+        noise, tau = step_noise(
+            cfg.seed, step, batches.global_batch, cfg.diffusion_repeats, head.chunk_size, head.action_dim, info
+        )
         state = batch.state
-        if cfg.state_noise > 0 or cfg.state_dropout > 0:  # seeded per step like the flow noise: resumable, world-size independent
+        if (
+            cfg.state_noise > 0 or cfg.state_dropout > 0
+        ):  # seeded per step like the flow noise: resumable, world-size independent
             g = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step + 7_919)
-            jitter = torch.randn((batches.global_batch, state.shape[1]), generator=g)[info.rank::info.world_size]
-            keep = (torch.rand(batches.global_batch, generator=g) >= cfg.state_dropout)[info.rank::info.world_size]
+            jitter = torch.randn((batches.global_batch, state.shape[1]), generator=g)[info.rank :: info.world_size]
+            keep = (torch.rand(batches.global_batch, generator=g) >= cfg.state_dropout)[info.rank :: info.world_size]
             state = (state + cfg.state_noise * jitter.to(device)) * keep[:, None].to(device, state.dtype)
         with autocast:
             loss = model(batch.inputs, state, batch.actions, noise, tau)
@@ -286,9 +323,17 @@ def _train(policy_config: PolicyConfig, episodes: Sequence[Episode], out: Path, 
         bar.set_postfix(loss=f"{mean_loss:.4f}")
         if info.is_main and ((step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps):
             now = time.perf_counter()
-            metrics.log({"step": step + 1, "loss": mean_loss, "grad_norm": float(grad_norm), "lr": lr,
-                         "samples_per_s": batches.global_batch / max(now - t_last, 1e-9), "epoch":
-                         step // batches.steps_per_epoch, "time": time.time()})
+            metrics.log(
+                {
+                    "step": step + 1,
+                    "loss": mean_loss,
+                    "grad_norm": float(grad_norm),
+                    "lr": lr,
+                    "samples_per_s": batches.global_batch / max(now - t_last, 1e-9),
+                    "epoch": step // batches.steps_per_epoch,
+                    "time": time.time(),
+                }
+            )
         t_last = time.perf_counter()
         if cfg.save_every and (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
             save(step + 1)
@@ -314,8 +359,9 @@ def _warm_start(policy: AtomVLAPolicy, checkpoint: str | Path) -> None:
     missing = [k for k in own if k not in weights]
     nonzero = [k for k in missing if torch.count_nonzero(own[k])]
     if bad or unknown or nonzero:
-        raise ValueError(f"--init {checkpoint} does not fit this config: shape mismatch {bad[:5]}, unknown {unknown[:5]}, "
-                         f"missing non-zero-initialised {nonzero[:5]}")
+        raise ValueError(
+            f"--init {checkpoint} does not fit this config: shape mismatch {bad[:5]}, unknown {unknown[:5]}, "
+            f"missing non-zero-initialised {nonzero[:5]}"
+        )
     policy.load_state_dict(weights, strict=False)
     log.info("warm start from %s (%d tensors; new, zero-initialised: %s)", checkpoint, len(weights), missing)
-

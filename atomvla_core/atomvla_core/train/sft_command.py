@@ -1,4 +1,5 @@
 """`atomvla train sft`: options -> configs -> episodes -> train_sft, and a one-line summary."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,7 +14,10 @@ def training_data(episodes, dataset: Path | None) -> dict:
 
     if dataset is None:  # generated toy episodes: no sim layouts to overlap with
         return {"episodes": len(episodes), "sources": ["synthetic"]}
-    return {**summarize_training_data(e.meta.get("provenance") for e in episodes), "dataset": str(Path(dataset).resolve())}
+    return {
+        **summarize_training_data(e.meta.get("provenance") for e in episodes),
+        "dataset": str(Path(dataset).resolve()),
+    }
 
 
 def sft_command(
@@ -53,8 +57,10 @@ def sft_command(
     if changes:
         policy_config = policy_config.replace(**changes)
     if resume and changes:
-        raise ValueError("--resume continues the saved run with its saved config; drop the model options "
-                         f"({', '.join(k.split('.')[-1] for k in changes)})")
+        raise ValueError(
+            "--resume continues the saved run with its saved config; drop the model options "
+            f"({', '.join(k.split('.')[-1] for k in changes)})"
+        )
     cfg = SFTConfig(steps=steps, **{k: v for k, v in sft_options.items() if v is not None})
     cams, hw = policy_config.backbone.cameras, policy_config.backbone.image_size
     if resume:  # the saved config decides cameras and resolution
@@ -70,10 +76,19 @@ def sft_command(
         from atomvla_core.train.datasets import load_dataset_episodes
 
         episodes = load_dataset_episodes(dataset, cams, image_size=hw, progress=cfg.progress)
-    result = train_sft(policy_config, episodes, out, cfg, resume=resume, overwrite=overwrite,
-                       provenance=training_data(episodes, dataset))
+    result = train_sft(
+        policy_config,
+        episodes,
+        out,
+        cfg,
+        resume=resume,
+        overwrite=overwrite,
+        provenance=training_data(episodes, dataset),
+    )
     if not result.losses:
         return result, f"sft: {out} is already at step {result.end_step}; nothing trained"
     frames = sum(len(e) for e in episodes)
-    return result, (f"sft -> {result.checkpoint}: steps {result.start_step}..{result.end_step} on {len(episodes)} "
-                    f"episodes ({frames} frames), loss {result.losses[0]:.4f} -> {result.losses[-1]:.4f}")
+    return result, (
+        f"sft -> {result.checkpoint}: steps {result.start_step}..{result.end_step} on {len(episodes)} "
+        f"episodes ({frames} frames), loss {result.losses[0]:.4f} -> {result.losses[-1]:.4f}"
+    )

@@ -8,6 +8,7 @@ so a policy can only predict them by finding the named cube and the bowl in the 
 cameras show a crop around the gripper (left) and a flipped head view (right).
 Deterministic for a seed; used by tests and `atomvla train sft --synthetic`.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -53,8 +54,16 @@ def _place_objects(rng: np.random.Generator, n: int = 3, min_gap: float = 0.28) 
             return p
 
 
-def synthetic_episode(index: int, *, length: int = 20, image_hw: tuple[int, int] = (64, 64), seed: int = 0,
-                      cameras: tuple[str, ...] = CAMERA_NAMES, fps: float = 15.0, target: str | None = None) -> Episode:
+def synthetic_episode(
+    index: int,
+    *,
+    length: int = 20,
+    image_hw: tuple[int, int] = (64, 64),
+    seed: int = 0,
+    cameras: tuple[str, ...] = CAMERA_NAMES,
+    fps: float = 15.0,
+    target: str | None = None,
+) -> Episode:
     """Episode `index` of the seed: its layout comes from (seed, index); the named cube alternates
     red / blue with the index unless `target` picks it."""
     rng = np.random.default_rng([seed, index])
@@ -95,7 +104,7 @@ def synthetic_episode(index: int, *, length: int = 20, image_hw: tuple[int, int]
             for k in range(T):
                 cy = int(np.clip(ee[k, 1] * h, h // 4, h - h // 4))
                 cx = int(np.clip(ee[k, 0] * w, w // 4, w - w // 4))
-                win = head[k, cy - h // 4: cy + h // 4, cx - w // 4: cx + w // 4]
+                win = head[k, cy - h // 4 : cy + h // 4, cx - w // 4 : cx + w // 4]
                 crop[k] = np.repeat(np.repeat(win, 2, axis=0), 2, axis=1)[:h, :w]
             images[cam] = crop
         else:
@@ -107,17 +116,26 @@ def synthetic_episode(index: int, *, length: int = 20, image_hw: tuple[int, int]
         state=state,
         action=action,
         images=images,
-        subtasks=[Subtask(f"Pick up the {color} cube", 0, half - 1),
-                  Subtask(f"Place the {color} cube into the bowl", half, T - 1)],
+        subtasks=[
+            Subtask(f"Pick up the {color} cube", 0, half - 1),
+            Subtask(f"Place the {color} cube into the bowl", half, T - 1),
+        ],
         success=True,
         meta={"synthetic": True, "seed": seed, "index": index},
     )
 
 
-def synthetic_episodes(num_episodes: int = 8, *, length: int = 20, image_hw: tuple[int, int] = (64, 64),
-                       seed: int = 0, cameras: tuple[str, ...] = CAMERA_NAMES) -> list[Episode]:
+def synthetic_episodes(
+    num_episodes: int = 8,
+    *,
+    length: int = 20,
+    image_hw: tuple[int, int] = (64, 64),
+    seed: int = 0,
+    cameras: tuple[str, ...] = CAMERA_NAMES,
+) -> list[Episode]:
     """`num_episodes` episodes, alternating red / blue targets."""
     if num_episodes < 1 or length < 8:
         raise ValueError(f"need num_episodes >= 1 and length >= 8, got {num_episodes}, {length}")
-    return [synthetic_episode(i, length=length, image_hw=image_hw, seed=seed, cameras=cameras)
-            for i in range(num_episodes)]
+    return [
+        synthetic_episode(i, length=length, image_hw=image_hw, seed=seed, cameras=cameras) for i in range(num_episodes)
+    ]

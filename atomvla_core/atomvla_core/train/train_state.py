@@ -8,6 +8,7 @@
 Used by every trainer (SFT, GRPO): save_train_state(dir, optimizer, names, step, extra) and
 load_train_state(dir, optimizer, names) -> the JSON dict.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,8 +34,13 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-def save_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, param_names: Sequence[str],
-                     step: int, extra: dict | None = None) -> None:
+def save_train_state(
+    directory: str | Path,
+    optimizer: torch.optim.Optimizer,
+    param_names: Sequence[str],
+    step: int,
+    extra: dict | None = None,
+) -> None:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     sd = optimizer.state_dict()
@@ -67,18 +73,23 @@ def save_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, pa
     (directory / STATE_FILE).write_text(json.dumps(state, indent=1) + "\n")
 
 
-def load_train_state(directory: str | Path, optimizer: torch.optim.Optimizer, param_names: Sequence[str],
-                     restore_rng: bool = True) -> dict:
+def load_train_state(
+    directory: str | Path, optimizer: torch.optim.Optimizer, param_names: Sequence[str], restore_rng: bool = True
+) -> dict:
     directory = Path(directory)
     path = directory / STATE_FILE
     if not path.is_file():
-        raise FileNotFoundError(f"{directory}: no {STATE_FILE}; this checkpoint has no training state to resume "
-                                "(it was saved without one, or by another tool)")
+        raise FileNotFoundError(
+            f"{directory}: no {STATE_FILE}; this checkpoint has no training state to resume "
+            "(it was saved without one, or by another tool)"
+        )
     state = json.loads(path.read_text())
     if list(param_names) != state["param_names"]:
-        raise ValueError(f"{directory}: the trainable parameters differ from the saved run "
-                         f"({len(param_names)} now vs {len(state['param_names'])} saved); resume with the same "
-                         "config (backbone frozen or not, same model)")
+        raise ValueError(
+            f"{directory}: the trainable parameters differ from the saved run "
+            f"({len(param_names)} now vs {len(state['param_names'])} saved); resume with the same "
+            "config (backbone frozen or not, same model)"
+        )
     opt = state["optimizer"]
     if opt["class"] != type(optimizer).__name__:
         raise ValueError(f"{directory}: saved optimizer {opt['class']}, now {type(optimizer).__name__}")

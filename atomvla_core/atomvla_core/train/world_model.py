@@ -6,6 +6,7 @@ and training only runs the predictor: loss = L1 teacher forcing + rollout_weight
 validation. Writes the checkpoint directory (model.py) and metrics.jsonl next to it; the final
 diagnostics (validation L1, reward ranking accuracy) go into both.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -137,11 +138,21 @@ def train_world_model(
         gnorm = float(torch.nn.utils.clip_grad_norm_(wm.predictor.parameters(), cfg.grad_clip))
         opt.step()
         if step % cfg.log_every == 0 or step == cfg.steps - 1:
-            losses = WorldModelLosses(*(x.detach() for x in (losses.teacher_forcing, losses.rollout, losses.rollout_final, losses.copy_baseline)))
+            losses = WorldModelLosses(
+                *(
+                    x.detach()
+                    for x in (losses.teacher_forcing, losses.rollout, losses.rollout_final, losses.copy_baseline)
+                )
+            )
             rec = {
-                "step": step, "loss": loss.item(), "l1_teacher_forcing": float(losses.teacher_forcing),
-                "l1_rollout": float(losses.rollout), "l1_final": float(losses.rollout_final),
-                "l1_copy_baseline": float(losses.copy_baseline), "grad_norm": gnorm, "lr": lr,
+                "step": step,
+                "loss": loss.item(),
+                "l1_teacher_forcing": float(losses.teacher_forcing),
+                "l1_rollout": float(losses.rollout),
+                "l1_final": float(losses.rollout_final),
+                "l1_copy_baseline": float(losses.copy_baseline),
+                "grad_norm": gnorm,
+                "lr": lr,
                 "elapsed_s": time.perf_counter() - t0,
             }
             log(rec)
@@ -157,8 +168,13 @@ def train_world_model(
         "step": cfg.steps,
         **validation_l1(wm, va_eps, va_lat, seed=cfg.seed),
         **ranking_accuracy(
-            wm, va_eps, va_lat, n_states=cfg.ranking_states, n_perturbed=cfg.ranking_perturbed,
-            sigma=cfg.ranking_sigma, seed=cfg.seed,
+            wm,
+            va_eps,
+            va_lat,
+            n_states=cfg.ranking_states,
+            n_perturbed=cfg.ranking_perturbed,
+            sigma=cfg.ranking_sigma,
+            seed=cfg.seed,
         ),
         "train_episodes": len(tr_eps),
         "val_episodes": len(val_ids),
@@ -203,8 +219,12 @@ def run_world_model_training(
     if synthetic:
         from atomvla_core.world_model.synthetic import synthetic_episodes as make
 
-        episodes = make(synthetic_episodes, seed=train_overrides.get("seed") or 0, image_size=wm_cfg.encoder.crop_size,
-                        cameras=wm_cfg.encoder.cameras)
+        episodes = make(
+            synthetic_episodes,
+            seed=train_overrides.get("seed") or 0,
+            image_size=wm_cfg.encoder.crop_size,
+            cameras=wm_cfg.encoder.cameras,
+        )
     else:
         episodes = load_dataset_episodes(dataset, wm_cfg.encoder.cameras)
     cfg = WorldModelTrainConfig(steps=steps, **{k: v for k, v in train_overrides.items() if v is not None})

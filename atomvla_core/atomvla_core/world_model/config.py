@@ -5,6 +5,7 @@ A named registry (`WORLD_MODEL_CONFIGS`) in the openpi style: `tiny` builds ever
 `vitl-256` is the paper-scale setting (ViT-L/16 at 256 px from a local directory, a 24-layer,
 1024-wide predictor as in V-JEPA 2-AC).
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
@@ -82,7 +83,9 @@ class WorldModelConfig:
     def from_json(d: dict[str, Any]) -> "WorldModelConfig":
         enc = dict(d["encoder"])
         enc["cameras"] = tuple(enc["cameras"])
-        return WorldModelConfig(name=d["name"], encoder=EncoderConfig(**enc), predictor=PredictorConfig(**d["predictor"]))
+        return WorldModelConfig(
+            name=d["name"], encoder=EncoderConfig(**enc), predictor=PredictorConfig(**d["predictor"])
+        )
 
     def with_overrides(
         self,
@@ -106,9 +109,7 @@ WORLD_MODEL_CONFIGS: dict[str, WorldModelConfig] = {
     # 64 px -> 4x4 = 16 tokens of width 64; a 2-layer, 64-wide predictor; a 10-step chunk in 2 blocks.
     "tiny": WorldModelConfig(
         name="tiny",
-        encoder=EncoderConfig(
-            crop_size=64, hidden_size=64, num_hidden_layers=2, num_attention_heads=4, mlp_ratio=2.0
-        ),
+        encoder=EncoderConfig(crop_size=64, hidden_size=64, num_hidden_layers=2, num_attention_heads=4, mlp_ratio=2.0),
         predictor=PredictorConfig(depth=2, width=64, heads=4, mlp_ratio=2.0, horizon=10, num_blocks=2),
     ),
     # Paper scale: V-JEPA 2 ViT-L/16 at 256 px (256 tokens x 1024 per camera), V-JEPA 2-AC predictor.

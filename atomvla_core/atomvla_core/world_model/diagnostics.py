@@ -11,6 +11,7 @@ half; chance = 0.5). Two figures:
   - `ranking_acc_latent`: r with alpha = 0 (E_sub and E_goal only). This is the world model's own
     figure: a predictor that ignores the actions ties every pair (0.5).
 """
+
 from __future__ import annotations
 
 from dataclasses import replace
@@ -46,7 +47,9 @@ def validation_l1(
     return {k: v / n for k, v in sums.items()}
 
 
-def perturbed_chunks(expert: torch.Tensor, joint_std: np.ndarray, n: int, sigma: float, rng: np.random.Generator) -> torch.Tensor:
+def perturbed_chunks(
+    expert: torch.Tensor, joint_std: np.ndarray, n: int, sigma: float, rng: np.random.Generator
+) -> torch.Tensor:
     """(N, 14) expert -> (n, N, 14): a ramped random offset of sigma per-joint stds at the last step."""
     N = expert.shape[0]
     ramp = torch.linspace(1.0 / N, 1.0, N)[None, :, None]
@@ -84,7 +87,10 @@ def ranking_accuracy(
         part = picks[s : s + batch_states]
         targets = [state_targets(episodes[e], latents[e], t, wm.horizon) for e, t in part]
         cands = torch.stack(
-            [torch.cat([tg.expert[None], perturbed_chunks(tg.expert, wm.norm.std, n_perturbed, sigma, rng)]) for tg in targets]
+            [
+                torch.cat([tg.expert[None], perturbed_chunks(tg.expert, wm.norm.std, n_perturbed, sigma, rng)])
+                for tg in targets
+            ]
         )
         acc_full += float(_pair_accuracy(full.score(targets, cands).reward)) * len(part)
         acc_lat += float(_pair_accuracy(latent_only.score(targets, cands).reward)) * len(part)

@@ -13,6 +13,7 @@ to float32), and encode_images rounds through float16 too, so every path gives t
 The relative error of float16 on unit-scale values (~5e-4) is far below the L1 distances the
 reward compares.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -99,7 +100,9 @@ class LatentEncoder(torch.nn.Module):
             raise ValueError(f"expected images (B, H, W, 3), got {tuple(x.shape)}")
         x = x.to(self._mean.device).permute(0, 3, 1, 2).float().div_(255.0)
         if x.shape[-2:] != (self.crop_size, self.crop_size):
-            x = F.interpolate(x, size=(self.crop_size, self.crop_size), mode="bilinear", antialias=True, align_corners=False)
+            x = F.interpolate(
+                x, size=(self.crop_size, self.crop_size), mode="bilinear", antialias=True, align_corners=False
+            )
         x = (x - self._mean) / self._std
         return x.unsqueeze(1).expand(-1, self.tubelet_size, -1, -1, -1)
 

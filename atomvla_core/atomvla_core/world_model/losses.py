@@ -1,4 +1,5 @@
 """V-JEPA 2-AC training losses: L1 teacher forcing + L1 autoregressive rollout (means per element)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -7,6 +7,7 @@ Checkpoint directory (no pickle anywhere):
                        (tiny / random-init encoders must travel with the predictor trained on them)
   normalization.json   per-joint mean and std (14-D order of JOINT_NAMES) of states and actions
 """
+
 from __future__ import annotations
 
 import json
@@ -99,7 +100,9 @@ class LatentWorldModel(torch.nn.Module):
         doc = {"format": FORMAT, "version": VERSION, "config": self.config.to_json(), "train": train_info or {}}
         (out / "config.json").write_text(json.dumps(doc, indent=2))
         (out / "normalization.json").write_text(json.dumps(self.norm.to_json(), indent=2))
-        save_file({k: v.detach().contiguous() for k, v in self.predictor.state_dict().items()}, str(out / "model.safetensors"))
+        save_file(
+            {k: v.detach().contiguous() for k, v in self.predictor.state_dict().items()}, str(out / "model.safetensors")
+        )
         if not self.config.encoder.pretrained_dir:
             save_file(self.encoder.encoder_state_dict(), str(out / "encoder.safetensors"))
         return out
@@ -111,14 +114,18 @@ class LatentWorldModel(torch.nn.Module):
         path = Path(path)
         cfg_file = path / "config.json"
         if not cfg_file.is_file():
-            raise FileNotFoundError(f"{path} is not a world-model checkpoint (no config.json); train one with `atomvla train world-model`")
+            raise FileNotFoundError(
+                f"{path} is not a world-model checkpoint (no config.json); train one with `atomvla train world-model`"
+            )
         pickles = [p.name for p in path.iterdir() if p.suffix in {".pt", ".pth", ".bin", ".pkl", ".ckpt"}]
         if not (path / "model.safetensors").is_file():
             extra = f" (found {pickles}; pickle files are refused: they can run arbitrary code)" if pickles else ""
             raise FileNotFoundError(f"{path}: no model.safetensors{extra}")
         doc = json.loads(cfg_file.read_text())
         if doc.get("format") != FORMAT:
-            raise ValueError(f"{cfg_file}: format {doc.get('format')!r} is not {FORMAT!r} (is this a policy checkpoint?)")
+            raise ValueError(
+                f"{cfg_file}: format {doc.get('format')!r} is not {FORMAT!r} (is this a policy checkpoint?)"
+            )
         config = WorldModelConfig.from_json(doc["config"])
         norm = JointNormalization.from_json(json.loads((path / "normalization.json").read_text()))
         enc_state = None

@@ -25,6 +25,7 @@ equivalent for a fixed token grid and a fixed number of blocks). The output is r
 z_hat_{j+1} = z_j + out(h_j), with `out` zero-initialised: training starts from "nothing
 changes" (the copy baseline) and only has to learn what the actions change.
 """
+
 from __future__ import annotations
 
 import torch

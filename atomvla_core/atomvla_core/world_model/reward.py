@@ -24,6 +24,7 @@ group-normalised advantages) is the same as with sums up to a re-weighting of th
 b(t): the first frame after the subtask covering t ends (end_frame + 1, clipped to T-1); in the
 last subtask, or in an episode without subtask annotations, b(t) = T-1 (the goal frame).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

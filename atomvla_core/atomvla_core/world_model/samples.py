@@ -1,4 +1,5 @@
 """Training / validation samples of the world model: (episode, frame t) -> predictor inputs and targets."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -7,6 +7,7 @@ arm's 7 joints). The arm moves through random waypoints (one subtask per segment
 real data); the commanded action is the eased waypoint path plus a slow random wobble, and the
 state tracks it with a first-order lag.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,7 +25,13 @@ _PAIRS = {
     "wrist_left": [(0, 1), (2, 3), (4, 5), (6, 0), (1, 2), (3, 4), (5, 6)],
     "wrist_right": [(7, 8), (9, 10), (11, 12), (13, 7), (8, 9), (10, 11), (12, 13)],
 }
-_SUBTASK_NAMES = ("Move arm to the red cube", "Pick up red cube", "Move arm to the bowl", "Place red cube into bowl", "Move arm to home")
+_SUBTASK_NAMES = (
+    "Move arm to the red cube",
+    "Pick up red cube",
+    "Move arm to the bowl",
+    "Place red cube into bowl",
+    "Move arm to home",
+)
 
 
 def render_state_images(states: np.ndarray, camera: str, size: int = 64, radius: float = 0.2) -> np.ndarray:
@@ -81,7 +88,8 @@ def synthetic_episode(
     for t in range(1, frames):
         state[t] = state[t - 1] + tracking_gain * (action[t - 1] - state[t - 1])
     subtasks = [
-        Subtask(_SUBTASK_NAMES[k % len(_SUBTASK_NAMES)], int(bounds[k]), int(bounds[k + 1] - 1)) for k in range(n_subtasks)
+        Subtask(_SUBTASK_NAMES[k % len(_SUBTASK_NAMES)], int(bounds[k]), int(bounds[k + 1] - 1))
+        for k in range(n_subtasks)
     ]
     return Episode(
         instruction="put the red cube into the bowl",
