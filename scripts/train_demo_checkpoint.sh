@@ -2,20 +2,23 @@
 # Rebuild checkpoints/demo from scratch, the way it was made: scripted-expert demos in the MuJoCo
 # sim (training seeds all < 1000: seeds >= 1000 are held out for evaluation) -> LeRobot v3 dataset
 # (head camera, ground-truth subtasks from the expert) -> SFT of the "demo" config (head view
-# 96x160 without patch merge, context positions) for STEPS steps on 2 CPU processes (torchrun + DDP
+# 96x160 without patch merge, context positions) on a cosine schedule of STEPS steps, stopped after
+# STOP of them (the lr is then ~4 % of its peak; the committed run stopped there to leave time to
+# evaluate it), on 2 CPU processes (torchrun + DDP
 # over gloo; the global batch and every step's noise do not depend on the process count), with
 # state noise 0.2 and state dropout 0.3 on the proprioception (without them the policy copied its
 # own motion and ignored where the cube was: good open-loop, 0 % closed-loop).
 # Demos: NONE unperturbed layouts (seeds 0..NONE-1) and POS layouts under the `position`
 # perturbation (seeds 500..500+POS-1), so the policy has seen the extended regions too.
-# On 2 CPU cores: ~35 min collect, ~8 min export, ~65 min train (8000 steps).
-# Env: NONE (275), POS (75), STEPS (8000), NPROC (2), WORK (runs/demo_data).
+# On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min train (7000 steps at ~1.4 steps/s).
+# Env: NONE (275), POS (75), STEPS (8000), STOP (7000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
 NONE=${NONE:-275}
 POS=${POS:-75}
 STEPS=${STEPS:-8000}
+STOP=${STOP:-7000}
 NPROC=${NPROC:-2}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
@@ -30,7 +33,7 @@ half=$(( NONE / 2 ))
 wait
 .venv/bin/atomvla dataset export "$WORK/demos" --cameras head --out "$WORK/dataset" --overwrite
 .venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
-  --dataset "$WORK/dataset" --steps "$STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 --lr 5e-4 \
+  --dataset "$WORK/dataset" --steps "$STEPS" --stop-after "$STOP" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 --lr 5e-4 \
   --state-noise 0.2 --state-dropout 0.3 --log-every 50 --save-every 1000 --out "$WORK/checkpoint" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
