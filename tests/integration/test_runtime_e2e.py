@@ -70,7 +70,15 @@ def _input_size(ckpt: Path) -> tuple[int, int]:
     return int(h), int(w)
 
 
-def _stack(start_node, ckpt: Path, *, policy: dict | None = None, sim: dict | None = None, monitor: dict | None = None):
+def _stack(
+    start_node,
+    ckpt: Path,
+    *,
+    policy: dict | None = None,
+    sim: dict | None = None,
+    monitor: dict | None = None,
+    camera: dict | None = None,
+):
     procs = {
         # the head at the demos' 320x180, resized by camera_node to the checkpoint's input size
         "sim_robot_node": start_node(
@@ -85,7 +93,9 @@ def _stack(start_node, ckpt: Path, *, policy: dict | None = None, sim: dict | No
                 **(sim or {}),
             },
         ),
-        "camera_node": start_node("camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0]),
+        "camera_node": start_node(
+            "camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0], **(camera or {})
+        ),
         "policy_node": start_node("policy_node", checkpoint=str(ckpt), **(policy or {})),
         "subtask_monitor_node": start_node("subtask_monitor_node", **(monitor or {})),
         "streamer_node": start_node("streamer_node"),
@@ -101,7 +111,16 @@ def _instruct(node) -> None:
 
 def test_stack_streams_within_limits_without_starvation(ros_node, start_node, spin_until, demo_checkpoint):
     probe = Probe(ros_node)
-    procs = _stack(start_node, demo_checkpoint, monitor={"subtask_timeout_s": 8.0})
+    # as `atomvla run sim` runs it: only the view the checkpoint reads is rendered and ingested
+    # (launcher.build_specs); the two unused 160x90 wrist views cost the policy ~1/3 of a core here
+    procs = _stack(
+        start_node,
+        demo_checkpoint,
+        monitor={"subtask_timeout_s": 8.0},
+        sim={"cameras.wrist_left.rate_hz": 0.0, "cameras.wrist_right.rate_hz": 0.0},
+        camera={"cameras": ["head"]},
+        policy={"cameras": ["head"]},
+    )
     _instruct(ros_node)
     assert spin_until(ros_node, lambda: int(probe.value("policy_node", "chunks", "0") or 0) > 0, 60), (
         f"no chunk within 60 s; diagnostics: {probe.diag.get('policy_node')}"

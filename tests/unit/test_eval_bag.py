@@ -234,7 +234,8 @@ def test_subtask_timeline_annotated_vs_monitor(tmp_path, monkeypatch):
         return q
 
     monkeypatch.setattr(synthetic, "joint_trajectory", grasping)
-    ep = write_synthetic_episode(tmp_path / "ep.mcap", duration_s=3.0, image_size=(32, 24))
+    # 5 s: the monitor ends "Pick up" pick_lift_s (2 s) after the grasp it detects at ~1.9 s
+    ep = write_synthetic_episode(tmp_path / "ep.mcap", duration_s=5.0, image_size=(32, 24))
     probe = evaluate_bag(ep.path, RampPolicy(), BagEvalConfig(fps=FPS, subtask_source="none"))
     T = probe.frames
     assert probe.annotated is None and probe.policy_subtasks == [""] * T
