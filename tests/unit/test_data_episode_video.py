@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import av
 import numpy as np
 import pytest
 
@@ -68,7 +69,6 @@ def test_contact_sheet_is_a_grid_of_evenly_spaced_frames(tmp_path):
 
 
 def test_mp4_has_every_frame_at_the_recorded_rate(tmp_path):
-    av = pytest.importorskip("av")
     out = write_camera_video(_episode(tmp_path / "ep.mcap"), tmp_path / "ep.mp4")
     with av.open(str(out)) as c:
         s = c.streams.video[0]
