@@ -10,8 +10,14 @@
 # own motion and ignored where the cube was: good open-loop, 0 % closed-loop).
 # Demos: NONE unperturbed layouts (seeds 0..NONE-1) and POS layouts under the `position`
 # perturbation (seeds 500..500+POS-1), so the policy has seen the extended regions too.
-# On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min train (7000 steps at ~1.4 steps/s).
-# Env: NONE (275), POS (75), STEPS (8000), STOP (7000), NPROC (2), WORK (runs/demo_data).
+# Stage 2 (the committed checkpoint): warm start from stage 1 with the object-probe loss
+# (--object-loss OBJ_WEIGHT: a training-only readout of where the bowl and the cube are, from the
+# head's context; stage 1 alone placed the cube near where it picked it up, not in the bowl), on
+# a fresh cosine schedule of OBJ_STEPS steps at OBJ_LR.
+# On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
+# ~45 min stage 2.
+# Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
+# OBJ_WEIGHT (0.2), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -20,6 +26,9 @@ POS=${POS:-75}
 STEPS=${STEPS:-8000}
 STOP=${STOP:-7000}
 NPROC=${NPROC:-2}
+OBJ_STEPS=${OBJ_STEPS:-3500}
+OBJ_LR=${OBJ_LR:-3e-4}
+OBJ_WEIGHT=${OBJ_WEIGHT:-0.2}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
 if [ "$NONE" -gt 500 ] || [ "$POS" -gt 500 ]; then echo "NONE and POS must be <= 500 (seeds >= 1000 are held out)" >&2; exit 2; fi
@@ -35,7 +44,11 @@ wait
 .venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
   --dataset "$WORK/dataset" --steps "$STEPS" --stop-after "$STOP" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 200 --lr 5e-4 \
   --state-noise 0.2 --state-dropout 0.3 --log-every 50 --save-every 1000 --out "$WORK/checkpoint" --overwrite
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset" --steps "$OBJ_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$OBJ_LR" \
+  --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint" \
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_objects" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-cp -r "$WORK/checkpoint"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+cp -r "$WORK/checkpoint_objects"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
 echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"

@@ -507,6 +507,12 @@ def train_sft_cmd(
         max=0.99,
         help="Probability that a training sample's state is zeroed (the head must read the pose from the images).",
     ),
+    object_loss: float = typer.Option(
+        0.0,
+        min=0.0,
+        help="Weight of the auxiliary object-position loss: a training-only readout of where the bowl and the cube "
+        "are on the table, from the head's context (sim demos only: targets from their layouts; 0: off).",
+    ),
     init: Optional[Path] = typer.Option(
         None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."
     ),
@@ -539,6 +545,7 @@ def train_sft_cmd(
             input_mode=input_mode,
             chunk_size=chunk_size,
             context_positions=context_positions,
+            object_probe=object_loss > 0,
             resume=resume,
             overwrite=overwrite,
             batch_size=batch_size,
@@ -557,6 +564,7 @@ def train_sft_cmd(
             progress=progress,
             state_noise=state_noise,
             state_dropout=state_dropout,
+            object_loss_weight=object_loss,
             init_from=str(init) if init else None,
             stop_after=stop_after,
         )

@@ -122,6 +122,9 @@ class PolicyConfig:
     head: ActionHeadConfig = ActionHeadConfig()
     flow: FlowConfig = FlowConfig()
     normalization: NormalizationKind = "mean_std"
+    # A training-only readout of the task objects' table positions from the head's context
+    # (model/object_probe.py), trained by SFT's --object-loss; inference never runs it.
+    object_probe: bool = False
 
     def replace(self, **changes: Any) -> "PolicyConfig":
         """Copy with top-level fields or dotted sub-fields changed: replace(**{"backbone.trainable": False})."""
@@ -152,6 +155,7 @@ class PolicyConfig:
                 head=ActionHeadConfig(**d.get("head", {})),
                 flow=FlowConfig(**d.get("flow", {})),
                 normalization=d.get("normalization", "mean_std"),
+                object_probe=bool(d.get("object_probe", False)),
             )
         except (KeyError, TypeError) as e:
             raise ValueError(f"not a valid policy config ({e}); was it written by another version?") from e

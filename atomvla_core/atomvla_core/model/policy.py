@@ -23,6 +23,7 @@ from atomvla_core.model.backbone import MODEL_INPUT_KEYS, QwenVLBackbone, read_w
 from atomvla_core.model.config import PolicyConfig
 from atomvla_core.model.flow import EulerSampler, Sampler, SampleResult, VelocityFn, flow_matching_loss, interpolate
 from atomvla_core.model.normalization import Normalizer
+from atomvla_core.model.object_probe import ObjectProbe
 from atomvla_core.model.processor import PolicyProcessor
 from atomvla_core.robot.spec import ACTION_DIM
 
@@ -62,6 +63,7 @@ class AtomVLAPolicy(nn.Module):
         self.head = head
         self.normalizer = normalizer or Normalizer.default()
         self.sampler: Sampler = EulerSampler()
+        self.object_probe = ObjectProbe(config.head.width, config.head.num_heads) if config.object_probe else None
 
     # -- construction
     @classmethod
@@ -151,19 +153,29 @@ class AtomVLAPolicy(nn.Module):
         actions_normalized: torch.Tensor,
         noise: torch.Tensor,
         tau: torch.Tensor,
-    ) -> torch.Tensor:
+        objects: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
         """The SFT loss. noise (B, R, N, A) and tau (B, R): R repeated diffusion steps per sample that
-        share one backbone pass (method.md's gradient-variance reduction)."""
+        share one backbone pass (method.md's gradient-variance reduction). With `objects`
+        ((B, 4) table positions in metres, (B, 4) validity; needs config.object_probe) it returns
+        (flow loss, object-probe loss)."""
         B, R = tau.shape
         ctx = self.encode(inputs, state_normalized)
-        projected = self.head.project_context(ctx.features).repeat_interleave(R, dim=0)
+        context = self.head.project_context(ctx.features)
+        object_loss = None
+        if objects is not None:
+            if self.object_probe is None:
+                raise ValueError("object targets given but the policy has no object probe (config.object_probe)")
+            object_loss = self.object_probe.loss(context, ctx.mask, *objects)
+        projected = context.repeat_interleave(R, dim=0)
         mask = ctx.mask.repeat_interleave(R, dim=0)
         state = ctx.state.repeat_interleave(R, dim=0)
         a = actions_normalized.to(self.device).repeat_interleave(R, dim=0)
         eps = noise.to(self.device).reshape(B * R, *noise.shape[2:])
         t = tau.to(self.device).reshape(B * R)
         v = self.head(interpolate(a, eps, t), t, state, projected, mask)
-        return flow_matching_loss(v, a, eps)
+        flow = flow_matching_loss(v, a, eps)
+        return flow if object_loss is None else (flow, object_loss)
 
     # -- sampling
     def sample(

@@ -26,10 +26,14 @@ class PolicySample:
     actions: np.ndarray  # (N, 14) robot units
     instruction: str
     subtask: str
+    objects: np.ndarray | None = None  # (4,) object-probe targets in metres (train/object_targets.py)
+    objects_valid: np.ndarray | None = None  # (4,) 0/1
 
 
 class EpisodeSampleDataset(Dataset):
-    def __init__(self, episodes: Sequence[Episode], chunk_size: int, cameras: Sequence[str]) -> None:
+    def __init__(
+        self, episodes: Sequence[Episode], chunk_size: int, cameras: Sequence[str], object_targets: bool = False
+    ) -> None:
         if not episodes:
             raise ValueError("no episodes to train on")
         for i, ep in enumerate(episodes):
@@ -43,6 +47,11 @@ class EpisodeSampleDataset(Dataset):
         self.chunk_size = chunk_size
         self.cameras = tuple(cameras)
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(len(ep))]
+        self.object_targets = None
+        if object_targets:
+            from atomvla_core.train.object_targets import episode_object_targets
+
+            self.object_targets = [episode_object_targets(ep) for ep in self.episodes]
 
     def __len__(self) -> int:
         return len(self.index)
@@ -56,6 +65,8 @@ class EpisodeSampleDataset(Dataset):
             actions=ep.action_chunk(t, self.chunk_size),
             instruction=ep.instruction,
             subtask=ep.subtask_at(t),
+            objects=None if self.object_targets is None else self.object_targets[e][0][t],
+            objects_valid=None if self.object_targets is None else self.object_targets[e][1][t],
         )
 
     def states_and_actions(self) -> tuple[np.ndarray, np.ndarray]:
@@ -68,13 +79,17 @@ class TrainBatch:
     inputs: dict[str, torch.Tensor]  # backbone inputs (PolicyProcessor output)
     state: torch.Tensor  # (B, 14) normalised
     actions: torch.Tensor  # (B, N, 14) normalised
+    objects: tuple[torch.Tensor, torch.Tensor] | None = None  # (B, 4) metres, (B, 4) validity
 
     def __len__(self) -> int:
         return self.state.shape[0]
 
     def to(self, device: torch.device | str) -> "TrainBatch":
         return TrainBatch(
-            {k: v.to(device) for k, v in self.inputs.items()}, self.state.to(device), self.actions.to(device)
+            {k: v.to(device) for k, v in self.inputs.items()},
+            self.state.to(device),
+            self.actions.to(device),
+            None if self.objects is None else (self.objects[0].to(device), self.objects[1].to(device)),
         )
 
 
@@ -91,8 +106,15 @@ class SampleCollator:
         )
         state = np.stack([s.state for s in samples])
         actions = np.stack([s.actions for s in samples])
+        objects = None
+        if all(s.objects is not None for s in samples):
+            objects = (
+                torch.as_tensor(np.stack([s.objects for s in samples]), dtype=torch.float32),
+                torch.as_tensor(np.stack([s.objects_valid for s in samples]), dtype=torch.float32),
+            )
         return TrainBatch(
             inputs,
             torch.as_tensor(self.normalizer.normalize_state(state), dtype=torch.float32),
             torch.as_tensor(self.normalizer.normalize_action(actions), dtype=torch.float32),
+            objects,
         )

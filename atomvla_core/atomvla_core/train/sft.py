@@ -64,6 +64,10 @@ class SFTConfig:
     # Probability that a training sample's state is replaced by zeros (the dataset mean once
     # normalised), so the head must read the arm's pose and the goal from the images alone.
     state_dropout: float = 0.0
+    # Weight of the object-probe loss (model/object_probe.py: where the bowl and the cube are on the
+    # table, read from the head's context; sim demos only). 0: off. Needs a policy config with
+    # object_probe (train sft --object-loss sets it).
+    object_loss_weight: float = 0.0
     # Warm start (a new run, not --resume): copy every weight of this checkpoint whose name and
     # shape match; only parameters the old model lacks and that start at zero (e.g. the head's
     # context positions) may be missing. The normaliser is refitted on this run's data.
@@ -89,6 +93,8 @@ class SFTConfig:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
         if not 0.0 <= self.state_dropout < 1.0:
             raise ValueError(f"state_dropout must be in [0, 1), got {self.state_dropout}")
+        if self.object_loss_weight < 0:
+            raise ValueError(f"object_loss_weight must be >= 0, got {self.object_loss_weight}")
 
 
 @dataclass
@@ -219,13 +225,24 @@ def _train(
         torch.manual_seed(cfg.seed)
     head = (policy.config if resume else policy_config).head
     bb = (policy.config if resume else policy_config).backbone
-    dataset = EpisodeSampleDataset(episodes, head.chunk_size, bb.cameras)
+    has_probe = (policy.config if resume else policy_config).object_probe
+    if has_probe != (cfg.object_loss_weight > 0):
+        raise ValueError(
+            "the policy config has an object probe but --object-loss is 0 (give its weight)"
+            if has_probe
+            else "--object-loss needs a policy config with object_probe (train sft --object-loss W sets it)"
+        )
+    dataset = EpisodeSampleDataset(episodes, head.chunk_size, bb.cameras, object_targets=has_probe)
     if not resume:
         normalizer = Normalizer.fit(*dataset.states_and_actions(), kind=policy_config.normalization)
         with torch.device(device):
             policy = AtomVLAPolicy.build(policy_config, normalizer=normalizer)
         if cfg.init_from:
             _warm_start(policy, cfg.init_from)
+        if policy.object_probe is not None and dataset.object_targets is not None:
+            from atomvla_core.train.object_targets import target_statistics
+
+            policy.object_probe.set_statistics(*map(torch.as_tensor, target_statistics(dataset.object_targets)))
         policy.train()
     if cfg.gradient_checkpointing and bb.trainable:
         policy.backbone.vlm.activation_checkpointing_enable({"use_reentrant": False})
@@ -309,18 +326,27 @@ def _train(
             jitter = torch.randn((batches.global_batch, state.shape[1]), generator=g)[info.rank :: info.world_size]
             keep = (torch.rand(batches.global_batch, generator=g) >= cfg.state_dropout)[info.rank :: info.world_size]
             state = (state + cfg.state_noise * jitter.to(device)) * keep[:, None].to(device, state.dtype)
+        object_loss = None
         with autocast:
-            loss = model(batch.inputs, state, batch.actions, noise, tau)
-        loss.backward()
+            if has_probe:
+                loss, object_loss = model(batch.inputs, state, batch.actions, noise, tau, batch.objects)
+                total = loss + cfg.object_loss_weight * object_loss
+            else:
+                total = loss = model(batch.inputs, state, batch.actions, noise, tau)
+        total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
         mean_loss = float(all_reduce_mean(loss.detach().float(), info))
+        # a collective: every rank takes part, not only the one that logs
+        mean_object_loss = None if object_loss is None else float(all_reduce_mean(object_loss.detach().float(), info))
         if not math.isfinite(mean_loss):
             raise FloatingPointError(f"loss is {mean_loss} at step {step}; lower --lr or check the data")
         losses.append(mean_loss)
         bar.update(1)
-        bar.set_postfix(loss=f"{mean_loss:.4f}")
+        bar.set_postfix(
+            loss=f"{mean_loss:.4f}", **({"objects": f"{mean_object_loss:.3f}"} if mean_object_loss is not None else {})
+        )
         if info.is_main and ((step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps):
             now = time.perf_counter()
             metrics.log(
@@ -328,6 +354,7 @@ def _train(
                     "step": step + 1,
                     "loss": mean_loss,
                     "grad_norm": float(grad_norm),
+                    **({"object_loss": mean_object_loss} if mean_object_loss is not None else {}),
                     "lr": lr,
                     "samples_per_s": batches.global_batch / max(now - t_last, 1e-9),
                     "epoch": step // batches.steps_per_epoch,
@@ -357,7 +384,8 @@ def _warm_start(policy: AtomVLAPolicy, checkpoint: str | Path) -> None:
     bad = [k for k, v in weights.items() if k in own and own[k].shape != v.shape]
     unknown = [k for k in weights if k not in own]
     missing = [k for k in own if k not in weights]
-    nonzero = [k for k in missing if torch.count_nonzero(own[k])]
+    # the object probe is a training-only readout: a warm start may add a fresh one
+    nonzero = [k for k in missing if not k.startswith("object_probe.") and torch.count_nonzero(own[k])]
     if bad or unknown or nonzero:
         raise ValueError(
             f"--init {checkpoint} does not fit this config: shape mismatch {bad[:5]}, unknown {unknown[:5]}, "

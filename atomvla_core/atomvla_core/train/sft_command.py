@@ -34,6 +34,7 @@ def sft_command(
     input_mode: str | None = None,
     chunk_size: int | None = None,
     context_positions: int | None = None,
+    object_probe: bool = False,
     resume: bool = False,
     overwrite: bool = False,
     **sft_options,
@@ -54,6 +55,8 @@ def sft_command(
         changes["head.chunk_size"] = chunk_size
     if context_positions is not None:
         changes["head.context_positions"] = context_positions
+    if object_probe and not resume:  # a resumed run keeps its saved probe
+        changes["object_probe"] = True
     if changes:
         policy_config = policy_config.replace(**changes)
     if resume and changes:
