@@ -1,9 +1,20 @@
 #!/usr/bin/env bash
 # Run every benchmark (they print medians and ratios; none asserts). Usage: make bench
+# A crashing benchmark does not stop the others, but makes the run fail (listed at the end).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
+failed=()
 for b in benchmarks/*.py; do
   echo "=== $b"
-  loopback_only .venv/bin/python "$b" || echo "[bench] $b failed (rc=$?)"
+  rc=0
+  loopback_only .venv/bin/python "$b" || rc=$?
+  if [ "$rc" -ne 0 ]; then
+    echo "[bench] $b failed (rc=$rc)" >&2
+    failed+=("$b")
+  fi
 done
+if [ "${#failed[@]}" -gt 0 ]; then
+  echo "[bench] ${#failed[@]} benchmark(s) failed: ${failed[*]}" >&2
+  exit 1
+fi

@@ -154,6 +154,31 @@ def _arm(probe: Probe, side: str) -> np.ndarray:
     return np.asarray(probe.last[f"arm_{side}"].position[:6])
 
 
+def _wait_for_feedback(probe: Probe, log: Path) -> None:
+    """Each test may run alone (pytest -k): wait for the shim's feedback rather than assume an
+    earlier test did."""
+    keys = ("arm_left", "arm_right", "gripper_left", "gripper_right")
+    assert probe.spin_until(lambda: all(k in probe.last for k in keys), 30.0), (
+        f"no feedback from the shim; log:\n{log.read_text()}"
+    )
+
+
+RIGHT_TARGET = np.array([0.4, 1.0, -1.1, 0.3, -0.2, 0.5])
+RIGHT_GRIPPER = 40.0
+
+
+def _drive_right_arm(probe: Probe) -> bool:
+    """Command the right arm and gripper to RIGHT_TARGET / RIGHT_GRIPPER until they get there."""
+    return probe.spin_until(
+        lambda: (
+            np.abs(_arm(probe, "right") - RIGHT_TARGET).max() < 0.01
+            and abs(probe.last["gripper_right"].position[0] - RIGHT_GRIPPER) < 1.5
+        ),
+        10.0,
+        publish=lambda: (probe.send_arm("right", RIGHT_TARGET), probe.send_gripper("right", [RIGHT_GRIPPER])),
+    )
+
+
 def test_feedback_and_task_info_arrive(shim):
     proc, probe, log = shim
     ok = probe.spin_until(
@@ -186,17 +211,10 @@ def test_feedback_and_task_info_arrive(shim):
 
 
 def test_joint_and_gripper_targets_converge(shim):
-    proc, probe, _ = shim
-    target = np.array([0.4, 1.0, -1.1, 0.3, -0.2, 0.5])
-    ok = probe.spin_until(
-        lambda: (
-            np.abs(_arm(probe, "right") - target).max() < 0.01
-            and abs(probe.last["gripper_right"].position[0] - 40.0) < 1.5
-        ),
-        10.0,
-        publish=lambda: (probe.send_arm("right", target), probe.send_gripper("right", [40.0])),
-    )
-    err = np.abs(_arm(probe, "right") - target).max()
+    proc, probe, log = shim
+    _wait_for_feedback(probe, log)
+    ok = _drive_right_arm(probe)
+    err = np.abs(_arm(probe, "right") - RIGHT_TARGET).max()
     assert ok, f"right arm error {err:.4f} rad, gripper {probe.last['gripper_right'].position[0]:.1f}"
     assert np.allclose(_arm(probe, "left"), home_position()[:6], atol=0.01)  # other arm untouched
 
@@ -216,6 +234,8 @@ def test_cameras_deliver_jpegs_of_the_configured_size(shim):
 
 def test_malformed_commands_are_rejected_and_the_node_keeps_running(shim):
     proc, probe, log = shim
+    _wait_for_feedback(probe, log)
+    assert _drive_right_arm(probe), "the right arm did not reach its good target first"
     held = _arm(probe, "right").copy()
     bad = [
         lambda: probe.send_arm("right", [0.1] * 5),  # wrong length
@@ -238,14 +258,16 @@ def test_malformed_commands_are_rejected_and_the_node_keeps_running(shim):
     probe.spin_until(lambda: False, 0.5)
     assert probe.count["arm_right"] > n0 + 20, "feedback stopped after bad commands"
     assert np.abs(_arm(probe, "right") - held).max() < 0.01  # the last good target is held
-    assert probe.last["gripper_right"].position[0] == pytest.approx(40.0, abs=1.5)
+    assert probe.last["gripper_right"].position[0] == pytest.approx(RIGHT_GRIPPER, abs=1.5)
     text = log.read_text()
     assert "rejected command on /motion_target/target_joint_state_arm_right" in text and "not_finite" in text
     assert text.count("wrong_length") <= 3, "warnings must be throttled"
 
 
 def test_reset_service_restores_the_episode_and_sigint_exits_cleanly(shim):
-    proc, probe, _ = shim
+    proc, probe, log = shim
+    _wait_for_feedback(probe, log)
+    assert _drive_right_arm(probe), "the right arm did not leave home before the reset"
     assert probe.reset.wait_for_service(timeout_sec=5.0)
     fut = probe.reset.call_async(Trigger.Request())
     assert probe.spin_until(fut.done, 10.0)
