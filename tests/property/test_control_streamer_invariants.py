@@ -11,6 +11,8 @@ Tolerances are numeric round-off only: REL_TOL = 1e-6 of the limit, POS_TOL = 1e
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -36,6 +38,7 @@ CHUNK_KINDS = (
     "smooth",
     "smooth",
     "smooth",
+    "fast",
     "random",
     "edge",
     "nan",
@@ -60,19 +63,27 @@ def make_chunk(
     command: np.ndarray,
     last_stamp: float | None,
     latency: float | None = None,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> ActionChunk:
+    """bounds: the envelope's (lower, upper), where "edge" chunks end exactly (default: the joint limits)."""
     n = int(rng.integers(2, 17))
     dt = float(rng.choice([1 / 15, 1 / 30, 0.1]))
     # Inference latency: the first steps are already in the past when the chunk arrives.
     stamp = now - (float(rng.uniform(0.0, 0.25)) if latency is None else latency)
-    # A random walk from the current command at up to ~1.5x the velocity limit, inside the limits.
-    steps = rng.normal(size=(n, N_DOF)) * LIM.max_velocity * dt * float(rng.uniform(0.1, 1.5))
-    q = np.clip(command + np.cumsum(steps, axis=0), LIM.lower, LIM.upper)
+    # A random walk from the current command, inside the limits: "smooth" within the velocity
+    # limit (a plausible policy), "fast" up to 1.5x it (the step-velocity check may refuse it).
+    speed = float(rng.uniform(0.1, 1.5 if kind == "fast" else 0.7))
+    steps = rng.normal(size=(n, N_DOF)) * LIM.max_velocity * dt * speed / 2.0
+    lo, hi = bounds if bounds is not None else (LIM.lower, LIM.upper)
+    q = np.clip(command + np.cumsum(steps, axis=0), lo, hi)
     if kind == "random":  # anywhere in the joint range
         q = rng.uniform(LIM.lower, LIM.upper, size=(n, N_DOF))
-    elif kind == "edge":  # straight at a joint limit, as fast as allowed
-        side = np.where(rng.random(N_DOF) < 0.5, LIM.lower, LIM.upper)
-        q = command + (side - command) * np.linspace(0.5, 1.0, n)[:, None]
+    elif (
+        kind == "edge"
+    ):  # towards the envelope's edge at 0.4x the velocity limit; joints that get there sit exactly on it
+        side = np.where(command - lo < hi - command, lo, hi)
+        travel = np.sign(side - command) * 0.4 * LIM.max_velocity * dt * np.arange(n)[:, None]
+        q = np.clip(command + travel, lo, hi)
     elif kind == "reverse":  # full-speed reversal against the current motion
         q = command + np.outer(np.linspace(0, 1, n), rng.choice([-1, 1], N_DOF) * LIM.max_velocity * n * dt)
         q = np.clip(q, LIM.lower, LIM.upper)
@@ -100,61 +111,99 @@ def make_chunk(
     return ActionChunk.uniform(q, stamp, dt, names)
 
 
+DISRUPTIONS = ("estop", "reset", "bad_feedback")
+QUIET_CYCLES = 50  # no e-stop or lagging robot before this cycle: every run first shows real motion
+HEARTBEAT = 25  # a plausible chunk every HEARTBEAT cycles, like a policy that keeps up
+
 events = st.lists(
-    st.tuples(
-        st.integers(0, 399),  # cycle at which it happens
-        st.sampled_from(CHUNK_KINDS + ("estop", "reset", "bad_feedback")),
+    st.one_of(
+        st.tuples(st.integers(0, 399), st.sampled_from(CHUNK_KINDS)),  # cycle at which it happens, what
+        st.tuples(st.integers(QUIET_CYCLES, 399), st.sampled_from(DISRUPTIONS)),
     ),
     min_size=1,
     max_size=30,
 )
 
 
-def run(seed: int, evs: list[tuple[int, str]], cfg: StreamerConfig, start: np.ndarray, cycles: int = 400):
+@dataclass
+class Run:
+    streamer: ChunkStreamer
+    cmds: np.ndarray  # (cycles, 14): cmds[k] is the command of cycle k (time k * DT)
+    estop_cycles: np.ndarray  # (cycles,) bool: an e-stop is latched (from the e-stop to the reset that released it)
+    submitted: int
+    accepted: int
+    accepted_quiet: int  # chunks accepted before QUIET_CYCLES
+
+
+def run(seed: int, evs: list[tuple[int, str]], cfg: StreamerConfig, start: np.ndarray, cycles: int = 400) -> Run:
     rng = np.random.default_rng(seed)
     s = ChunkStreamer(start, 0.0, cfg)
-    by_cycle: dict[int, list[str]] = {}
+    bounds = (s.envelope.lower, s.envelope.upper)
+    by_cycle: dict[int, list[str]] = {k: ["smooth"] for k in range(0, cycles, HEARTBEAT)}
     for k, kind in evs:
         by_cycle.setdefault(k, []).append(kind)
-    cmds, estopped, last_stamp, bad_fb = [s.command], False, None, False
-    for k in range(1, cycles):
+    cmds, latched, last_stamp, bad_fb = [], [], None, False
+    estopped = False
+    submitted = accepted = accepted_quiet = 0
+    for k in range(cycles):  # events at cycle 0 happen before its step, like any other cycle
         now = k * DT
         for kind in by_cycle.get(k, []):
             if kind == "estop":
                 s.estop(now)
                 estopped = True
             elif kind == "reset":
-                s.reset(now)
+                ok, _ = s.reset(now)
+                estopped = estopped and not ok
             elif kind == "bad_feedback":
                 bad_fb = not bad_fb
             else:
-                chunk = make_chunk(kind, rng, now, s.command, last_stamp)
+                chunk = make_chunk(kind, rng, now, s.command, last_stamp, bounds=bounds)
+                submitted += 1
                 try:
                     s.submit(chunk, now)
                     last_stamp = chunk.stamp
+                    accepted += 1
+                    accepted_quiet += k < QUIET_CYCLES
                 except ChunkRejected:
                     pass
+        latched.append(estopped)
         fb = s.command + (0.5 if bad_fb else 0.0)  # a robot that lags far behind trips the guard
         cmds.append(s.step(now, feedback=fb))
-    return s, np.array(cmds), estopped
+    return Run(s, np.array(cmds), np.array(latched), submitted, accepted, accepted_quiet)
 
 
-def check_invariants(s: ChunkStreamer, cmds: np.ndarray, estopped: bool, start: np.ndarray) -> None:
+def _window_touches(flags: np.ndarray, order: int) -> np.ndarray:
+    """For each order-th finite difference (over cycles i..i+order): does its window touch a flagged cycle?"""
+    n = len(flags) - order
+    return np.array([flags[i : i + order + 1].any() for i in range(n)])
+
+
+def check_invariants(r: Run, start: np.ndarray) -> None:
+    s, cmds = r.streamer, r.cmds
     env = s.envelope
     lo, hi = np.minimum(env.lower, start), np.maximum(env.upper, start)
     assert np.all(np.isfinite(cmds))
     assert np.all(cmds >= lo - POS_TOL), f"below limit by {np.max(lo - cmds):.3g}"
     assert np.all(cmds <= hi + POS_TOL), f"above limit by {np.max(cmds - hi):.3g}"
-    lim = env.stopping if estopped else env.following
+    # the scaled (following) limits hold everywhere except where an e-stop is latched: there the
+    # full (stopping) limits, per segment, not for the whole run once one e-stop happened
     v, a, j = finite_differences(cmds, DT)
-    for name, d, m in (
-        ("velocity", v, lim.max_velocity),
-        ("acceleration", a, lim.max_acceleration),
-        ("jerk", j, lim.max_jerk),
-    ):
+    for order, (name, d) in enumerate((("velocity", v), ("acceleration", a), ("jerk", j)), start=1):
+        stop = _window_touches(r.estop_cycles, order)
+        attr = ("max_velocity", "max_acceleration", "max_jerk")[order - 1]
+        m = np.where(stop[:, None], getattr(env.stopping, attr), getattr(env.following, attr))
         ratio = np.max(np.abs(d) / m)
         assert ratio <= 1 + REL_TOL, f"finite-difference {name} at {ratio:.6f} x its limit"
     assert s.status().planner.get("hard_clips", 0) == 0
+
+
+def check_exercised(r: Run) -> None:
+    """Not vacuous: chunks were accepted and the robot moved before any disruption could happen."""
+    quiet = r.cmds[:QUIET_CYCLES]
+    moving = np.abs(np.diff(quiet, axis=0)).max(axis=1) > 1e-6
+    assert r.accepted_quiet >= 1, f"no chunk accepted in the first {QUIET_CYCLES} cycles"
+    assert moving.mean() >= 0.5, f"the command moved on only {moving.mean():.0%} of the first {QUIET_CYCLES} cycles"
+    assert r.accepted >= 2, f"{r.accepted} of {r.submitted} chunks accepted"
 
 
 def start_pose(rng: np.random.Generator, env_lower: np.ndarray, env_upper: np.ndarray) -> np.ndarray:
@@ -167,8 +216,9 @@ def test_any_chunk_sequence_keeps_limits(seed, evs, scale):
     cfg = StreamerConfig(safety=SafetyConfig(limit_scale=scale))
     s0 = ChunkStreamer(home_position(), 0.0, cfg)
     start = start_pose(np.random.default_rng(seed + 1), s0.envelope.lower, s0.envelope.upper)
-    s, cmds, estopped = run(seed, evs, cfg, start)
-    check_invariants(s, cmds, estopped, start)
+    r = run(seed, evs, cfg, start)
+    check_exercised(r)
+    check_invariants(r, start)
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -182,8 +232,9 @@ def test_limits_hold_even_when_the_plausibility_checks_let_everything_through(se
     )
     s0 = ChunkStreamer(home_position(), 0.0, cfg)
     start = start_pose(np.random.default_rng(seed + 2), s0.envelope.lower, s0.envelope.upper)
-    s, cmds, estopped = run(seed, evs, cfg, start)
-    check_invariants(s, cmds, estopped, start)
+    r = run(seed, evs, cfg, start)
+    check_exercised(r)
+    check_invariants(r, start)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -208,3 +259,26 @@ def test_chunk_switches_mid_motion_keep_velocity_and_acceleration_continuous(see
     lim = s.envelope.following
     assert np.max(np.abs(np.diff(v, axis=0)) / (lim.max_acceleration * DT)) <= 1 + REL_TOL
     assert np.max(np.abs(np.diff(a, axis=0)) / (lim.max_jerk * DT)) <= 1 + REL_TOL
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([1.0, 0.6]))
+def test_chunks_ending_exactly_on_the_margin_are_followed_onto_it_and_not_past_it(seed, scale):
+    cfg = StreamerConfig(safety=SafetyConfig(limit_scale=scale))
+    rng = np.random.default_rng(seed)
+    s = ChunkStreamer(home_position(), 0.0, cfg)
+    lo, hi = s.envelope.lower, s.envelope.upper
+    cmds, accepted = [], 0
+    for k in range(600):
+        now = k * DT
+        if k % 10 == 0:
+            try:
+                s.submit(make_chunk("edge", rng, now, s.command, None, latency=0.0, bounds=(lo, hi)), now)
+                accepted += 1
+            except ChunkRejected as e:
+                raise AssertionError(f"a chunk onto the margin was refused: {e}") from None
+        cmds.append(s.step(now, feedback=s.command))
+    cmds = np.array(cmds)
+    on_edge = (np.abs(cmds[-1] - lo) <= 1e-6) | (np.abs(cmds[-1] - hi) <= 1e-6)
+    assert accepted == 60 and on_edge[ARM].mean() >= 0.5, f"{on_edge.sum()} joints reached the margin"
+    assert np.all(cmds >= lo - POS_TOL) and np.all(cmds <= hi + POS_TOL)
