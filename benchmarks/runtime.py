@@ -5,9 +5,12 @@ jitter, and chunk starvation of the async scheduler against a synchronous baseli
 
 1. decode+resize of a 1280x720 JPEG to the model size: scaled libjpeg-turbo decode (ours) vs a
    full-size decode + resize (baseline), same run.
-2. starvation on a synthetic clock, with inference latencies measured on the demo checkpoint
-   here: the InferenceScheduler (async, started early from the measured latency) vs the
-   synchronous baseline (infer, execute the whole chunk, infer again).
+2. chunk scheduling on a synthetic clock, with inference latencies measured on the demo
+   checkpoint here: the InferenceScheduler (async, started early from the measured latency)
+   against what users otherwise run, on the same latency draws: LeRobot-style threshold async
+   (request when fewer than half the chunk's steps remain), fixed-period async (a request every
+   3 policy steps) and synchronous (infer, execute the whole chunk, infer again). Starvations,
+   inference count and the observation's age when its actions are used.
 3. the live stack in the MuJoCo sim (atomvla run sim) for a while: camera stamp -> chunk
    latency, the streamer's control-period p99 with the policy running.
 """
@@ -70,46 +73,114 @@ def measured_latencies(n: int = 40) -> np.ndarray:
     return np.asarray(out)
 
 
+TICK = 0.005  # synthetic clock step of the starvation simulation
+
+
+def simulate_trigger(
+    should_start, on_done, draw, seconds: float, horizon: int, dt: float, sync: bool = False
+) -> dict[str, float]:
+    """One chunking strategy on a synthetic clock. A chunk computed from the observation at time
+    `obs` holds steps for obs + i * dt, i < horizon; the newest arrived chunk is in use; the robot
+    starves whenever no arrived chunk covers `now`. should_start(now, cover_end) decides when to
+    take an observation and start an inference (one at a time); sync=True: the robot waits while
+    the policy infers and then runs the whole chunk (cover starts when the chunk arrives)."""
+    now, busy_until, obs, cover_end, cur_obs = 0.0, None, 0.0, None, None
+    starved, starve_events, ages, infers, was_covered = 0.0, 0, [], 0, False
+    while now < seconds:
+        if busy_until is not None and now >= busy_until:
+            start = now if sync else obs  # synchronous: the chunk's steps start when it arrives
+            cover_end, cur_obs, busy_until = start + (horizon - 1) * dt, obs, None
+            on_done(now, obs)
+        if busy_until is None and should_start(now, cover_end):
+            obs, busy_until = now, now + draw()
+            infers += 1
+        covered = cover_end is not None and now <= cover_end
+        if covered:
+            ages.append(now - cur_obs)
+        elif now > 0.5:  # the first chunk's latency is start-up, not starvation
+            starved += TICK
+            starve_events += was_covered
+        was_covered = covered
+        now += TICK
+    a = np.asarray(ages) if ages else np.zeros(1)
+    return {
+        "starvations": starve_events,
+        "uncovered_s": starved,
+        "inferences": infers,
+        "age_p50_ms": float(np.median(a) * 1e3),
+        "age_p90_ms": float(np.percentile(a, 90) * 1e3),
+    }
+
+
 def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10, dt: float = 1 / 15) -> None:
     from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
 
-    rng = np.random.default_rng(0)
     print(
-        f"2) starvation over {seconds:.0f} s of synthetic clock, 10-step chunks at 15 Hz, latencies drawn from"
-        f" {len(lat)} measured inferences (p50 {np.median(lat) * 1e3:.1f} ms, max {lat.max() * 1e3:.1f} ms)"
+        f"2) chunk scheduling over {seconds:.0f} s of synthetic clock, {horizon}-step chunks at {1 / dt:.0f} Hz,"
+        f" latencies drawn from {len(lat)} measured inferences (p50 {np.median(lat) * 1e3:.1f} ms,"
+        f" max {lat.max() * 1e3:.1f} ms); starvation = no chunk covers the current time;"
+        " observation age = now - the stamp of the chunk in use"
     )
     for scale in (1.0, 3.0):
-        draws = lambda scale=scale: float(rng.choice(lat)) * scale  # noqa: E731
-        # async: scheduler on a 5 ms tick, observation taken when an inference starts
-        s = InferenceScheduler(SchedulerConfig(horizon=horizon, dt=dt, min_steps_between=1, margin=0.05))
-        now, done_at, obs, uncovered = 0.0, None, None, 0.0
-        cover_end = None
-        while now < seconds:
-            if s.busy and now >= done_at:
-                s.finished(now, obs)
-                cover_end = obs + (horizon - 1) * dt
-            if not s.busy and s.should_start(now):
-                s.started(now)
-                obs, done_at = now, now + draws()
-            if cover_end is not None and now > cover_end:
-                uncovered += 0.005
-            now += 0.005
-        # synchronous: infer, then execute all N steps, then infer again (the robot waits meanwhile)
-        t, sync_starv, sync_wait = 0.0, 0, 0.0
-        while t < seconds:
-            L = draws()
-            t += L
-            sync_starv += 1
-            sync_wait += L
-            t += horizon * dt
-        print(
-            f"   latency x{scale:.0f}: async {s.starvations} starvations / {s.chunks} chunks, {uncovered:.2f} s uncovered;"
-            f" synchronous {sync_starv} waits, {sync_wait:.1f} s standing still"
-            + (
-                f" -> ratio {sync_starv / s.starvations:.1f}x more stalls synchronous"
-                if s.starvations
-                else " -> async never stalled"
+        results = {}
+        for name in ("ours", "threshold", "fixed_period", "synchronous"):
+            rng = np.random.default_rng(0)  # the same latency draws for every strategy
+
+            def draw(rng=rng, scale=scale) -> float:
+                return float(rng.choice(lat)) * scale
+
+            if name == "ours":  # InferenceScheduler: starts early from the measured latency
+                sched = InferenceScheduler(SchedulerConfig(horizon=horizon, dt=dt, min_steps_between=1, margin=0.05))
+
+                def start(now, cover_end, sched=sched) -> bool:
+                    if sched.should_start(now):
+                        sched.started(now)
+                        return True
+                    return False
+
+                def done(now, obs, sched=sched) -> None:
+                    sched.finished(now, obs)
+            elif name == "threshold":  # LeRobot async client: request when < half the chunk remains
+                k = horizon // 2
+
+                def start(now, cover_end, k=k) -> bool:
+                    return cover_end is None or (cover_end - now) / dt < k
+
+                def done(now, obs) -> None:
+                    pass
+            elif name == "fixed_period":  # a new request every 3 policy steps (0.2 s), skipped while busy
+                nxt = [0.0]
+
+                def start(now, cover_end, nxt=nxt) -> bool:
+                    if now + 1e-9 >= nxt[0]:
+                        nxt[0] = now + 3 * dt
+                        return True
+                    return False
+
+                def done(now, obs) -> None:
+                    pass
+            else:  # synchronous: infer, execute all N steps, infer again (the robot waits meanwhile)
+
+                def start(now, cover_end) -> bool:
+                    return cover_end is None or now > cover_end
+
+                def done(now, obs) -> None:
+                    pass
+
+            results[name] = simulate_trigger(start, done, draw, seconds, horizon, dt, sync=name == "synchronous")
+        print(f"   latency x{scale:.0f}:")
+        for name, r in results.items():
+            print(
+                f"     {name:13s} starvations {r['starvations']:4d}, uncovered {r['uncovered_s']:6.2f} s,"
+                f" inferences {r['inferences']:4d}, observation age at use p50 {r['age_p50_ms']:6.1f} ms"
+                f" p90 {r['age_p90_ms']:6.1f} ms"
             )
+        base = results["threshold"]
+        ours = results["ours"]
+        print(
+            f"     -> ours vs LeRobot-style threshold: starvations {ours['starvations']} vs {base['starvations']},"
+            f" observation age p50 ratio {ours['age_p50_ms'] / max(base['age_p50_ms'], 1e-9):.2f}x,"
+            f" inferences ratio {ours['inferences'] / max(base['inferences'], 1):.2f}x"
         )
 
 
