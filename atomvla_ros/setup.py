@@ -8,6 +8,8 @@ PACKAGE = "atomvla_ros"
 HERE = Path(__file__).parent
 # Every module named *_node.py is a node with a main(); one executable each.
 NODES = sorted(p.stem for p in (HERE / PACKAGE).glob("*_node.py"))
+# + tools that are not nodes: `ros2 run atomvla_ros preflight` checks the robot before a run
+EXECUTABLES = NODES + ["preflight"]
 
 
 def _files(sub: str) -> list[str]:
@@ -26,5 +28,5 @@ setup(
     ],
     python_requires=">=3.11",
     zip_safe=False,
-    entry_points={"console_scripts": [f"{n} = {PACKAGE}.{n}:main" for n in NODES]},
+    entry_points={"console_scripts": [f"{n} = {PACKAGE}.{n}:main" for n in EXECUTABLES]},
 )

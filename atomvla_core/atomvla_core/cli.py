@@ -134,6 +134,69 @@ def run_sim_cmd(
     typer.echo("\n".join(["", "=== AtomVLA sim run ==="] + summary.lines()))
 
 
+@run_app.command("robot")
+def run_robot_cmd(
+    instruction: str = typer.Option(..., help="The task for the policy, e.g. 'put the red cube into the bowl'."),
+    checkpoint: Path = typer.Option(DEMO_CHECKPOINT, help="Policy checkpoint directory."),
+    shadow: bool = typer.Option(
+        True,
+        "--shadow/--live",
+        help="--shadow (default): the streamer publishes its commands under /atomvla/shadow/... and nothing on the "
+        "vendor command topics, so you can watch what the policy would do; --live arms it: the robot moves.",
+    ),
+    duration: Optional[float] = typer.Option(None, help="Stop after this many seconds (default: run until Ctrl-C)."),
+    device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
+    window: float = typer.Option(3.0, min=0.5, help="Seconds the preflight listens to the robot."),
+    require_estop: bool = typer.Option(
+        True,
+        "--require-estop/--no-estop-check",
+        help="Preflight: require a publisher on /atomvla/estop (the operator's stop). Skip only on a bench setup.",
+    ),
+    preflight_only: bool = typer.Option(False, help="Run the preflight, print it and exit (0: passed)."),
+    record: Optional[Path] = typer.Option(None, help="Record the run (vendor topics + instruction) to this directory."),
+    log_dir: Optional[Path] = typer.Option(None, help="Write every node's output to <log_dir>/<node>.log."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the nodes' output on the terminal."),
+) -> None:
+    """The stack on the real R1 Lite (vendor drivers up, no shim): preflight (vendor topics, types and
+    rates, joint feedback inside the limits, cameras decoding, e-stop wired, robot and host clocks),
+    then camera + policy + subtask monitor + streamer. Nothing starts unless the preflight passes.
+    First bring-up: keep --shadow and watch /atomvla/shadow/... (e.g. in Foxglove), then --live.
+    Loopback-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise; honours ROS_DOMAIN_ID."""
+    import dataclasses
+    import os
+
+    if not checkpoint.is_dir():
+        raise UserError(f"checkpoint {checkpoint} not found")
+    try:
+        from atomvla_ros.launcher import RobotRunConfig, _checkpoint_inputs, run_robot
+        from atomvla_ros.preflight import run_preflight
+    except ImportError as e:
+        raise UserError(f"the ROS runtime needs rclpy (the project's .venv has it): {e}") from e
+    from atomvla_core.runtime.preflight import PreflightConfig
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    _, cameras = _checkpoint_inputs(str(checkpoint))
+    report = run_preflight(
+        cameras, dataclasses.replace(PreflightConfig(), window_s=window, require_estop=require_estop)
+    )
+    typer.echo("\n".join(report.lines()))
+    if preflight_only or not report.ok:
+        raise typer.Exit(0 if report.ok else 1)
+    summary = run_robot(
+        RobotRunConfig(
+            checkpoint=str(checkpoint),
+            instruction=instruction,
+            shadow=shadow,
+            duration=duration,
+            device=device,
+            record=str(record) if record else None,
+            log_dir=str(log_dir) if log_dir else None,
+            quiet=not verbose,
+        )
+    )
+    typer.echo("\n".join(["", f"=== AtomVLA robot run ({'shadow' if shadow else 'live'}) ==="] + summary.lines()))
+
+
 # ---- sim: MuJoCo scene, tasks, perturbations (atomvla_core.sim) ----
 @sim_app.command("snapshot")
 def sim_snapshot_cmd(

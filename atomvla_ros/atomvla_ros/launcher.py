@@ -283,3 +283,83 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
         rclpy.try_shutdown()
         devnull.close()
     return summary
+
+
+# ---- `atomvla run robot`: the stack against the real R1 Lite (no shim), after a preflight
+@dataclass(frozen=True)
+class RobotRunConfig:
+    checkpoint: str
+    instruction: str
+    shadow: bool = True  # commands under /atomvla/shadow/..., nothing on the vendor command topics
+    duration: float | None = None  # s; None: until Ctrl-C
+    device: str = "cpu"
+    image_size: tuple[int, int] | None = None  # (H, W) for camera_node; default: the checkpoint's
+    record: str | None = None
+    log_dir: str | None = None
+    quiet: bool = True
+    extra_params: dict[str, dict[str, object]] = field(default_factory=dict)
+
+
+def build_robot_specs(cfg: RobotRunConfig) -> list[ProcessSpec]:
+    """camera_node, policy_node, subtask_monitor_node, streamer_node (shadow or live) (+ recorder)."""
+    size, cameras = _checkpoint_inputs(cfg.checkpoint)
+    h, w = cfg.image_size or size
+    nodes: list[tuple[str, dict[str, object]]] = [
+        ("camera_node", {"width": w, "height": h, "cameras": cameras}),
+        ("policy_node", {"checkpoint": cfg.checkpoint, "device": cfg.device, "cameras": cameras}),
+        ("subtask_monitor_node", {}),
+        ("streamer_node", {"shadow": cfg.shadow}),
+    ]
+    if cfg.record:
+        nodes.append(("recorder_node", {"out_dir": cfg.record, "source": "atomvla run robot"}))
+    return [ProcessSpec(name, _args(name, {**params, **cfg.extra_params.get(name, {})})) for name, params in nodes]
+
+
+def run_robot(cfg: RobotRunConfig, out=sys.stdout, until=None) -> RunSummary:
+    """Start the nodes (the preflight ran before: see atomvla_ros.preflight), publish the
+    instruction, run until Ctrl-C / duration / `until()`, shut down, return the summary."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import String
+
+    from . import topics
+
+    if not Path(cfg.checkpoint).is_dir():
+        raise FileNotFoundError(f"checkpoint directory {cfg.checkpoint!r} not found")
+    specs = build_robot_specs(cfg)
+    devnull = open(os.devnull, "w")
+    sup = Supervisor(specs, out=devnull if cfg.quiet else out, log_dir=cfg.log_dir)
+    summary = RunSummary(instruction=cfg.instruction)
+    t0 = time.monotonic()
+    rclpy.init()
+    node = rclpy.create_node("atomvla_robot_observer")
+    try:
+        node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS).publish(String(data=cfg.instruction))
+
+        def on_subtask(msg: String) -> None:
+            if not summary.subtasks or summary.subtasks[-1][1] != msg.data:
+                summary.subtasks.append((time.monotonic() - t0, msg.data))
+
+        def on_diag(msg: DiagnosticArray) -> None:
+            for st in msg.status:
+                summary.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+
+        node.create_subscription(String, topics.SUBTASK, on_subtask, topics.LATCHED_QOS)
+        node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.DIAGNOSTICS_QOS)
+        sup.start()
+        mode = "SHADOW (commands on /atomvla/shadow/..., the robot does not move)" if cfg.shadow else "LIVE"
+        out.write(f"[robot] {mode}: started {', '.join(s.name for s in specs)}\n")
+        out.flush()
+
+        def done() -> bool:
+            rclpy.spin_once(node, timeout_sec=0.05)
+            return bool(until and until())
+
+        summary.reason = sup.wait(duration=cfg.duration, until=done, period=0.0)
+    finally:
+        summary.exit_codes = sup.shutdown()
+        summary.wall_s = time.monotonic() - t0
+        node.destroy_node()
+        rclpy.try_shutdown()
+        devnull.close()
+    return summary

@@ -113,8 +113,11 @@ class StreamerNode(Node):
         io = MutuallyExclusiveCallbackGroup()
         control = MutuallyExclusiveCallbackGroup()
         q = topics.VENDOR_QOS
-        self._pub_arm = {s: self.create_publisher(JointState, topics.command_arm(s), q) for s in SIDES}
-        self._pub_grip = {s: self.create_publisher(JointState, topics.command_gripper(s), q) for s in SIDES}
+        # shadow: the commands go to /atomvla/shadow/<vendor topic>; no publisher on the vendor topics exists
+        self.shadow = bool(p["shadow"])
+        out = topics.shadow if self.shadow else (lambda t: t)
+        self._pub_arm = {s: self.create_publisher(JointState, out(topics.command_arm(s)), q) for s in SIDES}
+        self._pub_grip = {s: self.create_publisher(JointState, out(topics.command_gripper(s)), q) for s in SIDES}
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         for s in SIDES:
             self.create_subscription(
@@ -308,6 +311,7 @@ class StreamerNode(Node):
         values["cycles"] = self._timing.cycles
         values["activation"] = self._activation
         values["enabled"] = self._enabled
+        values["mode"] = "shadow" if self.shadow else "live"
         values["control_rate_hz"] = round(1 / self._config.control_period, 3)
         for k in (
             "chunks_before_start",
@@ -323,7 +327,13 @@ class StreamerNode(Node):
         msg = DiagnosticArray()
         msg.header.stamp = sec_to_stamp(self._now())
         msg.status = [
-            diagnostic_status(f"{NODE_NAME}: chunk streamer", _level(level), text, values, hardware_id=NODE_NAME)
+            diagnostic_status(
+                f"{NODE_NAME}: chunk streamer",
+                _level(level),
+                f"{text} (shadow: nothing on the vendor command topics)" if self.shadow else text,
+                values,
+                hardware_id=NODE_NAME,
+            )
         ]
         self._pub_diag.publish(msg)
 

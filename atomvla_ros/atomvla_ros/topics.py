@@ -47,6 +47,15 @@ VENDOR_QOS = QoSProfile(
 )
 
 
+# Shadow mode (`atomvla run robot --shadow`): the streamer publishes what it would command here,
+# under the same names prefixed, and nothing on the vendor command topics.
+SHADOW_PREFIX = "/atomvla/shadow"
+
+
+def shadow(topic: str) -> str:
+    return SHADOW_PREFIX + topic
+
+
 # ---- AtomVLA internal topics
 def camera_image(name: str) -> str:
     return f"/atomvla/camera/{name}/image"

@@ -18,6 +18,9 @@
 #                                                          (episode resets, `atomvla eval ros`)
 streamer_node:
   ros__parameters:
+    # Shadow mode: publish the commands under /atomvla/shadow/<vendor topic> instead, and nothing
+    # on the vendor command topics (watch what the policy would do before it moves the robot).
+    shadow: false
     # Control loop: one command per cycle on every vendor command topic.
     control_rate_hz: 100.0
     # The arm follows a smooth reference through each chunk (a least-squares cubic with velocity

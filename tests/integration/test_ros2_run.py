@@ -56,10 +56,10 @@ def test_every_node_is_an_executable_found_through_the_ament_index(ws):
         "sim_robot_node",
         "recorder_node",
     }
-    for node in NODES:
+    for node in [*NODES, "preflight"]:
         exe = prefix / "lib" / "atomvla_ros" / node
         assert exe.is_file() and os.access(exe, os.X_OK), f"{exe} missing: ros2 run atomvla_ros {node} would fail"
-    for share in ("launch/atomvla_sim.launch.py", "config/policy_node.yaml"):
+    for share in ("launch/atomvla_sim.launch.py", "launch/atomvla_robot.launch.py", "config/policy_node.yaml"):
         assert (prefix / "share" / "atomvla_ros" / share).is_file()
     assert (
         ws / "install" / "robot_description" / "share" / "robot_description" / "config" / "joint_limits.yaml"

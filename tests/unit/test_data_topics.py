@@ -11,6 +11,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
 import atomvla_core.data.recording_topics as core
 from atomvla_core.data import qos as core_qos
+from atomvla_core.runtime.preflight import ESTOP_TOPIC
 from atomvla_ros import topics as ros
 
 FACTS = yaml.safe_load((ROOT / "config" / "r1lite_kinematics.yaml").read_text())["ros_interface"]
@@ -43,6 +44,7 @@ def test_camera_topics_and_torso_agree_with_the_facts_file():
     assert all(c["type"] == core.COMPRESSED_IMAGE for c in FACTS["cameras"].values())
     assert ros.FEEDBACK_TORSO == FACTS["feedback"]["torso"]["topic"]
     assert core.INSTRUCTION == ros.INSTRUCTION
+    assert ros.ESTOP == ESTOP_TOPIC  # what the preflight looks for is what the streamer listens to
 
 
 def test_vendor_qos_is_the_facts_files_on_both_sides():

@@ -32,3 +32,17 @@ def test_shim_renders_only_the_policys_cameras_unless_recording(record, render_u
     assert {c for c in ("head", "wrist_left", "wrist_right") if p.get(f"cameras.{c}.rate_hz") == "0.0"} == off
     assert "cameras.head.rate_hz" not in p  # the policy's own view keeps the node's default rate
     assert p["cameras.head.width"] == "320" and p["cameras.head.height"] == "180"
+
+
+@pytest.mark.parametrize("shadow", [True, False])
+def test_robot_run_starts_no_shim_and_passes_the_mode_to_the_streamer(shadow) -> None:
+    from atomvla_ros.launcher import RobotRunConfig, build_robot_specs
+
+    specs = {
+        s.name: list(s.argv) for s in build_robot_specs(RobotRunConfig(CKPT, "put the red cube into the bowl", shadow))
+    }
+    assert set(specs) == {"camera_node", "policy_node", "subtask_monitor_node", "streamer_node"}
+    argv = specs["streamer_node"]
+    params = dict(argv[i + 1].split(":=", 1) for i, a in enumerate(argv) if a == "-p")
+    assert params["shadow"] == str(shadow)
+    assert RobotRunConfig(CKPT, "x").shadow  # shadow unless told otherwise
