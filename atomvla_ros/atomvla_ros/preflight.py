@@ -14,7 +14,9 @@ import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 from atomvla_core.runtime.preflight import (
     ESTOP_TOPIC,
@@ -63,13 +65,16 @@ def gather(cameras: list[str], config: PreflightConfig) -> PreflightObservation:
         else:
             last_jpeg[key] = bytes(msg.data)
 
+    def callback(topic: str, kind: str, key: str) -> Callable[[Any], None]:
+        return lambda m: on_msg(topic, m, kind, key)
+
     try:
         for side in topics.SIDES:
             for kind, topic in (("arm", topics.feedback_arm(side)), ("gripper", topics.feedback_gripper(side))):
-                node.create_subscription(JointState, topic, lambda m, t=topic, k=kind, s=side: on_msg(t, m, k, s), deep)
+                node.create_subscription(JointState, topic, callback(topic, kind, side), deep)
         for cam in cameras:
             topic = topics.CAMERA_TOPICS[cam]
-            node.create_subscription(CompressedImage, topic, lambda m, t=topic, c=cam: on_msg(t, m, "camera", c), deep)
+            node.create_subscription(CompressedImage, topic, callback(topic, "camera", cam), deep)
         # discovery first (not counted), then the measured window
         t_end = time.monotonic() + min(1.0, config.window_s)
         while time.monotonic() < t_end:

@@ -25,6 +25,9 @@ OBJECT_DIMS = 2 * NUM_OBJECTS  # (x, y) each: [target_x, target_y, object_x, obj
 
 
 class ObjectProbe(nn.Module):
+    mean: torch.Tensor  # buffers: (OBJECT_DIMS,) standardisation of the targets, metres
+    std: torch.Tensor
+
     def __init__(self, width: int, num_heads: int) -> None:
         super().__init__()
         self.queries = nn.Parameter(torch.randn(1, NUM_OBJECTS, width) * 0.02)

@@ -107,10 +107,12 @@ class SampleCollator:
         state = np.stack([s.state for s in samples])
         actions = np.stack([s.actions for s in samples])
         objects = None
-        if all(s.objects is not None for s in samples):
+        targets = [s.objects for s in samples]
+        valid = [s.objects_valid for s in samples]
+        if all(t is not None for t in targets) and all(v is not None for v in valid):
             objects = (
-                torch.as_tensor(np.stack([s.objects for s in samples]), dtype=torch.float32),
-                torch.as_tensor(np.stack([s.objects_valid for s in samples]), dtype=torch.float32),
+                torch.as_tensor(np.stack(targets), dtype=torch.float32),  # type: ignore[arg-type]
+                torch.as_tensor(np.stack(valid), dtype=torch.float32),  # type: ignore[arg-type]
             )
         return TrainBatch(
             inputs,
