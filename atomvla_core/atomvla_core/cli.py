@@ -551,6 +551,12 @@ def train_sft_cmd(
         help="Learned position embeddings on the first N context tokens of the head (default: the config's; 0: none).",
     ),
     mixed_precision: str = typer.Option("auto", help="auto (bf16 on CUDA, off on CPU) | bf16 | off."),
+    strategy: str = typer.Option(
+        "ddp",
+        help="Under torchrun: ddp (replicate the model) | fsdp (FSDP2: shard parameters, gradients and optimizer "
+        "state per backbone layer and DiT block; bf16 parameters with fp32 gradient reduction when mixed precision "
+        "is on; not resumable yet).",
+    ),
     device: str = typer.Option("auto", help="auto | cpu | cuda (under torchrun each rank takes its LOCAL_RANK GPU)."),
     save_every: int = typer.Option(0, min=0, help="Checkpoint every N steps (0: at the end only)."),
     log_every: int = typer.Option(1, min=1, help="Metrics (metrics.jsonl) every N steps."),
@@ -569,6 +575,11 @@ def train_sft_cmd(
         min=0.0,
         max=0.99,
         help="Probability that a training sample's state is zeroed (the head must read the pose from the images).",
+    ),
+    action_mode: Optional[str] = typer.Option(
+        None,
+        help="What the head predicts: absolute (joint targets) | delta (arm targets relative to the chunk's state; "
+        "the runtime adds the measured state back). Default: the config's (absolute).",
     ),
     object_loss: float = typer.Option(
         0.0,
@@ -609,6 +620,7 @@ def train_sft_cmd(
             chunk_size=chunk_size,
             context_positions=context_positions,
             object_probe=object_loss > 0,
+            action_mode=action_mode,
             resume=resume,
             overwrite=overwrite,
             batch_size=batch_size,
@@ -618,6 +630,7 @@ def train_sft_cmd(
             diffusion_repeats=repeats,
             grad_clip=grad_clip,
             mixed_precision=mixed_precision,
+            strategy=strategy,
             device=device,
             save_every=save_every,
             log_every=log_every,

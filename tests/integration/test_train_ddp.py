@@ -40,6 +40,42 @@ def _single_process(out, batch_size):
         torch.set_num_threads(n)
 
 
+def _torchrun_sft(out, *extra: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo", PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", "2"]
+    cmd += ["--master_addr", "127.0.0.1", "--master_port", str(_free_port()), "-m", "atomvla_core.cli", "train", "sft"]
+    cmd += ["--config", "tiny", "--synthetic", "--episodes", "2", "--episode-length", "8", "--steps", str(STEPS)]
+    cmd += ["--batch-size", str(GLOBAL_BATCH // 2), "--repeats", "2", "--lr", "1e-3", "--out", str(out)]
+    cmd += ["--device", "cpu", "--no-progress", "--seed", "0", *extra]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+
+
+def test_fsdp2_sharded_training_matches_one_process_and_writes_a_full_checkpoint(tmp_path):
+    """--strategy fsdp (fully_shard per backbone layer and DiT block, gloo): parameter by parameter
+    the same as one process with the global batch, to fp32 reduction-order round-off."""
+    proc = _torchrun_sft(tmp_path / "fsdp2", "--strategy", "fsdp")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    one = _single_process(tmp_path / "one", GLOBAL_BATCH)
+    w2, w1 = load_file(tmp_path / "fsdp2" / "model.safetensors"), load_file(tmp_path / "one" / "model.safetensors")
+    assert set(w2) == set(w1) and all(w2[k].shape == w1[k].shape for k in w1)  # consolidated, not shards
+    worst = max(float((w2[k] - w1[k]).abs().max()) for k in w1)
+    moved = max(float((w2[k] - w0).abs().max()) for k, w0 in _initial_weights().items())
+    print(f"max |theta_fsdp2 - theta_1proc| = {worst:.2e} (training moved the weights by {moved:.2e})")
+    assert worst < 1e-5 and moved > 1e-3
+    np.testing.assert_allclose([r["loss"] for r in read_metrics(tmp_path / "fsdp2")], one.losses, rtol=1e-5)
+    # the consolidated checkpoint loads for inference like any other
+    from atomvla_core.model.checkpoint import load_policy
+
+    assert load_policy(tmp_path / "fsdp2").config.name == "tiny"
+
+
+def _initial_weights() -> dict[str, torch.Tensor]:
+    from atomvla_core.model.policy import AtomVLAPolicy
+
+    torch.manual_seed(0)  # train_sft seeds the init the same way
+    return {k: v.detach().clone() for k, v in AtomVLAPolicy.build(get_policy_config("tiny")).state_dict().items()}
+
+
 def test_two_gloo_processes_match_one_process_with_the_same_global_batch(tmp_path):
     out2 = tmp_path / "ddp2"
     env = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo", PYTHONUNBUFFERED="1")

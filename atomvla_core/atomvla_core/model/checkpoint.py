@@ -145,9 +145,11 @@ def save_policy(
     dtype: torch.dtype | None = None,
     extra: Callable[[Path], None] | None = None,
     metadata: dict | None = None,
+    state_dict: dict[str, torch.Tensor] | None = None,
 ) -> Path:
     """Write `policy` to directory `path` (replaced atomically: a crash leaves the old one intact).
-    `extra(tmpdir)` may add files (the trainers' train_state/) before the swap."""
+    `extra(tmpdir)` may add files (the trainers' train_state/) before the swap. `state_dict`: the
+    weights to write instead of policy.state_dict() (a sharded model's consolidated full state)."""
     path = Path(path)
     if path.exists() and not is_policy_checkpoint(path) and (not path.is_dir() or any(path.iterdir())):
         raise CheckpointError(
@@ -161,7 +163,7 @@ def save_policy(
     try:
         state = {
             k: v.detach().to(dtype or v.dtype).contiguous().cpu()
-            for k, v in policy.state_dict().items()
+            for k, v in (policy.state_dict() if state_dict is None else state_dict).items()
             if include_backbone or not k.startswith("backbone.")
         }
         save_file(state, str(tmp / WEIGHTS_FILE), metadata={"format": "pt"})

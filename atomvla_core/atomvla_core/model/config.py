@@ -125,6 +125,13 @@ class PolicyConfig:
     # A training-only readout of the task objects' table positions from the head's context
     # (model/object_probe.py), trained by SFT's --object-loss; inference never runs it.
     object_probe: bool = False
+    # What the head's chunk means: "absolute" joint targets, or "delta" (arm targets relative to
+    # the state s_t the chunk was computed from; model/action_space.py).
+    action_mode: str = "absolute"
+
+    def __post_init__(self) -> None:
+        if self.action_mode not in ("absolute", "delta"):
+            raise ValueError(f"action_mode must be absolute or delta, got {self.action_mode!r}")
 
     def replace(self, **changes: Any) -> "PolicyConfig":
         """Copy with top-level fields or dotted sub-fields changed: replace(**{"backbone.trainable": False})."""
@@ -156,6 +163,7 @@ class PolicyConfig:
                 flow=FlowConfig(**d.get("flow", {})),
                 normalization=d.get("normalization", "mean_std"),
                 object_probe=bool(d.get("object_probe", False)),
+                action_mode=d.get("action_mode", "absolute"),
             )
         except (KeyError, TypeError) as e:
             raise ValueError(f"not a valid policy config ({e}); was it written by another version?") from e

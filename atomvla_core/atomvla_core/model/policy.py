@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from atomvla_core.model.action_head import DiTActionHead
+from atomvla_core.model.action_space import from_model_actions
 from atomvla_core.model.backbone import MODEL_INPUT_KEYS, QwenVLBackbone, read_weights_vlm_config
 from atomvla_core.model.config import PolicyConfig
 from atomvla_core.model.flow import EulerSampler, Sampler, SampleResult, VelocityFn, flow_matching_loss, interpolate
@@ -223,7 +224,9 @@ class AtomVLAPolicy(nn.Module):
             scale = self.config.flow.noise_scale if noise_scale is None else noise_scale
             noise = scale * torch.randn((len(ctx), self.chunk_size, self.config.head.action_dim), generator=gen)
             out = self.sample(ctx, num_steps=num_steps, noise=noise, generator=gen)
-            return self.normalizer.unnormalize_action(out.actions.double().cpu().numpy())
+            chunks = self.normalizer.unnormalize_action(out.actions.double().cpu().numpy())
+            states = np.asarray(states, dtype=np.float64).reshape(-1, ACTION_DIM)
+            return from_model_actions(chunks, states, self.config.action_mode)
         finally:
             self.train(was_training)
 

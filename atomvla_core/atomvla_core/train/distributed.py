@@ -94,3 +94,41 @@ def unwrap(module: nn.Module) -> nn.Module:
     from torch.nn.parallel import DistributedDataParallel as DDP
 
     return module.module if isinstance(module, DDP) else module
+
+
+def shard_units(module: nn.Module) -> list[nn.Module]:
+    """The policy's FSDP units, innermost first: each vision block and text decoder layer of the
+    Qwen3-VL backbone, each DiT block of the head (the root module takes everything else)."""
+    units: list[nn.Module] = []
+    for name in ("backbone.vlm.visual.blocks", "backbone.vlm.language_model.layers", "head.blocks"):
+        try:
+            units.extend(module.get_submodule(name))  # type: ignore[arg-type]
+        except AttributeError:
+            continue  # a model without that part (e.g. a frozen backbone left out)
+    return units
+
+
+def wrap_fsdp(module: nn.Module, info: DistInfo, bf16: bool = False) -> nn.Module:
+    """FSDP2 (torch.distributed.fsdp.fully_shard) per layer/block, then the root: parameters,
+    gradients and optimizer state are sharded over the processes. bf16: parameters computed in
+    bf16, gradients reduced in fp32 (MixedPrecisionPolicy); else everything in fp32. In place:
+    the parameters become DTensors, so build the optimizer after this."""
+    if not info.distributed:
+        return module
+    from torch.distributed.fsdp import MixedPrecisionPolicy, fully_shard
+
+    mp = (
+        MixedPrecisionPolicy(param_dtype=torch.bfloat16, reduce_dtype=torch.float32) if bf16 else MixedPrecisionPolicy()
+    )
+    for unit in shard_units(module):
+        fully_shard(unit, mp_policy=mp)
+    fully_shard(module, mp_policy=mp)
+    return module
+
+
+def full_state_dict(module: nn.Module, info: DistInfo) -> dict[str, torch.Tensor]:
+    """The consolidated (unsharded) state dict on the CPU; a collective: every process calls it.
+    Only rank 0's copy is complete (the others get an empty dict)."""
+    from torch.distributed.checkpoint.state_dict import StateDictOptions, get_model_state_dict
+
+    return get_model_state_dict(module, options=StateDictOptions(full_state_dict=True, cpu_offload=True))

@@ -31,6 +31,7 @@ from torch import nn
 
 from atomvla_core.data.episode import Episode
 from atomvla_core.model.checkpoint import load_policy, read_checkpoint_config, save_policy
+from atomvla_core.model.action_space import from_model_actions
 from atomvla_core.model.policy import AtomVLAPolicy, PolicyContext
 from atomvla_core.train.distributed import (
     DistInfo,
@@ -105,6 +106,7 @@ class StateBank:
         self._features: list[torch.Tensor] = []
         self._masks: list[torch.Tensor] = []
         self._states: list[torch.Tensor] = []
+        self._robot_states: list[torch.Tensor] = []  # s_t in robot units (delta-action policies)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -126,6 +128,11 @@ class StateBank:
                 self._features.append(ctx.features[i].cpu())
                 self._masks.append(ctx.mask[i].cpu())
                 self._states.append(ctx.state[i].cpu())
+                self._robot_states.append(torch.as_tensor(ep.state[t], dtype=torch.float64))
+
+    def states(self, idx: Sequence[int]) -> torch.Tensor:
+        """(B, 14) robot-unit states of the given rows."""
+        return torch.stack([self._robot_states[i] for i in idx])
 
     def context(self, idx: Sequence[int], device: torch.device | str) -> PolicyContext:
         """A padded batch: features (B, L, D) with mask False on the padding."""
@@ -294,7 +301,11 @@ def train_grpo(
         policy.head.eval()
         with torch.no_grad():
             res = sampler(policy.velocity_fn(ctx), noise.to(device), num_steps, step_noise=step_noise)
-            chunks = policy.normalizer.unnormalize_action(res.actions.double()).float()
+            chunks = policy.normalizer.unnormalize_action(res.actions.double())
+            if policy.config.action_mode != "absolute":  # the reward compares robot-unit chunks
+                state = bank.states(idx).to(chunks.device).double().repeat_interleave(K, dim=0)
+                chunks = from_model_actions(chunks, state, policy.config.action_mode)
+            chunks = chunks.float()
             terms = reward_fn(idx, chunks.view(len(idx), K, *chunks.shape[1:]))
         rewards = terms["reward"].to(device).float()
         adv = group_advantages(rewards, cfg.adv_eps)

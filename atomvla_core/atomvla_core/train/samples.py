@@ -15,6 +15,7 @@ import torch
 from torch.utils.data import Dataset
 
 from atomvla_core.data.episode import Episode
+from atomvla_core.model.action_space import to_model_actions
 from atomvla_core.model.normalization import Normalizer
 from atomvla_core.model.processor import PolicyProcessor
 
@@ -32,7 +33,12 @@ class PolicySample:
 
 class EpisodeSampleDataset(Dataset):
     def __init__(
-        self, episodes: Sequence[Episode], chunk_size: int, cameras: Sequence[str], object_targets: bool = False
+        self,
+        episodes: Sequence[Episode],
+        chunk_size: int,
+        cameras: Sequence[str],
+        object_targets: bool = False,
+        action_mode: str = "absolute",
     ) -> None:
         if not episodes:
             raise ValueError("no episodes to train on")
@@ -47,6 +53,7 @@ class EpisodeSampleDataset(Dataset):
         self.chunk_size = chunk_size
         self.cameras = tuple(cameras)
         self.index = [(e, t) for e, ep in enumerate(self.episodes) for t in range(len(ep))]
+        self.action_mode = action_mode  # model/action_space.py: what the head is trained to predict
         self.object_targets = None
         if object_targets:
             from atomvla_core.train.object_targets import episode_object_targets
@@ -62,7 +69,7 @@ class EpisodeSampleDataset(Dataset):
         return PolicySample(
             images={c: ep.images[c][t] for c in self.cameras},
             state=ep.state[t],
-            actions=ep.action_chunk(t, self.chunk_size),
+            actions=to_model_actions(ep.action_chunk(t, self.chunk_size), ep.state[t], self.action_mode),
             instruction=ep.instruction,
             subtask=ep.subtask_at(t),
             objects=None if self.object_targets is None else self.object_targets[e][0][t],
@@ -70,8 +77,20 @@ class EpisodeSampleDataset(Dataset):
         )
 
     def states_and_actions(self) -> tuple[np.ndarray, np.ndarray]:
-        """All frames' states and actions, for fitting the normaliser."""
-        return (np.concatenate([ep.state for ep in self.episodes]), np.concatenate([ep.action for ep in self.episodes]))
+        """All frames' states and the head's action targets, for fitting the normaliser (delta
+        actions: every chunk step of every frame, since a delta grows along the chunk)."""
+        states = np.concatenate([ep.state for ep in self.episodes])
+        if self.action_mode == "absolute":
+            return states, np.concatenate([ep.action for ep in self.episodes])
+        chunks = [
+            to_model_actions(
+                ep.action[np.minimum(np.arange(len(ep))[:, None] + np.arange(self.chunk_size), len(ep) - 1)],
+                ep.state,
+                self.action_mode,
+            )
+            for ep in self.episodes
+        ]
+        return states, np.concatenate([c.reshape(-1, c.shape[-1]) for c in chunks])
 
 
 @dataclass

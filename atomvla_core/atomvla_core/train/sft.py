@@ -31,7 +31,15 @@ from atomvla_core.model.checkpoint import TRAIN_STATE_DIR, is_policy_checkpoint,
 from atomvla_core.model.config import PolicyConfig
 from atomvla_core.model.normalization import Normalizer
 from atomvla_core.model.policy import AtomVLAPolicy
-from atomvla_core.train.distributed import DistInfo, all_reduce_mean, barrier, init_distributed, wrap_ddp
+from atomvla_core.train.distributed import (
+    DistInfo,
+    all_reduce_mean,
+    barrier,
+    full_state_dict,
+    init_distributed,
+    wrap_ddp,
+    wrap_fsdp,
+)
 from atomvla_core.train.metrics import METRICS_FILE, MetricsLog
 from atomvla_core.train.samples import EpisodeSampleDataset, SampleCollator
 from atomvla_core.train.train_state import load_train_state, save_train_state
@@ -75,6 +83,10 @@ class SFTConfig:
     # Stop (and save) once this many steps are done, without changing the lr schedule, which
     # stays that of `steps` (0: run to `steps`). A later --resume continues the same schedule.
     stop_after: int = 0
+    # How processes share the work: "ddp" replicates the model (fine while it fits one device);
+    # "fsdp" shards parameters, gradients and optimizer state (FSDP2 fully_shard per backbone layer
+    # and DiT block; the paper's 4B backbone needs it). FSDP runs are not resumable yet.
+    strategy: str = "ddp"
     device: str = "auto"
     progress: bool = True
 
@@ -93,6 +105,8 @@ class SFTConfig:
             raise ValueError(f"state_noise must be >= 0, got {self.state_noise}")
         if not 0.0 <= self.state_dropout < 1.0:
             raise ValueError(f"state_dropout must be in [0, 1), got {self.state_dropout}")
+        if self.strategy not in ("ddp", "fsdp"):
+            raise ValueError(f"strategy must be ddp or fsdp, got {self.strategy!r}")
         if self.object_loss_weight < 0:
             raise ValueError(f"object_loss_weight must be >= 0, got {self.object_loss_weight}")
 
@@ -214,6 +228,8 @@ def _train(
 
     device = info.device
     start = 0
+    if resume and cfg.strategy == "fsdp":
+        raise ValueError("--resume of an --strategy fsdp run is not supported yet (its optimizer state is sharded)")
     if resume:
         if not (out / TRAIN_STATE_DIR).is_dir():
             raise FileNotFoundError(
@@ -232,7 +248,8 @@ def _train(
             if has_probe
             else "--object-loss needs a policy config with object_probe (train sft --object-loss W sets it)"
         )
-    dataset = EpisodeSampleDataset(episodes, head.chunk_size, bb.cameras, object_targets=has_probe)
+    mode = (policy.config if resume else policy_config).action_mode
+    dataset = EpisodeSampleDataset(episodes, head.chunk_size, bb.cameras, object_targets=has_probe, action_mode=mode)
     if not resume:
         normalizer = Normalizer.fit(*dataset.states_and_actions(), kind=policy_config.normalization)
         with torch.device(device):
@@ -246,6 +263,9 @@ def _train(
         policy.train()
     if cfg.gradient_checkpointing and bb.trainable:
         policy.backbone.vlm.activation_checkpointing_enable({"use_reentrant": False})
+    fsdp = cfg.strategy == "fsdp" and info.distributed
+    if fsdp:  # shard first: the optimizer must see the sharded (DTensor) parameters
+        model = wrap_fsdp(policy, info, bf16=_use_bf16(cfg, device))
     optimizer, names = _optimizer(policy, cfg)
     if resume:
         state = load_train_state(out / TRAIN_STATE_DIR, optimizer, names)
@@ -254,7 +274,8 @@ def _train(
         log.warning("checkpoint %s is already at step %d >= --steps %d; nothing to do", out, start, cfg.steps)
         return SFTResult(out, start, start)
 
-    model = wrap_ddp(policy, info)
+    if not fsdp:
+        model = wrap_ddp(policy, info)
     batches = StepBatchSampler(len(dataset), cfg.batch_size, info, cfg.seed, start, cfg.steps)
     loader = DataLoader(
         dataset,
@@ -270,17 +291,21 @@ def _train(
         metrics.truncate_after(start)
     elif info.is_main:
         metrics.path.unlink(missing_ok=True)  # left by a run that died before its first save
-    autocast = torch.autocast(device.type, dtype=torch.bfloat16) if _use_bf16(cfg, device) else nullcontext()
+    # FSDP casts through its MixedPrecisionPolicy instead of autocast
+    use_autocast = _use_bf16(cfg, device) and not fsdp
+    autocast = torch.autocast(device.type, dtype=torch.bfloat16) if use_autocast else nullcontext()
     include_backbone = bb.trainable or bb.weights_dir is None
     run_info = {"trainer": "sft", "sft_config": dataclasses.asdict(cfg), "world_size": info.world_size}
 
     def save(step_done: int) -> None:
+        full = full_state_dict(policy, info) if fsdp else None  # a collective: every rank takes part
         if not info.is_main:
             return
         live = metrics.path
 
         def extra(tmp: Path) -> None:
-            save_train_state(tmp / TRAIN_STATE_DIR, optimizer, names, step_done, extra=run_info)
+            if not fsdp:  # a sharded optimizer's state is not resumable from one file (yet)
+                save_train_state(tmp / TRAIN_STATE_DIR, optimizer, names, step_done, extra=run_info)
             if live.is_file():
                 shutil.copyfile(live, tmp / METRICS_FILE)
 
@@ -289,6 +314,7 @@ def _train(
             out,
             include_backbone=include_backbone,
             extra=extra,
+            state_dict=full,
             metadata={"trained_steps": step_done, **({"training_data": provenance} if provenance else {})},
         )
         if live != metrics_path:
@@ -335,6 +361,8 @@ def _train(
                 total = loss = model(batch.inputs, state, batch.actions, noise, tau)
         total.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)
+        if hasattr(grad_norm, "full_tensor"):  # FSDP: a DTensor
+            grad_norm = grad_norm.full_tensor()
         optimizer.step()
         optimizer.zero_grad(set_to_none=True)
         mean_loss = float(all_reduce_mean(loss.detach().float(), info))

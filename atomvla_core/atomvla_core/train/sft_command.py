@@ -35,6 +35,7 @@ def sft_command(
     chunk_size: int | None = None,
     context_positions: int | None = None,
     object_probe: bool = False,
+    action_mode: str | None = None,
     resume: bool = False,
     overwrite: bool = False,
     **sft_options,
@@ -55,6 +56,8 @@ def sft_command(
         changes["head.chunk_size"] = chunk_size
     if context_positions is not None:
         changes["head.context_positions"] = context_positions
+    if action_mode is not None:
+        changes["action_mode"] = action_mode
     if object_probe and not resume:  # a resumed run keeps its saved probe
         changes["object_probe"] = True
     if changes:
