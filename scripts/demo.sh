@@ -17,4 +17,6 @@ fi
 out=runs/demo/$(date +%Y%m%d_%H%M%S)
 mkdir -p "$out"
 echo "[demo] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, loopback only; logs and recording in $out"
-loopback_only .venv/bin/atomvla run sim --checkpoint "$CKPT" --duration 45 --record "$out" --log-dir "$out/logs" "$@"
+# --policy-cameras: the recording holds the view the policy reads (head); rendering the two wrist
+# views too costs the policy's inference a third of a core on a 2-core machine
+loopback_only .venv/bin/atomvla run sim --checkpoint "$CKPT" --duration 45 --record "$out" --log-dir "$out/logs" --policy-cameras "$@"

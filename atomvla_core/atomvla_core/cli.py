@@ -83,6 +83,12 @@ def run_sim_cmd(
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second."),
     log_dir: Path | None = typer.Option(None, help="Write every node's output to <log_dir>/<node>.log."),
+    all_cameras: Optional[bool] = typer.Option(
+        None,
+        "--all-cameras/--policy-cameras",
+        help="Render every sim camera, or only those the policy reads (default: every camera when recording, so "
+        "the MCAP has all views; on a small CPU the extra views slow the policy).",
+    ),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Show the nodes' output on the terminal."),
 ) -> None:
     """Start shim + camera + policy + subtask monitor + streamer (+ recorder), loopback-only,
@@ -128,6 +134,7 @@ def run_sim_cmd(
             device=device,
             real_time_factor=real_time_factor,
             log_dir=str(log_dir) if log_dir else None,
+            render_unused_cameras=all_cameras,
             quiet=not verbose,
         )
     )

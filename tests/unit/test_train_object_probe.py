@@ -84,7 +84,7 @@ def test_probe_fits_object_positions_from_the_context_tokens():
         loss.backward()
         opt.step()
         opt.zero_grad()
-    assert first > 0.5 and float(loss) < 0.05
+    assert first > 0.5 and loss.item() < 0.05
     pos = probe.positions_m(ctx[:2], torch.ones(2, 20, dtype=torch.bool))
     np.testing.assert_allclose(pos[:, :2].detach().numpy(), targets[:2, :2].numpy(), atol=0.03)
     assert float(probe.loss(ctx, torch.ones(16, 20, dtype=torch.bool), targets, torch.zeros_like(valid))) == 0.0
