@@ -92,6 +92,9 @@ def test_expert_replay_succeeds_through_the_streamer():
     assert ep.streamer["state"] == "following" and ep.streamer["tracking_faults"] == 0
     # the subtask monitor followed the pick and the place
     assert [e["from"] for e in ep.subtask_events][:1] == [0] and "gripper" in ep.subtask_events[0]["reason"]
+    # the cube ended in the bowl: its centre within the bowl's inner radius, resting on its floor
+    assert ep.object_to_target_m is not None and ep.object_to_target_m < 0.05
+    assert -0.01 < ep.object_height_m < 0.03 and ep.to_dict()["object_to_target_m"] == ep.object_to_target_m
 
 
 def test_hold_times_out_and_the_delay_passes_in_sim_time(tmp_path):
@@ -118,6 +121,7 @@ def test_hold_times_out_and_the_delay_passes_in_sim_time(tmp_path):
         # first inference at t = 0, its chunk reaches the streamer 0.3 s of sim time later
         assert e.chunk_times_s[0] == pytest.approx(0.3, abs=0.011)
         assert e.rejections == {} and e.chunks_accepted >= 1
+        assert e.object_to_target_m > 0.05 and abs(e.object_height_m) < 0.005  # the cube never moved
         # holding the measured pose: the arm stays where it started
         assert (
             np.max(np.abs(e.trace_measured[-1] - e.trace_measured[0])[[0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]]) < 0.02

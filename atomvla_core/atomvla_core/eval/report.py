@@ -434,6 +434,7 @@ def write_sim_report(result, out: str | Path) -> Path:
                 "chunks accepted",
                 "rejected",
                 "final subtask",
+                "object to target",
             ],
             [
                 [
@@ -446,6 +447,7 @@ def write_sim_report(result, out: str | Path) -> Path:
                     e["chunks_accepted"],
                     sum(e["rejections"].values()),
                     e["final_subtask"],
+                    "-" if e.get("object_to_target_m") is None else f"{e['object_to_target_m'] * 100:.1f} cm",
                 ]
                 for e in doc["episodes"]
             ],

@@ -110,6 +110,10 @@ class SimEpisodeResult:
     final_image: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+    # where the moved object ended up: horizontal distance to the target's centre (m), and its
+    # height above where it started (m); a near miss of the bowl reads differently from a drop
+    object_to_target_m: float | None = None
+    object_height_m: float | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -130,6 +134,8 @@ class SimEpisodeResult:
             "final_subtask": self.final_subtask,
             "notes": list(self.notes),
             "wall_s": self.wall_s,
+            "object_to_target_m": self.object_to_target_m,
+            "object_height_m": self.object_height_m,
         }
 
 
@@ -255,6 +261,7 @@ class SimEvaluator:
         wall0 = time.perf_counter()
         dt, cp = 1.0 / cfg.policy_rate_hz, cfg.control_period_s
         obs = sim.reset(cfg.task, seed, perturbation, render=False)
+        start_poses = sim.object_poses()
         instruction = obs.instruction
         q = obs.joint_position
         notes: list[str] = []
@@ -339,6 +346,7 @@ class SimEvaluator:
                 notes.append(f"streamer latched ({end}) at {sim.time:.2f} s: episode ended")
                 break
         final = _thumbnail(sim.render(["head"])["head"]) if "head" in self.cameras else None
+        to_target, height = _object_outcome(sim, cfg.task, start_poses)
         if rejections:
             notes.append(f"{sum(rejections.values())} chunk(s) rejected by the safety envelope; last: {last_rejection}")
         return SimEpisodeResult(
@@ -364,7 +372,23 @@ class SimEvaluator:
             final_image=final,
             notes=notes,
             wall_s=time.perf_counter() - wall0,
+            object_to_target_m=to_target,
+            object_height_m=height,
         )
+
+
+def _object_outcome(sim, task_name: str, start: dict[str, np.ndarray]) -> tuple[float | None, float | None]:
+    """(horizontal distance moved object -> target centre, height above its start), in metres;
+    (None, None) for a task without a moved object and a target."""
+    from atomvla_core.sim.tasks import get_task
+
+    task = get_task(task_name)
+    obj, tgt = getattr(task, "moved_object", None), getattr(task, "target_object", None)
+    poses = sim.object_poses()
+    if not isinstance(obj, str) or not isinstance(tgt, str) or obj not in poses or tgt not in poses:
+        return None, None
+    d = float(np.linalg.norm(poses[obj][:2] - poses[tgt][:2]))
+    return d, float(poses[obj][2] - start[obj][2])
 
 
 def evaluate_in_sim(
