@@ -15,7 +15,7 @@
 # head's context; stage 1 alone placed the cube near where it picked it up, not in the bowl), on
 # a fresh cosine schedule of OBJ_STEPS steps at OBJ_LR.
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
-# ~45 min stage 2.
+# ~30 min stage 2.
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
