@@ -74,7 +74,10 @@ def test_eval_ros_resets_the_shim_between_episodes_and_writes_the_eval_sim_repor
         # the shim's initial layout is the one of this episode's seed (not the previous one's)
         expected = json.loads(json.dumps(make_layout("cube_to_bowl", e["seed"], "none").to_dict()))
         assert e["layout"] == expected
-        assert e["end_reason"] in ("success", "timeout"), e["notes"]
+        # tracking_fault: on a loaded 2-core machine the shim drops physics steps and lags its
+        # command (issue 14 section 2); the streamer's latch ending the episode is then correct.
+        # This test checks resets and the report, not tracking.
+        assert e["end_reason"] in ("success", "timeout", "tracking_fault"), e["notes"]
         assert e["duration_s"] >= (6.0 if e["end_reason"] == "timeout" else 0.0) - 0.1
         # each episode starts at the home pose, not where the previous one ended
         assert np.allclose(np.asarray(e["start_position"])[np.r_[0:6, 7:13]], home[np.r_[0:6, 7:13]], atol=0.05)

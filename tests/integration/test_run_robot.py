@@ -28,7 +28,8 @@ from atomvla_ros.preflight import run_preflight  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-FAST = dataclasses.replace(PreflightConfig(), window_s=1.5)
+# rates are not what these tests check: thresholds low enough for a loaded 2-core test machine
+FAST = dataclasses.replace(PreflightConfig(), window_s=1.5, min_feedback_hz=20.0, min_camera_hz=1.0)
 
 
 class Operator:
