@@ -70,10 +70,13 @@ def make_chunk(
     last_stamp: float | None,
     latency: float | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    n: int | None = None,
+    dt: float | None = None,
 ) -> ActionChunk:
-    """bounds: the envelope's (lower, upper), where "edge" chunks end exactly (default: the joint limits)."""
-    n = int(rng.integers(2, 17))
-    dt = float(rng.choice([1 / 15, 1 / 30, 0.1]))
+    """bounds: the envelope's (lower, upper), where "edge" chunks end exactly (default: the joint limits).
+    n, dt: the chunk's length and step (default: drawn)."""
+    n = int(rng.integers(2, 17)) if n is None else n
+    dt = float(rng.choice([1 / 15, 1 / 30, 0.1])) if dt is None else dt
     # Inference latency: the first steps are already in the past when the chunk arrives.
     stamp = now - (float(rng.uniform(0.0, 0.25)) if latency is None else latency)
     # A random walk from the current command, inside the limits: "smooth" within the velocity
@@ -286,9 +289,14 @@ def test_chunks_ending_exactly_on_the_margin_are_followed_onto_it_and_not_past_i
             except ChunkRejected as e:
                 raise AssertionError(f"a chunk onto the margin was refused: {e}") from None
         cmds.append(s.step(now, feedback=s.command))
+    # Drawn chunks can be as short as 33 ms, so the last ones may end a few 1e-5 rad short of the
+    # margin (the streamer holds at a chunk's end); a final 1.5 s chunk settles every joint on it.
+    s.submit(make_chunk("edge", rng, 6.0, s.command, None, latency=0.0, bounds=(lo, hi), n=16, dt=0.1), 6.0)
+    for k in range(600, 800):
+        cmds.append(s.step(k * DT, feedback=s.command))
     cmds = np.array(cmds)
     on_edge = (np.abs(cmds[-1] - lo) <= 1e-6) | (np.abs(cmds[-1] - hi) <= 1e-6)
-    assert accepted == 60 and on_edge[ARM].mean() >= 0.5, f"{on_edge.sum()} joints reached the margin"
+    assert accepted == 60 and on_edge[ARM].all(), f"{on_edge[ARM].sum()} of {ARM.size} arm joints reached the margin"
     assert np.all(cmds >= lo - POS_TOL) and np.all(cmds <= hi + POS_TOL)
 
 
