@@ -82,6 +82,12 @@ def run_sim_cmd(
     ),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second."),
+    sim_time: bool = typer.Option(
+        True,
+        "--sim-time/--wall-time",
+        help="Every node on the shim's /clock (use_sim_time): a machine too slow for real time slows the world, "
+        "so inference latency costs what it would on a machine that keeps up; --wall-time: the wall clock.",
+    ),
     log_dir: Path | None = typer.Option(None, help="Write every node's output to <log_dir>/<node>.log."),
     all_cameras: Optional[bool] = typer.Option(
         None,
@@ -114,6 +120,7 @@ def run_sim_cmd(
             max_duration=30.0,
             camera_size="320x180",
             real_time_factor=real_time_factor,
+            sim_time=sim_time,
             device=device,
             log_dir=log_dir,
             overwrite=False,
@@ -133,6 +140,7 @@ def run_sim_cmd(
             record=str(record) if record else None,
             device=device,
             real_time_factor=real_time_factor,
+            sim_time=sim_time,
             log_dir=str(log_dir) if log_dir else None,
             render_unused_cameras=all_cameras,
             quiet=not verbose,
@@ -822,6 +830,12 @@ def eval_ros_cmd(
         "320x180", help="WIDTHxHEIGHT the shim renders every camera at (the policy sees its own size anyway)."
     ),
     real_time_factor: float = typer.Option(1.0, help="Sim seconds per wall second of the shim."),
+    sim_time: bool = typer.Option(
+        True,
+        "--sim-time/--wall-time",
+        help="Every node on the shim's /clock (use_sim_time): a machine too slow for real time slows the world, "
+        "so inference latency costs what it would on a machine that keeps up; --wall-time: the wall clock.",
+    ),
     device: str = typer.Option("cpu", help="Policy device: cpu | cuda."),
     log_dir: Optional[Path] = typer.Option(None, help="Node logs (default: OUT/logs)."),
     allow_train_seeds: bool = typer.Option(
@@ -876,6 +890,7 @@ def eval_ros_cmd(
             perturbations=tuple(p.strip() for e in perturbation for p in e.split(",") if p.strip()),
             max_duration_s=max_duration,
             real_time_factor=real_time_factor,
+            sim_time=sim_time,
             camera_size=size,
         )
     except (EvalInputError, GraphError) as e:

@@ -85,6 +85,7 @@ def run_eval_ros(
             perturbation=first_p,
             device=device,
             real_time_factor=cfg.real_time_factor,
+            sim_time=cfg.sim_time,
             sim_camera_size=tuple(cfg.camera_size),
             log_dir=log_dir,
         )
@@ -94,7 +95,10 @@ def run_eval_ros(
     where = f" (logs: {log_dir})" if log_dir else " (pass --log-dir to keep the nodes' logs)"
 
     rclpy.init()
-    node = rclpy.create_node("atomvla_eval_ros_observer")
+    # on the nodes' clock (sim time by default): stamps, ages and the reset instant compare
+    node = rclpy.create_node(
+        "atomvla_eval_ros_observer", parameter_overrides=[Parameter("use_sim_time", value=cfg.sim_time)]
+    )
     now_ros = lambda: node.get_clock().now().nanoseconds * 1e-9  # noqa: E731  (the nodes' clock: stamps compare)
     st: dict = {"log": None, "episode": -1, "activation": -1, "t0": float("inf"), "info": {}, "streamer_diag": False}
     fb, cmd = np.full(14, np.nan), np.full(14, np.nan)

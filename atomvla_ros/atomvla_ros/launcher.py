@@ -35,6 +35,9 @@ class SimRunConfig:
     record: str | None = None  # directory for the episode MCAP
     device: str = "cpu"
     real_time_factor: float = 1.0
+    # Every node on the shim's /clock (use_sim_time): a machine too slow for real time slows the
+    # world instead of the stack's clock running ahead of the physics. False: wall clock.
+    sim_time: bool = True
     image_size: tuple[int, int] | None = None  # (H, W) for camera_node; default: the checkpoint's
     # (W, H) the shim renders every camera at: the policy sees image_size anyway, and on a CPU
     # smaller renders keep the three cameras at their rate (complete, synchronisable sets)
@@ -84,6 +87,7 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
                 "seed": cfg.seed,
                 "perturbation": cfg.perturbation,
                 "real_time_factor": cfg.real_time_factor,
+                "publish_clock": cfg.sim_time,
                 **{
                     f"cameras.{c}.{k}": v
                     for c in ("head", "wrist_left", "wrist_right")
@@ -114,6 +118,8 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
     specs = []
     for name, params in nodes:
         params = {**params, **cfg.extra_params.get(name, {})}
+        if cfg.sim_time:
+            params["use_sim_time"] = True
         specs.append(ProcessSpec(name, _args(name, params)))
     return specs
 

@@ -14,6 +14,7 @@ Ground truth:
   /sim/task_success  std_msgs/Bool
   /sim/task_info     std_msgs/String, JSON (episode, task, seed, perturbation, arm, instruction, layout), latched
   /sim/episode_state std_msgs/String, JSON {episode, sim_time, success} at the ground-truth rate
+  /clock             rosgraph_msgs/Clock, with publish_clock:=true (every stamp is then sim time)
   /sim/reset         std_srvs/Trigger: new episode from the current task/seed/perturbation params
                      (set them first with the parameter service); answers JSON incl. "episode"
 "episode" counts resets (1 at start-up), so consumers can drop messages of an earlier episode.
@@ -44,6 +45,7 @@ from geometry_msgs.msg import Pose, PoseArray
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CompressedImage, JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
@@ -57,6 +59,7 @@ from atomvla_core.sim.shim import (
     Periodic,
     PhysicsPacer,
     RateMeter,
+    SimClock,
     WarnThrottle,
     check_arm_command,
     check_gripper_command,
@@ -136,6 +139,12 @@ class SimRobotNode(Node):
         self._pacer = PhysicsPacer(self.sim.config.timestep, float(p("real_time_factor")))
         self._fb_rate = float(p("feedback_rate_hz"))
         self._gt_rate = float(p("ground_truth_rate_hz"))
+        # sim time (publish_clock): stamps come from the physics, not from the wall clock
+        self._sim_clock: SimClock | None = None
+        if bool(p("publish_clock")):
+            self._sim_clock = SimClock(self.sim.config.timestep, time.time(), float(p("clock_rate_hz")))
+            self._pub_clock = self.create_publisher(Clock, "/clock", topics.CLOCK_QOS)
+            self._publish_clock()
 
         self._reset_episode()
         self._physics = threading.Thread(target=self._physics_loop, name="physics", daemon=True)
@@ -149,7 +158,8 @@ class SimRobotNode(Node):
         self.create_timer(float(p("diagnostics_period_s")), self._publish_diagnostics)
         self.get_logger().info(
             f"sim robot ready: task={self.sim.layout.task} seed={self.sim.layout.seed} perturbation={self.sim.layout.perturbation} "
-            f"arm={self.sim.layout.arm} feedback={self._fb_rate:g} Hz rtf={self._pacer.rtf:g} cameras="
+            f"arm={self.sim.layout.arm} feedback={self._fb_rate:g} Hz rtf={self._pacer.rtf:g} "
+            f"clock={'sim (/clock)' if self._sim_clock is not None else 'wall'} cameras="
             + ", ".join(f"{c} {cfg.width}x{cfg.height}@{self._cam_rate[c]:g}Hz" for c, cfg in active.items())
         )
 
@@ -262,6 +272,7 @@ class SimRobotNode(Node):
             "layout": lay.to_dict(),
             "timestep": self.sim.config.timestep,
             "real_time_factor": self._pacer.rtf,
+            "sim_time": self._sim_clock is not None,
             "cameras": {
                 c: {"width": cfg.width, "height": cfg.height, "rate_hz": self._cam_rate[c]}
                 for c, cfg in self._render_cfg.cameras.items()
@@ -297,6 +308,8 @@ class SimRobotNode(Node):
         if targets is not None:
             self.sim.set_targets(targets)
         self.sim.advance(1)
+        if self._sim_clock is not None and self._sim_clock.advance():
+            self._publish_clock()
         t = self._sim_time = self.sim.time
         if self._fb_sched.due(t):
             self._publish_feedback()
@@ -307,7 +320,14 @@ class SimRobotNode(Node):
             self._publish_ground_truth()
 
     def _now(self) -> float:
+        if self._sim_clock is not None:
+            return self._sim_clock.now
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _publish_clock(self) -> None:
+        msg = Clock()
+        msg.clock = sec_to_stamp(self._sim_clock.now)
+        self._pub_clock.publish(msg)
 
     def _publish_feedback(self) -> None:
         stamp = self._now()

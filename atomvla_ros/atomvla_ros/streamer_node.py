@@ -289,7 +289,7 @@ class StreamerNode(Node):
         for s in SIDES:
             self._pub_arm[s].publish(joint_state(cmd[arm_slice(s)], now))
             self._pub_grip[s].publish(joint_state([cmd[gripper_index(s)]], now))
-        self._timing.record(t0, time.monotonic() - t0)
+        self._timing.record(now, time.monotonic() - t0)  # period on the node clock (sim time if use_sim_time)
 
     # ---- diagnostics (io group)
     def _publish_diagnostics(self) -> None:

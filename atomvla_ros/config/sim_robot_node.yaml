@@ -10,6 +10,14 @@ sim_robot_node:
     perturbation: none
     # Wall-clock pacing: sim seconds per wall second (1.0 = real time; < 1 slower, > 1 faster).
     real_time_factor: 1.0
+    # Sim time: publish /clock (rosgraph_msgs/Clock) from the physics and stamp everything with
+    # it, for nodes started with use_sim_time:=true (`atomvla run sim` / `eval ros` do that by
+    # default). A machine that cannot keep real time then slows the world for the whole stack;
+    # on wall time the nodes' timestamps run ahead of a lagging physics instead. The clock starts
+    # at the wall time of start-up, only goes forward (also across /sim/reset), and ticks every
+    # 1/clock_rate_hz s of sim time (must divide the 500 Hz physics; 100 = the control rate).
+    publish_clock: false
+    clock_rate_hz: 100.0
     # Joint feedback (/hdas/feedback_*), in sim time. The vendor publishes at > 400 Hz.
     feedback_rate_hz: 400.0
     # Ground truth (/sim/object_poses, /sim/task_success), in sim time.

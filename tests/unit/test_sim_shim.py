@@ -18,6 +18,7 @@ from atomvla_core.sim.shim import (
     CommandRejected,
     Periodic,
     PhysicsPacer,
+    SimClock,
     RateMeter,
     WarnThrottle,
     check_arm_command,
@@ -107,6 +108,19 @@ def test_pacer_drops_a_backlog_instead_of_bursting():
     assert pacer.steps_due(1.02, 30) == 5  # then back to real time from the new anchor
     with pytest.raises(ValueError, match="real_time_factor"):
         PhysicsPacer(0.002, real_time_factor=0.0)
+
+
+def test_sim_clock_ticks_on_physics_steps_and_stays_monotonic_across_episodes():
+    clock = SimClock(0.002, epoch=1000.0, rate_hz=100.0)
+    ticks = [clock.now for _ in range(1000) if clock.advance()]
+    assert len(ticks) == 200 and clock.publish_every == 5
+    assert np.allclose(np.diff(ticks), 0.01) and ticks[0] == pytest.approx(1000.01)
+    # the shim never rewinds it on /sim/reset: time only goes forward for the nodes' timers
+    assert clock.now == pytest.approx(1002.0)
+    with pytest.raises(ValueError, match="divide the physics rate"):
+        SimClock(0.002, epoch=0.0, rate_hz=300.0)
+    with pytest.raises(ValueError, match="> 0"):
+        SimClock(0.002, epoch=0.0, rate_hz=0.0)
 
 
 def test_periodic_fires_once_per_period_and_skips_missed_ticks():

@@ -15,7 +15,9 @@ class CycleTiming:
         self.cycles = 0
 
     def record(self, start: float, compute: float) -> None:
-        """`start`: monotonic time the cycle began (s); `compute`: seconds spent in it."""
+        """`start`: the time the cycle began on the loop's own clock (s; the node clock, i.e. sim
+        time on use_sim_time, so the period is the one the robot sees); `compute`: wall seconds
+        spent in it."""
         if self._last is not None:
             self.periods.append(start - self._last)
         self._last = start

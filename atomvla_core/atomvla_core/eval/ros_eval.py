@@ -34,6 +34,7 @@ class RosEvalConfig:
     seed: int = 1000
     max_duration_s: float = 30.0  # sim seconds per episode (eval sim's default)
     real_time_factor: float = 1.0
+    sim_time: bool = True  # every node on the shim's /clock (see atomvla_ros.launcher.SimRunConfig)
     stall_timeout_s: float = 60.0  # wall seconds without sim progress -> "stalled" (a starved shim is slow, not dead)
     policy_rate_hz: float = 15.0  # policy_node's default (report only)
     control_period_s: float = 0.01  # streamer_node's default (report only)

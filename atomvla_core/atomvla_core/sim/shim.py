@@ -112,6 +112,37 @@ class PhysicsPacer:
         return self._wall0 + (step - self._steps0) * self.timestep / self.rtf
 
 
+class SimClock:
+    """The shim's /clock: epoch + (physics steps ever taken) x timestep, monotonic across resets.
+
+    With it every node runs on the simulated robot's time (use_sim_time): a machine too slow to
+    keep real time slows the world down for the whole stack instead of letting wall-clock
+    timestamps run ahead of the physics. Published every `publish_every` physics steps, so the
+    control timers (10 ms at 100 Hz) land exactly on clock ticks.
+    """
+
+    def __init__(self, timestep: float, epoch: float, rate_hz: float) -> None:
+        if rate_hz <= 0:
+            raise ValueError(f"clock_rate_hz must be > 0, got {rate_hz}")
+        every = 1.0 / (rate_hz * timestep)
+        if abs(every - round(every)) > 1e-6 or round(every) < 1:
+            raise ValueError(
+                f"clock_rate_hz {rate_hz:g} must divide the physics rate {1 / timestep:g} Hz "
+                "(the clock ticks on physics steps)"
+            )
+        self.timestep, self.epoch, self.publish_every = timestep, float(epoch), int(round(every))
+        self.steps = 0
+
+    @property
+    def now(self) -> float:
+        return self.epoch + self.steps * self.timestep
+
+    def advance(self) -> bool:
+        """One physics step taken; True when the clock is to be published."""
+        self.steps += 1
+        return self.steps % self.publish_every == 0
+
+
 class Periodic:
     """Fires at most once per period of (sim) time; a late call fires once and skips the missed
     ticks. A rate <= 0 never fires."""
