@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from typing import Callable
 
 import rclpy
@@ -29,9 +30,10 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None, threads
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        if rclpy.ok():
+        if not _shutting_down():
             raise
-        # SIGTERM shut the context down while the executor was waiting (rclpy raises RCLError)
+        # A signal shut the context down while the executor was waiting (rclpy raises RCLError)
+        # or inside a take (seen: RuntimeError "Unable to convert call argument" at SIGINT)
     finally:
         if node is not None:
             try:
@@ -39,3 +41,14 @@ def run_node(factory: Callable[[], Node], argv: list[str] | None = None, threads
             except Exception:  # the context may already be gone after a signal: nothing left to free
                 pass
         rclpy.try_shutdown()
+
+
+def _shutting_down(wait_s: float = 1.0) -> bool:
+    """Is the context going down? rclpy's signal handler shuts it down a moment after the
+    signal's interrupt may already have broken a call in the executor, so wait a little."""
+    end = time.monotonic() + wait_s
+    while rclpy.ok():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.02)
+    return True
