@@ -60,6 +60,7 @@ def run_eval_ros(
 ) -> RosEvalResult:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseArray
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import CompressedImage, JointState
@@ -155,6 +156,19 @@ def run_eval_ros(
             if st["log"] is not None and fresh(msg.header.stamp):
                 st["log"].final_jpeg = bytes(msg.data)
 
+        def on_poses(msg: PoseArray) -> None:
+            log = st["log"]
+            if log is None or not fresh(msg.header.stamp):
+                return
+            names = st["info"].get(st["episode"], {}).get("objects", [])
+            if len(names) == len(msg.poses):
+                log.on_object_poses(
+                    {
+                        n: np.array([p.position.x, p.position.y, p.position.z])
+                        for n, p in zip(names, msg.poses, strict=True)
+                    }
+                )
+
         def on_diag(msg: DiagnosticArray) -> None:
             for s in msg.status:
                 if s.name.startswith("policy_node") and st["log"] is not None:
@@ -170,6 +184,7 @@ def run_eval_ros(
         node.create_subscription(String, topics.SIM_EPISODE_STATE, on_state, topics.RELIABLE_QOS)
         node.create_subscription(String, topics.SUBTASK, on_subtask, topics.LATCHED_QOS)
         node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.DIAGNOSTICS_QOS)
+        node.create_subscription(PoseArray, topics.SIM_OBJECT_POSES, on_poses, topics.RELIABLE_QOS)
         node.create_subscription(JointTrajectory, topics.ACTION_CHUNK, on_chunk, topics.RELIABLE_QOS)
         node.create_subscription(CompressedImage, topics.CAMERA_TOPICS["head"], on_head, topics.VENDOR_QOS)
         for s in SIDES:

@@ -102,3 +102,15 @@ def test_bad_config_is_refused_with_the_option_name():
         RosEvalConfig(episodes=0)
     with pytest.raises(EvalInputError, match="--real-time-factor"):
         RosEvalConfig(real_time_factor=0)
+
+
+def test_record_says_where_the_moved_object_ended_from_ground_truth():
+    c = Clock()
+    log = RosEpisodeLog("none", 1000, "put the red cube into the bowl", 2, {"task": "cube_to_bowl"}, 5.0, 3.0, c)
+    log.on_object_poses({"red_cube": np.array([0.5, 0.0, 0.82]), "bowl": np.array([0.6, 0.2, 0.80])})
+    log.on_object_poses({"red_cube": np.array([0.55, 0.16, 0.83]), "bowl": np.array([0.6, 0.2, 0.80])})
+    d = log.finish("timeout", {}).to_dict()
+    assert d["object_to_target_m"] == pytest.approx(np.hypot(0.05, 0.04))
+    assert d["object_height_m"] == pytest.approx(0.01)
+    # no ground truth seen (or a layout without the task): unknown, not zero
+    assert _log(c).finish("timeout", {}).to_dict()["object_to_target_m"] is None

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import EvalInputError
-from .sim_eval import SimEpisodeResult, SimEvalConfig, SimEvalResult
+from .sim_eval import SimEpisodeResult, SimEvalConfig, SimEvalResult, object_outcome
 
 RUNNER = "ros"
 LATCHED = ("estopped", "tracking_fault")
@@ -122,8 +122,16 @@ class RosEpisodeLog:
         self.tc: list[np.ndarray] = []
         self.tm: list[np.ndarray] = []
         self.final_jpeg: bytes | None = None
+        self._poses0: dict[str, np.ndarray] = {}  # ground truth (/sim/object_poses): first and latest
+        self._poses: dict[str, np.ndarray] = {}
 
     # ---- inputs
+    def on_object_poses(self, poses: dict[str, np.ndarray]) -> None:
+        """Object name -> [x, y, z, ...] from the shim's ground truth (names from task_info)."""
+        if not self._poses0:
+            self._poses0 = {k: np.asarray(v, dtype=float) for k, v in poses.items()}
+        self._poses = {k: np.asarray(v, dtype=float) for k, v in poses.items()}
+
     def on_state(self, sim_time: float, success: bool) -> None:
         if sim_time > self.sim_time:
             self._last_progress = self.clock()
@@ -186,6 +194,8 @@ class RosEpisodeLog:
             )
         if rejections:
             notes.append(f"{sum(rejections.values())} chunk(s) rejected by the safety envelope")
+        task = str(self.layout.get("task", ""))
+        to_target, height = object_outcome(task, self._poses, self._poses0) if task and self._poses else (None, None)
         return RosEpisodeResult(
             perturbation=self.perturbation,
             seed=self.seed,
@@ -214,6 +224,8 @@ class RosEpisodeLog:
             max_arm_motion_rad=self.max_motion,
             reset_s=reset_s,
             start_position=[] if self._q0 is None else [round(float(x), 6) for x in self._q0],
+            object_to_target_m=to_target,
+            object_height_m=height,
         )
 
 

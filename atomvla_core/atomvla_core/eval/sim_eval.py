@@ -378,13 +378,21 @@ class SimEvaluator:
 
 
 def _object_outcome(sim, task_name: str, start: dict[str, np.ndarray]) -> tuple[float | None, float | None]:
-    """(horizontal distance moved object -> target centre, height above its start), in metres;
-    (None, None) for a task without a moved object and a target."""
+    return object_outcome(task_name, sim.object_poses(), start)
+
+
+def object_outcome(
+    task_name: str, poses: dict[str, np.ndarray], start: dict[str, np.ndarray]
+) -> tuple[float | None, float | None]:
+    """(horizontal distance moved object -> target centre, height above its start), in metres,
+    from object poses (name -> [x, y, z, ...]) at the end and at the start; (None, None) for a
+    task without a moved object and a target (or poses that lack them)."""
     from atomvla_core.sim.tasks import get_task
 
     task = get_task(task_name)
     obj, tgt = getattr(task, "moved_object", None), getattr(task, "target_object", None)
-    poses = sim.object_poses()
+    if obj not in start:
+        return None, None
     if not isinstance(obj, str) or not isinstance(tgt, str) or obj not in poses or tgt not in poses:
         return None, None
     d = float(np.linalg.norm(poses[obj][:2] - poses[tgt][:2]))
