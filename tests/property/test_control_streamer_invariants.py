@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -29,11 +28,6 @@ from atomvla_core.control import (
 from atomvla_core.robot import ARM_INDICES, GRIPPER_INDICES, JOINT_NAMES, home_position, load_joint_limits
 
 REL_TOL = 1e-6
-# Grippers: a known overshoot of the scaled velocity limit by 0.12 % (found by hypothesis once the
-# examples really moved: seed=400, a reset at cycle 50, limit_scale=0.6, left gripper at 90.11 of
-# 90 units/s, on the Ruckig path). Not yet understood; pinned by the strict xfail test at the end,
-# so the grippers are held to 1 % here and the arms stay at round-off.
-GRIPPER_REL_TOL = 1e-2
 POS_TOL = 1e-9
 DT = 0.01
 LIM = load_joint_limits()
@@ -204,7 +198,7 @@ def check_invariants(r: Run, start: np.ndarray) -> None:
         ratios = np.abs(d) / m
         arm, grip = np.max(ratios[:, ARM]), np.max(ratios[:, list(GRIPPER_INDICES)])
         assert arm <= 1 + REL_TOL, f"finite-difference {name} of an arm joint at {arm:.6f} x its limit"
-        assert grip <= 1 + GRIPPER_REL_TOL, f"finite-difference {name} of a gripper at {grip:.6f} x its limit"
+        assert grip <= 1 + REL_TOL, f"finite-difference {name} of a gripper at {grip:.6f} x its limit"
     assert s.status().planner.get("hard_clips", 0) == 0
 
 
@@ -300,12 +294,10 @@ def test_chunks_ending_exactly_on_the_margin_are_followed_onto_it_and_not_past_i
     assert np.all(cmds >= lo - POS_TOL) and np.all(cmds <= hi + POS_TOL)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="known bug: a gripper overshoots the scaled velocity limit by 0.12 % (issue 14; GRIPPER_REL_TOL above)",
-)
 def test_gripper_velocity_stays_within_the_scaled_limit_in_the_found_case():
+    """Regression: hypothesis found Ruckig ending a step at 90.05 of a gripper's 90 units/s (the
+    finite difference 0.12 % over) at seed 400, limit_scale 0.6; the follower now refuses such a
+    step (a jerk-limited stop step instead)."""
     cfg = StreamerConfig(safety=SafetyConfig(limit_scale=0.6))
     s0 = ChunkStreamer(home_position(), 0.0, cfg)
     start = start_pose(np.random.default_rng(401), s0.envelope.lower, s0.envelope.upper)

@@ -188,6 +188,10 @@ class RuckigFollower:
                 self.counters[f"ruckig_{getattr(result, 'name', 'exception')}"] += 1
                 ok[j] = False
         cand = np.array(new_p), np.array(new_v), np.array(new_a)
+        # Ruckig's profiles re-planned every cycle can end a step a few 1e-4 over the velocity
+        # limit (seen: a gripper at 90.05 of 90 units/s while its acceleration was still running
+        # out); its mean velocity over the step then is too. Such a step is refused like any other.
+        ok &= (np.abs(cand[1]) <= V * (1 + 1e-9)) & (np.abs(cand[0] - self.p) <= V * self.period * (1 + 1e-9))
         ok &= self._stops_inside(*cand, limits)
         self._fine &= ok
         if not ok.all():
