@@ -42,7 +42,14 @@ services:
 
   streamer_node:
     <<: *robot-service
-    command: ["streamer_node"]
+    # SCHED_FIFO on a core of its own (docker/README.md, "Real-time settings"): the rights here,
+    # the request in the parameters (realtime_priority 0 = normal scheduling, cpu_affinity any = no pinning)
+    cap_add: [SYS_NICE]
+    ulimits:
+      rtprio: 99
+    command: ["streamer_node", "--ros-args",
+              "-p", "realtime_priority:=${ATOMVLA_STREAMER_RT_PRIORITY:-0}",
+              "-p", "cpu_affinity:=${ATOMVLA_STREAMER_CPUS:-any}"]
 
   subtask_monitor_node:
     <<: *robot-service

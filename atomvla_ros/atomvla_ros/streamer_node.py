@@ -48,6 +48,8 @@ from atomvla_core.robot import SIDES, arm_slice, gripper_index, load_joint_limit
 from . import topics
 from .conversions import diagnostic_status, joint_state, msg_to_chunk, sec_to_stamp, stamp_to_sec
 from .node_main import run_node
+from atomvla_core.runtime.realtime import apply_realtime, parse_cpus, scheduling_summary
+
 from .params import declare_defaults
 
 NODE_NAME = "streamer_node"
@@ -94,6 +96,15 @@ class StreamerNode(Node):
         if float(p["control_rate_hz"]) <= 0:
             raise ValueError(f"control_rate_hz must be > 0, got {p['control_rate_hz']}")
         self._config = streamer_config(p)
+        cpus = p["cpu_affinity"]  # "2-3", 3 or [2, 3] (dynamic typing)
+        cpus = ",".join(map(str, cpus)) if isinstance(cpus, (list, tuple)) else str(cpus)
+        for line in apply_realtime(int(p["realtime_priority"]), parse_cpus(cpus)):
+            # one call site per severity (rclpy refuses a call site whose severity changes)
+            if "not applied" in line or "refused" in line:
+                self.get_logger().warning(line)
+            else:
+                self.get_logger().info(line)
+        self._scheduling = scheduling_summary()
         self._limits = load_joint_limits(str(p["joint_limits_path"]) or None)
         self._feedback_timeout = float(p["feedback_timeout"])
         self._warn_every = float(p["warn_throttle_s"])
@@ -313,6 +324,8 @@ class StreamerNode(Node):
         values["enabled"] = self._enabled
         values["mode"] = "shadow" if self.shadow else "live"
         values["control_rate_hz"] = round(1 / self._config.control_period, 3)
+        values["scheduling"] = self._scheduling
+        values["clock"] = "sim" if self.get_parameter("use_sim_time").value else "wall"
         for k in (
             "chunks_before_start",
             "unreadable_chunks",

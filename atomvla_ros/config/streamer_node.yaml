@@ -23,6 +23,12 @@ streamer_node:
     shadow: false
     # Control loop: one command per cycle on every vendor command topic.
     control_rate_hz: 100.0
+    # Real-time scheduling of this process on the robot computer (docker/README.md, "Real-time
+    # settings"): SCHED_FIFO priority 1-99 (0 = normal scheduling) and the CPUs to pin it to
+    # ("3", "2-3"; "any" = no pinning). A refusal (no CAP_SYS_NICE / rtprio limit) is logged
+    # and shown on /diagnostics ("scheduling"); the node then runs as a normal process.
+    realtime_priority: 0
+    cpu_affinity: any
     # The arm follows a smooth reference through each chunk (a least-squares cubic with velocity
     # and acceleration); Ruckig catches up to the reference's state this far ahead (s), due then.
     lookahead: 0.15

@@ -10,6 +10,7 @@ releases it; /diagnostics reports all of it.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -169,12 +170,16 @@ def test_streamer_node_follows_chunks_holds_and_latches_estop(tmp_path, start_no
     q0 = home_position()
     q0[ARM_INDICES[0]] = 0.05
     robot = Robot(q0)
-    proc = start_node("streamer_node", control_rate_hz=RATE, chunk_timeout=0.3)
+    cpu = min(os.sched_getaffinity(0))
+    proc = start_node("streamer_node", control_rate_hz=RATE, chunk_timeout=0.3, cpu_affinity=cpu)
     try:
         # 1. No feedback yet: the node publishes nothing and says why.
         assert robot.wait(lambda: robot.diag.get("state") == "waiting_for_feedback", 20.0), (
             "no diagnostics from streamer_node"
         )
+        # pinned as asked (realtime_priority stays 0 here: never SCHED_FIFO on a shared test machine)
+        assert robot.diag.get("scheduling") == f"SCHED_OTHER 0 on CPUs [{cpu}]", robot.diag
+        assert robot.diag.get("clock") == "wall"
         time.sleep(0.3)
         assert robot.commands == []
         # 2. Feedback: it holds the measured pose exactly, and does not move without a chunk.
