@@ -4,6 +4,7 @@ process with the same global batch."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -137,3 +138,52 @@ def test_two_gloo_processes_match_one_process_with_the_same_global_batch(tmp_pat
     assert [r["step"] for r in logged] == list(range(1, STEPS + 1))
     np.testing.assert_allclose([r["loss"] for r in logged], one.losses, rtol=1e-5)
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def _sft_cmd(out, nproc: int, steps: int, *extra: str) -> list[str]:
+    cmd = [sys.executable, "-m", "atomvla_core.cli", "train", "sft"]
+    if nproc > 1:
+        cmd = [sys.executable, "-m", "torch.distributed.run", "--nnodes", "1", "--nproc_per_node", str(nproc)]
+        cmd += ["--master_addr", "127.0.0.1", "--master_port", str(_free_port()), "-m", "atomvla_core.cli"]
+        cmd += ["train", "sft"]
+    cmd += ["--config", "tiny", "--synthetic", "--episodes", "2", "--episode-length", "8", "--steps", str(steps)]
+    cmd += ["--batch-size", str(GLOBAL_BATCH // nproc), "--repeats", "2", "--lr", "1e-3", "--out", str(out)]
+    cmd += ["--device", "cpu", "--no-progress", "--seed", "0", "--strategy", "fsdp", *extra]
+    return cmd
+
+
+def _run(cmd: list[str]) -> None:
+    env = dict(os.environ, OMP_NUM_THREADS="1", GLOO_SOCKET_IFNAME="lo", PYTHONUNBUFFERED="1")
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+
+def test_fsdp2_resume_from_sharded_checkpoint_continues_exactly_and_reshards(tmp_path):
+    """Interrupted at step 2 of 4 (--stop-after), resumed from the DCP shards: the same weights and
+    losses as the uninterrupted run; resumed by one process instead of two, the shards are re-cut
+    on load and the run still ends at the same weights (fp32 round-off)."""
+    _run(_sft_cmd(tmp_path / "whole", 2, 4))
+    _run(_sft_cmd(tmp_path / "cut", 2, 4, "--stop-after", "2"))
+    shards = sorted((tmp_path / "cut" / "train_state" / "sharded").glob("shard-*.safetensors"))  # one per rank
+    assert len(shards) == 2 and not (tmp_path / "cut" / "train_state" / "optimizer.safetensors").exists()
+    shutil.copytree(tmp_path / "cut", tmp_path / "cut1")
+    _run(_sft_cmd(tmp_path / "cut", 2, 4, "--resume"))
+    _run(_sft_cmd(tmp_path / "cut1", 1, 4, "--resume"))
+    whole = load_file(tmp_path / "whole" / "model.safetensors")
+    for run, tol in (("cut", 1e-7), ("cut1", 1e-5)):
+        w = load_file(tmp_path / run / "model.safetensors")
+        worst = max(float((w[k] - whole[k]).abs().max()) for k in whole)
+        print(f"{run}: max |theta_resumed - theta_uninterrupted| = {worst:.2e}")
+        assert worst <= tol, (run, worst)
+        assert [r["step"] for r in read_metrics(tmp_path / run)] == [1, 2, 3, 4]
+    np.testing.assert_allclose(
+        [r["loss"] for r in read_metrics(tmp_path / "cut")], [r["loss"] for r in read_metrics(tmp_path / "whole")]
+    )
+
+
+def test_resume_with_the_other_strategy_is_refused_naming_it(tmp_path):
+    _run(_sft_cmd(tmp_path / "f", 1, 2, "--stop-after", "1"))
+    cmd = [c for c in _sft_cmd(tmp_path / "f", 1, 2, "--resume") if c not in ("--strategy", "fsdp")]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "--strategy fsdp" in proc.stderr + proc.stdout, proc.stderr[-2000:]

@@ -43,6 +43,7 @@ from atomvla_core.train.distributed import (
 from atomvla_core.train.metrics import METRICS_FILE, MetricsLog
 from atomvla_core.train.samples import EpisodeSampleDataset, SampleCollator
 from atomvla_core.train.train_state import load_train_state, save_train_state
+from atomvla_core.train.sharded_state import finish_sharded_state, load_sharded_state, read_strategy, save_sharded_state
 
 log = logging.getLogger(__name__)
 
@@ -228,12 +229,16 @@ def _train(
 
     device = info.device
     start = 0
-    if resume and cfg.strategy == "fsdp":
-        raise ValueError("--resume of an --strategy fsdp run is not supported yet (its optimizer state is sharded)")
     if resume:
         if not (out / TRAIN_STATE_DIR).is_dir():
             raise FileNotFoundError(
                 f"--resume: {out} has no {TRAIN_STATE_DIR}/ (not a checkpoint written by train sft)"
+            )
+        saved = read_strategy(out / TRAIN_STATE_DIR)
+        if (saved == "fsdp") != (cfg.strategy == "fsdp"):
+            raise ValueError(
+                f"--resume: {out} was saved by a --strategy {saved} run; resume it with --strategy {saved} "
+                f"(not {cfg.strategy}): the optimizer state is {'sharded' if saved == 'fsdp' else 'one file'}"
             )
         policy = load_policy(out, device=device)
         policy.train()
@@ -267,7 +272,12 @@ def _train(
     if fsdp:  # shard first: the optimizer must see the sharded (DTensor) parameters
         model = wrap_fsdp(policy, info, bf16=_use_bf16(cfg, device))
     optimizer, names = _optimizer(policy, cfg)
-    if resume:
+    if resume and cfg.strategy == "fsdp":
+        state = load_sharded_state(out / TRAIN_STATE_DIR, policy, optimizer, names, info.world_size)
+        start = int(state["step"])
+        if state["resharded_from"]:
+            log.info("re-sharded the saved state from %d to %d processes", state["resharded_from"], info.world_size)
+    elif resume:
         state = load_train_state(out / TRAIN_STATE_DIR, optimizer, names)
         start = int(state["step"])
     if start >= cfg.steps:
@@ -297,14 +307,26 @@ def _train(
     include_backbone = bb.trainable or bb.weights_dir is None
     run_info = {"trainer": "sft", "sft_config": dataclasses.asdict(cfg), "world_size": info.world_size}
 
+    sharded = cfg.strategy == "fsdp"  # also with one process: the same resumable format
+    staging = out.with_name(f".{out.name}.shards")
+
     def save(step_done: int) -> None:
         full = full_state_dict(policy, info) if fsdp else None  # a collective: every rank takes part
+        if sharded:  # every rank writes its own shards (collective), the main rank files them
+            if info.is_main and staging.exists():
+                shutil.rmtree(staging)  # left by a run that died mid-save
+            barrier(info)
+            groups = save_sharded_state(policy, optimizer, staging)
         if not info.is_main:
             return
         live = metrics.path
 
         def extra(tmp: Path) -> None:
-            if not fsdp:  # a sharded optimizer's state is not resumable from one file (yet)
+            if sharded:
+                finish_sharded_state(
+                    staging, tmp / TRAIN_STATE_DIR, groups, names, step_done, info.world_size, run_info
+                )
+            else:
                 save_train_state(tmp / TRAIN_STATE_DIR, optimizer, names, step_done, extra=run_info)
             if live.is_file():
                 shutil.copyfile(live, tmp / METRICS_FILE)
