@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import nn
@@ -36,8 +37,9 @@ def _flat(model: nn.Module, optimizer: torch.optim.Optimizer) -> tuple[dict[str,
     dicts whose tensors they are (DCP loads in place: filling the flat dict fills those)."""
     from torch.distributed.checkpoint.state_dict import get_state_dict
 
-    model_sd, optim_sd = get_state_dict(model, optimizer)  # initialises an empty optimizer's state
-    flat = {f"model.{k}": v for k, v in model_sd.items()}
+    sds: tuple[Any, Any] = get_state_dict(model, optimizer)  # initialises an empty optimizer's state
+    model_sd, optim_sd = sds
+    flat: dict[str, torch.Tensor] = {f"model.{k}": v for k, v in model_sd.items()}
     for fqn, st in optim_sd["state"].items():
         for key, val in st.items():
             if not isinstance(val, torch.Tensor):
