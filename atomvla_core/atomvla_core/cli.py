@@ -483,6 +483,14 @@ def train_grpo_cmd(
     alpha: Optional[float] = typer.Option(None, help="Reward weight of the expert deviation D (default 0.3)."),
     device: Optional[str] = typer.Option(None, help="torch device (auto, cpu, cuda)."),
     seed: Optional[int] = typer.Option(None, help="Random seed."),
+    save_every: Optional[int] = typer.Option(
+        None, min=0, help="Checkpoint (with a resumable train state) every N steps (default 0: at the end only)."
+    ),
+    resume: bool = typer.Option(
+        False,
+        help="Continue the GRPO run saved in --out up to --steps (same --init, --world-model and options; "
+        "an interrupted-and-resumed run equals an uninterrupted one).",
+    ),
 ) -> None:
     """Offline GRPO of the action head against the world model's subgoal reward (torchrun for DDP)."""
     from atomvla_core.train.grpo import run_grpo_training
@@ -508,6 +516,8 @@ def train_grpo_cmd(
             alpha=alpha,
             device=device,
             seed=seed,
+            save_every=save_every,
+            resume=resume,
         )
     except (ValueError, FileNotFoundError, KeyError) as e:
         raise UserError(str(e)) from None

@@ -206,3 +206,32 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
     assert res.history[0]["reward_mean"] < 0 and (tmp_path / "grpo" / "model.safetensors").is_file()
     with pytest.raises(FileNotFoundError, match="atomvla dataset export"):
         run_world_model_training("tiny", tmp_path / "x", steps=1, dataset=tmp_path / "missing")
+
+
+def _grpo(ckpts, out, steps: int, *extra: str) -> subprocess.CompletedProcess:
+    args = [a if a != "2" or i != GRPO_ARGS.index("--steps") + 1 else str(steps) for i, a in enumerate(GRPO_ARGS)]
+    return _atomvla(
+        "train", "grpo", "--init", str(ckpts / "sft"), "--world-model", str(ckpts / "wm"), "--out", str(out),
+        *args, *extra,
+    )  # fmt: skip
+
+
+def test_grpo_interrupted_and_resumed_equals_uninterrupted(ckpts, tmp_path):
+    """4 steps in one go vs 2 steps, then --resume to 4: the same head, optimizer, metrics."""
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    for proc in (_grpo(ckpts, whole, 4), _grpo(ckpts, cut, 2)):
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (cut / "train_state" / "optimizer.safetensors").is_file()
+    proc = _grpo(ckpts, cut, 4, "--resume")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    w_whole, w_cut = load_file(str(whole / "model.safetensors")), load_file(str(cut / "model.safetensors"))
+    worst = max(float((w_whole[k] - w_cut[k]).abs().max()) for k in w_whole)
+    assert worst == 0.0, worst
+    assert [r["step"] for r in read_metrics(cut)] == [1, 2, 3, 4]
+    np.testing.assert_array_equal([r["loss"] for r in read_metrics(cut)], [r["loss"] for r in read_metrics(whole)])
+    assert json.loads((cut / "config.json").read_text())["trained_steps"] == 4
+    # the resumed run keeps pi_ref: the KL of step 3 is measured against the SFT head, as in `whole`
+    np.testing.assert_array_equal(read_metrics(cut)[2]["kl"], read_metrics(whole)[2]["kl"])
+    # nothing to resume / already done / another --init: one-line errors
+    assert "no checkpoint to continue" in _grpo(ckpts, tmp_path / "none", 4, "--resume").stderr
+    assert "already at step 4" in _grpo(ckpts, cut, 4, "--resume").stderr

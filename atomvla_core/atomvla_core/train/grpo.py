@@ -30,7 +30,7 @@ import torch
 from torch import nn
 
 from atomvla_core.data.episode import Episode
-from atomvla_core.model.checkpoint import load_policy, read_checkpoint_config, save_policy
+from atomvla_core.model.checkpoint import TRAIN_STATE_DIR, load_policy, read_checkpoint_config, save_policy
 from atomvla_core.model.action_space import from_model_actions
 from atomvla_core.model.policy import AtomVLAPolicy, PolicyContext
 from atomvla_core.train.distributed import (
@@ -51,6 +51,7 @@ from atomvla_core.train.grpo_sde import (
     sde_mean,
 )
 from atomvla_core.train.metrics import METRICS_FILE, MetricsLog
+from atomvla_core.train.train_state import load_train_state, save_train_state
 from atomvla_core.world_model.reward import RewardWeights, StateTargets, SubgoalReward, state_targets
 
 # (indices of the states in the bank (B,), chunks in robot units (B, K, N, 14)) -> {"reward": (B, K), ...}
@@ -72,6 +73,7 @@ class GRPOConfig:
     state_stride: int = 1  # every n-th frame of each episode is a GRPO state
     reward: RewardWeights = field(default_factory=RewardWeights)
     log_every: int = 1
+    save_every: int = 0  # steps between checkpoints with a resumable train state (0: at the end only)
     seed: int = 0
     device: str = "auto"
     progress: bool = True
@@ -238,9 +240,14 @@ def train_grpo(
     reward_fn: RewardFn | None = None,
     info: DistInfo | None = None,
     init_meta: dict | None = None,
+    resume: bool = False,
 ) -> GRPOResult:
     """GRPO on `policy` (in place: only policy.head changes). Reward: `reward_fn` if given, else the
-    world model's subgoal reward. Writes the checkpoint to `out` (rank 0) when given."""
+    world model's subgoal reward. Writes the checkpoint to `out` (rank 0) when given.
+
+    `resume`: `policy` is still the SFT policy (pi_ref of the KL); the trained head, the optimizer
+    and the step come from the checkpoint in `out` (its train_state/). Every step's draws are
+    seeded by (seed, step), so an interrupted-and-resumed run equals an uninterrupted one."""
     from tqdm import tqdm
 
     info = info or init_distributed(cfg.device)
@@ -280,18 +287,64 @@ def train_grpo(
         reward_fn = WorldModelRewardFn(world_model, targets, cfg.reward)
 
     torch.manual_seed(cfg.seed)
-    objective = GRPOObjective(policy.head, cfg.noise_level, cfg.kl_weight).to(device)
-    model = wrap_ddp(objective, info)
-    params = [p for p in policy.head.parameters() if p.requires_grad]
+    objective = GRPOObjective(policy.head, cfg.noise_level, cfg.kl_weight).to(device)  # ref = the SFT head
+    named = [(n, p) for n, p in policy.head.named_parameters() if p.requires_grad]
+    params, names = [p for _, p in named], [n for n, _ in named]
     optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    start = 0
+    if resume:
+        if out is None:
+            raise ValueError("--resume needs --out: the checkpoint to continue")
+        start = _resume_head(policy, optimizer, names, Path(out))
+        if start >= cfg.steps:
+            raise ValueError(f"--resume: {out} is already at step {start} >= --steps {cfg.steps}; raise --steps")
+    model = wrap_ddp(objective, info)
     sampler = FlowSDESampler(cfg.noise_level)
     metrics = MetricsLog(Path(out or ".") / METRICS_FILE, enabled=info.is_main and out is not None)
-    if out is not None and info.is_main and (Path(out) / METRICS_FILE).is_file():
+    if resume:
+        metrics.truncate_after(start)
+    elif out is not None and info.is_main and (Path(out) / METRICS_FILE).is_file():
         (Path(out) / METRICS_FILE).unlink()
     history: list[dict[str, float]] = []
     bar = tqdm(
-        range(cfg.steps), desc="grpo", unit="step", disable=not (cfg.progress and info.is_main), dynamic_ncols=True
+        range(start, cfg.steps),
+        initial=start,
+        total=cfg.steps,
+        desc="grpo",
+        unit="step",
+        disable=not (cfg.progress and info.is_main),
+        dynamic_ncols=True,
     )
+
+    def save(step_done: int) -> Path | None:
+        """(rank 0) the policy with the trained head + a resumable train state; the others wait."""
+        ckpt = Path(out) if out is not None and info.is_main else None
+        if ckpt is not None:
+            inline = (init_meta or {}).get(
+                "backbone_weights", "inline"
+            ) == "inline" or policy.config.backbone.weights_dir is None
+            scratch = ckpt.with_name(f".{ckpt.name}.metrics.jsonl")
+            if (ckpt / METRICS_FILE).is_file():
+                ckpt.parent.mkdir(parents=True, exist_ok=True)
+                (ckpt / METRICS_FILE).replace(scratch)
+            run_info = {"trainer": "grpo", "grpo_config": _jsonable(dataclasses.asdict(cfg))}
+
+            def extra(tmp: Path) -> None:
+                if scratch.is_file():
+                    scratch.replace(tmp / METRICS_FILE)
+                save_train_state(tmp / TRAIN_STATE_DIR, optimizer, names, step_done, extra=run_info)
+
+            meta = {
+                **run_info,
+                "trained_steps": step_done,
+                "world_size": info.world_size,
+                **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")},
+            }
+            save_policy(policy, ckpt, include_backbone=inline, extra=extra, metadata=meta)
+        if out is not None:
+            barrier(info)
+        return ckpt
+
     for step in bar:
         t0 = time.perf_counter()
         idx, noise, step_noise = _step_draws(
@@ -329,7 +382,7 @@ def train_grpo(
             ]
         ).float()
         vals = all_reduce_mean(local, info).tolist()
-        names = [
+        keys = [
             "loss",
             "pg_loss",
             "kl",
@@ -339,7 +392,7 @@ def train_grpo(
             "log_prob_mean",
             "log_prob_recompute_err",
         ] + [k for k in ("e_sub", "e_goal", "deviation") if k in terms]
-        rec = dict(zip(names, vals, strict=True))
+        rec = dict(zip(keys, vals, strict=True))
         rec.update(
             step=step + 1,
             grad_norm=float(grad_norm),
@@ -352,34 +405,34 @@ def train_grpo(
         bar.set_postfix(r=f"{rec['reward_mean']:.3f}", kl=f"{rec['kl']:.3g}")
         if (step + 1) % cfg.log_every == 0 or step + 1 == cfg.steps:
             metrics.log(rec)
+        if cfg.save_every and (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
+            policy.eval()
+            save(step + 1)
     bar.close()
     policy.eval()
-    ckpt = None
-    if out is not None:
-        ckpt = Path(out) if info.is_main else None  # only rank 0 writes (and reports) the checkpoint
-        if ckpt is not None:
-            inline = (init_meta or {}).get(
-                "backbone_weights", "inline"
-            ) == "inline" or policy.config.backbone.weights_dir is None
-            scratch = ckpt.with_name(f".{ckpt.name}.metrics.jsonl")
-            if (ckpt / METRICS_FILE).is_file():
-                ckpt.parent.mkdir(parents=True, exist_ok=True)
-                (ckpt / METRICS_FILE).replace(scratch)
-
-            def extra(tmp: Path) -> None:
-                if scratch.is_file():
-                    scratch.replace(tmp / METRICS_FILE)
-
-            meta = {
-                "trainer": "grpo",
-                "grpo_config": _jsonable(dataclasses.asdict(cfg)),
-                "trained_steps": cfg.steps,
-                "world_size": info.world_size,
-                **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")},
-            }
-            save_policy(policy, ckpt, include_backbone=inline, extra=extra, metadata=meta)
-        barrier(info)
+    ckpt = save(cfg.steps)  # only rank 0 writes (and reports) the checkpoint
     return GRPOResult(ckpt, history)
+
+
+def _resume_head(policy: AtomVLAPolicy, optimizer: torch.optim.Optimizer, names: list[str], out: Path) -> int:
+    """Load the trained head and the optimizer state of the GRPO checkpoint in `out`; its step."""
+    from safetensors.torch import load_file
+
+    from atomvla_core.model.checkpoint import WEIGHTS_FILE
+
+    state_dir = out / TRAIN_STATE_DIR
+    if not state_dir.is_dir():
+        raise FileNotFoundError(
+            f"--resume: {out} has no {TRAIN_STATE_DIR}/ (not a GRPO checkpoint saved with a train state; "
+            "runs saved before --resume existed cannot be continued)"
+        )
+    weights = load_file(str(out / WEIGHTS_FILE))
+    head = {k.removeprefix("head."): v for k, v in weights.items() if k.startswith("head.")}
+    policy.head.load_state_dict(head)  # strict: a head of another config is an error naming the keys
+    state = load_train_state(state_dir, optimizer, names)
+    if state.get("trainer") != "grpo":
+        raise ValueError(f"--resume: {out} was written by `train {state.get('trainer', '?')}`, not `train grpo`")
+    return int(state["step"])
 
 
 def _jsonable(d: Any) -> Any:
@@ -398,6 +451,7 @@ def run_grpo_training(
     dataset: str | Path | None = None,
     synthetic: bool = False,
     synthetic_episodes: int = 8,
+    resume: bool = False,
     **overrides: Any,
 ) -> GRPOResult:
     """The CLI's entry point (works under torchrun): load SFT policy + world model, train, save."""
@@ -427,7 +481,16 @@ def run_grpo_training(
 
             episodes = load_dataset_episodes(dataset)
         meta = dict(meta, grpo_init=str(init), grpo_world_model=str(world_model))
-        return train_grpo(policy, episodes, cfg, out, world_model=wm, info=info, init_meta=meta)
+        if resume:  # the same pi_ref and world model as the run being continued
+            if not (Path(out) / "config.json").is_file():
+                raise FileNotFoundError(f"--resume: {out} holds no checkpoint to continue; drop --resume to start")
+            _, saved = read_checkpoint_config(out)
+            for key, now in (("grpo_init", init), ("grpo_world_model", world_model)):
+                if saved.get(key) and Path(saved[key]).resolve() != Path(now).resolve():
+                    raise ValueError(
+                        f"--resume: {out} was trained with --{key[5:].replace('_', '-')} {saved[key]}, not {now}"
+                    )
+        return train_grpo(policy, episodes, cfg, out, world_model=wm, info=info, init_meta=meta, resume=resume)
     finally:
         if info.distributed:
             shutdown_distributed()
