@@ -411,6 +411,36 @@ def sim_collect(
 
 
 # ---- world model + GRPO: Stage II (atomvla_core.world_model, atomvla_core.train.world_model/grpo) ----
+@train_app.command("plan")
+def train_plan_cmd(
+    config: str = typer.Option("qwen3vl-4b", help="Registered policy config: tiny | demo | qwen3vl-4b."),
+    batch: int = typer.Option(8, min=1, help="Micro-batch per GPU."),
+    gpus: str = typer.Option("1,8,16", help="Comma-separated GPU counts to plan for."),
+    gpu_gb: float = typer.Option(80.0, help="GPU memory in GB for the 'fits' column (90 % usable)."),
+    no_checkpointing: bool = typer.Option(
+        False, "--with-no-checkpointing", help="Also list the rows without activation checkpointing."
+    ),
+) -> None:
+    """Memory per GPU of SFT, DDP vs FSDP2, computed from the meta-device model (parameters, gradients,
+    AdamW, FSDP units in flight, activations measured from one layer of each stack): a Markdown table.
+    The rules and what is not counted: atomvla_core/train/memory_plan.py."""
+    from atomvla_core.model.config import get_policy_config
+    from atomvla_core.train.memory_plan import markdown, plan
+
+    try:
+        counts = [int(g) for g in gpus.split(",") if g.strip()]
+        if not counts or min(counts) < 1:
+            raise ValueError
+    except ValueError:
+        raise UserError(f"--gpus {gpus!r}: expected positive integers like 1,8,16") from None
+    try:
+        cfg = get_policy_config(config)
+    except (KeyError, ValueError) as e:
+        raise UserError(str(e)) from None
+    rows, facts = plan(cfg, batch, counts, (False, True) if no_checkpointing else (True,))
+    typer.echo(markdown(config, rows, facts, gpu_gb), nl=False)
+
+
 @train_app.command("world-model")
 def train_world_model_cmd(
     config: str = typer.Option("tiny", help="World-model config: tiny | vitl-256."),
