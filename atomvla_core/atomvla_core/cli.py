@@ -617,6 +617,12 @@ def train_sft_cmd(
     log_every: int = typer.Option(1, min=1, help="Metrics (metrics.jsonl) every N steps."),
     seed: int = typer.Option(0, help="Seed of init, data order and noise."),
     workers: int = typer.Option(0, min=0, help="DataLoader worker processes."),
+    stream: bool = typer.Option(
+        False,
+        help="Keep only states/actions in memory and decode each sample's frames from the dataset's mp4s in the "
+        "DataLoader workers (for datasets larger than RAM; use with --workers N; benchmarks/dataloader.py).",
+    ),
+    prefetch: int = typer.Option(2, min=1, help="Batches each DataLoader worker prepares ahead."),
     gradient_checkpointing: bool = typer.Option(
         False, help="Recompute backbone activations in backward (less memory)."
     ),
@@ -691,6 +697,8 @@ def train_sft_cmd(
             log_every=log_every,
             seed=seed,
             num_workers=workers,
+            prefetch=prefetch,
+            stream=stream,
             gradient_checkpointing=gradient_checkpointing,
             progress=progress,
             state_noise=state_noise,

@@ -170,3 +170,40 @@ def test_write_dataset_refuses_to_overwrite_and_odd_sizes(tmp_path, exported):
         write_dataset(tmp_path / "odd", [ep])
     with pytest.raises(DatasetError, match="no meta/info.json"):
         read_dataset(tmp_path)
+
+
+def test_lazy_frames_decode_the_same_pixels_one_at_a_time_in_any_order(exported):
+    _, out, _ = exported
+    eager, lazy = read_dataset(out), read_dataset(out, load_images="lazy")
+    rng = np.random.default_rng(0)
+    for i in range(len(eager)):  # episode 1 starts mid-file: its from_timestamp offset is exercised
+        for cam in eager.cameras:
+            want, frames = eager[i].images[cam], lazy[i].images[cam]
+            assert frames.shape == want.shape and len(frames) == len(want)
+            for t in rng.permutation(len(want)):  # random access, like a shuffled sampler
+                np.testing.assert_array_equal(frames[t], want[t])
+            np.testing.assert_array_equal(frames[-1], want[-1])
+            with pytest.raises(IndexError):
+                frames[len(want)]
+    small = read_dataset(out, cameras=["head"], load_images="lazy", size=(24, 32))[0].images["head"]
+    assert small[3].shape == (24, 32, 3) and small.shape == (len(small), 24, 32, 3)
+
+
+def test_lazy_frames_decode_in_dataloader_workers(exported):
+    """--stream: spawned DataLoader workers (as SFT starts them: a fork of a process with ffmpeg
+    threads can deadlock) open their own containers and return the eager samples."""
+    import torch
+
+    from atomvla_core.train.samples import EpisodeSampleDataset
+
+    _, out, _ = exported
+    eager = EpisodeSampleDataset(list(read_dataset(out, cameras=["head"])), 4, ["head"])
+    lazy = EpisodeSampleDataset(list(read_dataset(out, cameras=["head"], load_images="lazy")), 4, ["head"])
+    idx = list(np.random.default_rng(1).permutation(len(eager))[:12])
+    loader = torch.utils.data.DataLoader(
+        torch.utils.data.Subset(lazy, idx), batch_size=None, num_workers=2, prefetch_factor=2,
+        multiprocessing_context="spawn",
+    )  # fmt: skip
+    for i, sample in zip(idx, loader, strict=True):
+        np.testing.assert_array_equal(sample.images["head"], eager[i].images["head"])
+        np.testing.assert_array_equal(sample.state, eager[i].state)

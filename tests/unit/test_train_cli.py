@@ -93,6 +93,24 @@ def test_train_sft_on_a_lerobot_dataset(tmp_path):
     assert np.all(np.isfinite(stats.action_offset)) and stats.action_scale[6] == 50.0
 
 
+def test_train_sft_streaming_frames_from_the_videos_matches_the_in_ram_run(tmp_path):
+    """--stream --workers 1 (frames decoded per sample in a spawned worker): the same weights as
+    decoding everything up front, since the samples are the same pixels."""
+    from safetensors.torch import load_file
+
+    from atomvla_core.data.lerobot import write_dataset
+    from atomvla_core.train.synthetic import synthetic_episodes
+
+    write_dataset(tmp_path / "ds", synthetic_episodes(2, length=8))
+    common = ["train", "sft", "--dataset", str(tmp_path / "ds"), "--steps", "2", "--batch-size", "2"]
+    common += ["--repeats", "1", "--device", "cpu", "--no-progress"]
+    assert _run(*common, "--out", str(tmp_path / "ram")).exit_code == 0
+    r = _run(*common, "--out", str(tmp_path / "stream"), "--stream", "--workers", "1")
+    assert r.exit_code == 0, r.output
+    a, b = load_file(tmp_path / "ram" / "model.safetensors"), load_file(tmp_path / "stream" / "model.safetensors")
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+
+
 @pytest.mark.parametrize(
     "args, message",
     [

@@ -562,8 +562,17 @@ def write_dataset(
 class LeRobotEpisodes(Sequence):
     """Lazy `Sequence[Episode]` over a LeRobot v3 dataset: frames are decoded on access."""
 
-    def __init__(self, root: str | Path, cameras: Sequence[str] | None = None, load_images: bool = True) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        cameras: Sequence[str] | None = None,
+        load_images: bool | str = True,
+        size: tuple[int, int] | None = None,
+    ) -> None:
+        """load_images: True (decode each episode's frames when it is accessed), False (none), or
+        "lazy" (images are LazyVideoFrames: one frame decoded per index, resized to `size` (H, W))."""
         self.root = Path(root)
+        self.size = size
         info_path = self.root / "meta" / "info.json"
         if not info_path.is_file():
             raise DatasetError(f"{self.root}: no meta/info.json; not a LeRobot dataset")
@@ -639,8 +648,11 @@ class LeRobotEpisodes(Sequence):
             )
         task = self.tasks.get(int(data["task_index"][sel][0]), row["tasks"][0] if row.get("tasks") else "")
         subtasks = self._subtasks(row, data["subtask_index"][sel][order] if "subtask_index" in data else None)
-        images = {}
-        if self.load_images:
+        images: dict = {}
+        if self.load_images == "lazy":  # decoded per frame on access (data/video_frames.py)
+            for cam in self.cameras:
+                images[cam] = self._lazy_frames(row, cam, T)
+        elif self.load_images:
             for cam in self.cameras:
                 images[cam] = self._frames(row, cam, T)
         return Episode(
@@ -674,6 +686,20 @@ class LeRobotEpisodes(Sequence):
                 start = k
         return out
 
+    def _video_path(self, row: dict, key: str) -> Path:
+        return self.root / self.info.get("video_path", VIDEO_PATH).format(
+            video_key=key, chunk_index=row[f"videos/{key}/chunk_index"], file_index=row[f"videos/{key}/file_index"]
+        )
+
+    def _lazy_frames(self, row: dict, cam: str, T: int):
+        from atomvla_core.data.video_frames import LazyVideoFrames
+
+        key = video_key(cam)
+        h, w, _ = self.info["features"][key]["shape"]
+        return LazyVideoFrames(
+            self._video_path(row, key), float(row[f"videos/{key}/from_timestamp"]), self.fps, T, (h, w, 3), self.size
+        )
+
     def _frames(self, row: dict, cam: str, T: int) -> np.ndarray:
         import av
 
@@ -705,6 +731,12 @@ class LeRobotEpisodes(Sequence):
         return out
 
 
-def read_dataset(root: str | Path, cameras: Sequence[str] | None = None, load_images: bool = True) -> LeRobotEpisodes:
-    """A LeRobot v3 dataset as a lazy Sequence[Episode] (list(read_dataset(p)) loads them all)."""
-    return LeRobotEpisodes(root, cameras=cameras, load_images=load_images)
+def read_dataset(
+    root: str | Path,
+    cameras: Sequence[str] | None = None,
+    load_images: bool | str = True,
+    size: tuple[int, int] | None = None,
+) -> LeRobotEpisodes:
+    """A LeRobot v3 dataset as a lazy Sequence[Episode] (list(read_dataset(p)) loads them all;
+    load_images="lazy": frames decoded one at a time on access, resized to `size`)."""
+    return LeRobotEpisodes(root, cameras=cameras, load_images=load_images, size=size)

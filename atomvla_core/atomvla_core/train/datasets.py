@@ -25,9 +25,17 @@ def _resize_frames(frames: np.ndarray, hw: tuple[int, int]) -> np.ndarray:
 
 
 def load_dataset_episodes(
-    path: str | Path, cameras: Sequence[str], image_size: tuple[int, int] | None = None, progress: bool = True
+    path: str | Path,
+    cameras: Sequence[str],
+    image_size: tuple[int, int] | None = None,
+    progress: bool = True,
+    stream: bool = False,
 ) -> list[Episode]:
-    """All episodes of the dataset at `path` with the given cameras, images resized to image_size (H, W)."""
+    """All episodes of the dataset at `path` with the given cameras, images resized to image_size (H, W).
+
+    stream: keep only states/actions/subtasks in memory; each episode's images are
+    LazyVideoFrames (data/video_frames.py) that decode a frame when a sample needs it, in the
+    DataLoader's worker processes (--workers)."""
     from tqdm import tqdm
 
     try:
@@ -37,10 +45,10 @@ def load_dataset_episodes(
     path = Path(path)
     if not path.is_dir():
         raise FileNotFoundError(f"dataset {path} does not exist (make one with `atomvla dataset export`)")
-    lazy = read_dataset(path, cameras=list(cameras))
+    lazy = read_dataset(path, cameras=list(cameras), load_images="lazy" if stream else True, size=image_size)
     out = []
     for ep in tqdm(lazy, total=len(lazy), desc="load dataset", unit="episode", disable=not progress):
-        if image_size is not None:
+        if image_size is not None and not stream:
             ep = dataclasses.replace(ep, images={c: _resize_frames(ep.images[c], image_size) for c in cameras})
         out.append(ep)
     if not out:

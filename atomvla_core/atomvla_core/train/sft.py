@@ -64,6 +64,10 @@ class SFTConfig:
     log_every: int = 1
     seed: int = 0
     num_workers: int = 0  # DataLoader workers (processing runs in them)
+    prefetch: int = 2  # batches each worker prepares ahead (DataLoader prefetch_factor)
+    # frames decoded from the dataset's videos in the workers (data/video_frames.py); the workers
+    # are then spawned, not forked: a fork of a process with running ffmpeg threads can deadlock
+    stream: bool = False
     gradient_checkpointing: bool = False  # recompute backbone activations in backward (less memory, ~30% slower)
     # Std of Gaussian noise added to the normalised proprioceptive state s_t of every training
     # sample (0: off). Smooth demos make a_{t:t+N} predictable from s_t alone, so a policy can learn
@@ -292,6 +296,9 @@ def _train(
         batch_sampler=batches,
         collate_fn=SampleCollator(policy.processor, policy.normalizer),
         num_workers=cfg.num_workers,
+        # workers decode (--stream) and process the next batches while the model trains
+        prefetch_factor=cfg.prefetch if cfg.num_workers else None,
+        multiprocessing_context="spawn" if cfg.stream and cfg.num_workers else None,
         persistent_workers=False,
     )
     # Metrics go beside `out` until the first checkpoint exists, then into it (saves swap the directory).

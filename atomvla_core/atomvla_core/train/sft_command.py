@@ -81,7 +81,7 @@ def sft_command(
     else:
         from atomvla_core.train.datasets import load_dataset_episodes
 
-        episodes = load_dataset_episodes(dataset, cams, image_size=hw, progress=cfg.progress)
+        episodes = load_dataset_episodes(dataset, cams, image_size=hw, progress=cfg.progress, stream=cfg.stream)
     result = train_sft(
         policy_config,
         episodes,
