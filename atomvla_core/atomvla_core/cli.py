@@ -516,6 +516,11 @@ def train_grpo_cmd(
     save_every: Optional[int] = typer.Option(
         None, min=0, help="Checkpoint (with a resumable train state) every N steps (default 0: at the end only)."
     ),
+    latent_cache: Optional[str] = typer.Option(
+        None,
+        help="Directory of cached V-JEPA2 encodings (the world model's --cache-dir): frames encoded once, reused; "
+        "keyed by encoder fingerprint, so another encoder never reads them.",
+    ),
     resume: bool = typer.Option(
         False,
         help="Continue the GRPO run saved in --out up to --steps (same --init, --world-model and options; "
@@ -547,6 +552,7 @@ def train_grpo_cmd(
             device=device,
             seed=seed,
             save_every=save_every,
+            latent_cache=latent_cache,
             resume=resume,
         )
     except (ValueError, FileNotFoundError, KeyError) as e:

@@ -189,8 +189,14 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
     from atomvla_core.train.world_model import run_world_model_training
 
     ds = write_dataset(tmp_path / "ds", synthetic_episodes(3, seed=7, frames=10, n_subtasks=2))
-    final = run_world_model_training("tiny", tmp_path / "wm", steps=2, dataset=ds, progress=False, device="cpu")
+    cache = tmp_path / "latents"
+    final = run_world_model_training(
+        "tiny", tmp_path / "wm", steps=2, dataset=ds, progress=False, device="cpu", cache_dir=str(cache)
+    )
     assert final["train_episodes"] + final["val_episodes"] == 3 and 0.0 <= final["ranking_acc_latent"] <= 1.0
+    cached = sorted(cache.rglob("*.safetensors"))
+    assert len(cached) == 3  # one file per episode, under the encoder's fingerprint
+    stamps = [p.stat().st_mtime_ns for p in cached]
     res = run_grpo_training(
         ckpts / "sft",
         tmp_path / "wm",
@@ -202,8 +208,11 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
         num_flow_steps=2,
         device="cpu",
         progress=False,
+        latent_cache=str(cache),
     )
     assert res.history[0]["reward_mean"] < 0 and (tmp_path / "grpo" / "model.safetensors").is_file()
+    # GRPO read the world model's encodings instead of encoding the frames again
+    assert sorted(cache.rglob("*.safetensors")) == cached and [p.stat().st_mtime_ns for p in cached] == stamps
     with pytest.raises(FileNotFoundError, match="atomvla dataset export"):
         run_world_model_training("tiny", tmp_path / "x", steps=1, dataset=tmp_path / "missing")
 

@@ -74,6 +74,10 @@ class GRPOConfig:
     reward: RewardWeights = field(default_factory=RewardWeights)
     log_every: int = 1
     save_every: int = 0  # steps between checkpoints with a resumable train state (0: at the end only)
+    # V-JEPA2 encodings of the dataset's frames on disk (world_model/encoder.py LatentCache; the
+    # same directory as `train world-model --cache-dir`): computed once, reused by every run;
+    # another encoder or resolution has another fingerprint, so it is never reused wrongly
+    latent_cache: str | None = None
     seed: int = 0
     device: str = "auto"
     progress: bool = True
@@ -272,7 +276,7 @@ def train_grpo(
         from atomvla_core.world_model.encoder import LatentCache
 
         world_model.to(device).eval()
-        cache = LatentCache(world_model.encoder)
+        cache = LatentCache(world_model.encoder, cfg.latent_cache)
     ep_iter = episodes
     if cfg.progress and info.is_main:
         ep_iter = tqdm(episodes, desc="grpo: cache backbone features", unit="ep")
