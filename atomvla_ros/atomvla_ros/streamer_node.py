@@ -117,6 +117,7 @@ class StreamerNode(Node):
         self._counts: Counter[str] = Counter()  # node-level: chunks_before_start, bad_feedback, ...
         self._last_warn: dict[str, float] = {}
         self._timing = CycleTiming()
+        self._wall_timing = CycleTiming()  # the same cycles on the wall clock (differs on sim time)
         self._enabled = True
         self._activation = 1  # counts ~/enable true calls; on /diagnostics so stale status can be told apart
         self._fb_not_before = float("-inf")  # header stamp: feedback sent before ~/enable true may show the old pose
@@ -258,6 +259,7 @@ class StreamerNode(Node):
                 self._fb_not_before = self._now()
                 self._counts.clear()
                 self._timing = CycleTiming()
+                self._wall_timing = CycleTiming()
             self._enabled = bool(request.data)
             activation = self._activation
         response.success = True
@@ -300,7 +302,9 @@ class StreamerNode(Node):
         for s in SIDES:
             self._pub_arm[s].publish(joint_state(cmd[arm_slice(s)], now))
             self._pub_grip[s].publish(joint_state([cmd[gripper_index(s)]], now))
-        self._timing.record(now, time.monotonic() - t0)  # period on the node clock (sim time if use_sim_time)
+        compute = time.monotonic() - t0
+        self._timing.record(now, compute)  # period on the node clock (sim time if use_sim_time)
+        self._wall_timing.record(t0, compute)
 
     # ---- diagnostics (io group)
     def _publish_diagnostics(self) -> None:
@@ -319,6 +323,8 @@ class StreamerNode(Node):
             if st.rejections:
                 text += f"; {sum(st.rejections.values())} chunks rejected"
         values.update({k: round(v, 3) for k, v in self._timing.summary().items()})
+        wall = self._wall_timing.summary()
+        values.update({f"wall_{k}": round(wall[k], 3) for k in ("period_mean_ms", "period_p99_ms", "period_max_ms")})
         values["cycles"] = self._timing.cycles
         values["activation"] = self._activation
         values["enabled"] = self._enabled
