@@ -19,4 +19,7 @@ mkdir -p "$out"
 echo "[demo] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, loopback only; logs and recording in $out"
 # --policy-cameras: the recording holds the view the policy reads (head); rendering the two wrist
 # views too costs the policy's inference a third of a core on a 2-core machine
-loopback_only .venv/bin/atomvla run sim --checkpoint "$CKPT" --duration 45 --record "$out" --log-dir "$out/logs" --policy-cameras "$@"
+# Sim time at half speed (ATOMVLA_DEMO_RTF): every node runs on the shim's /clock, so on a 2-core CPU
+# the policy's ~100-250 ms inference costs half as much simulated time (closer to a GPU on the robot)
+rtf=${ATOMVLA_DEMO_RTF:-0.5}
+loopback_only .venv/bin/atomvla run sim --checkpoint "$CKPT" --duration 75 --real-time-factor "$rtf" --record "$out" --log-dir "$out/logs" --policy-cameras "$@"

@@ -10,14 +10,19 @@
 # own motion and ignored where the cube was: good open-loop, 0 % closed-loop).
 # Demos: NONE unperturbed layouts (seeds 0..NONE-1) and POS layouts under the `position`
 # perturbation (seeds 500..500+POS-1), so the policy has seen the extended regions too.
-# Stage 2 (the committed checkpoint): warm start from stage 1 with the object-probe loss
+# Stage 2: warm start from stage 1 with the object-probe loss
 # (--object-loss OBJ_WEIGHT: a training-only readout of where the bowl and the cube are, from the
 # head's context; stage 1 alone placed the cube near where it picked it up, not in the bowl), on
 # a fresh cosine schedule of OBJ_STEPS steps at OBJ_LR.
+# Stage 3 (the committed checkpoint): twice the demos. MORE_NONE more unperturbed layouts (seeds
+# NONE..NONE+MORE_NONE-1) and MORE_POS more under `position` (seeds 500+POS..), all 700 exported
+# into a second dataset, then a warm start from stage 2 on it: MORE_STEPS cosine steps at MORE_LR
+# with the object loss (held-out 1000-1049: none 30/50 -> 34/50, position 28/50 -> 30/50).
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
-# ~30 min stage 2.
+# ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3.
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
-# OBJ_WEIGHT (0.2), NPROC (2), WORK (runs/demo_data).
+# OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), NPROC (2),
+# WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -29,9 +34,15 @@ NPROC=${NPROC:-2}
 OBJ_STEPS=${OBJ_STEPS:-3500}
 OBJ_LR=${OBJ_LR:-3e-4}
 OBJ_WEIGHT=${OBJ_WEIGHT:-0.2}
+MORE_NONE=${MORE_NONE:-225}
+MORE_POS=${MORE_POS:-125}
+MORE_STEPS=${MORE_STEPS:-3000}
+MORE_LR=${MORE_LR:-3e-4}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
-if [ "$NONE" -gt 500 ] || [ "$POS" -gt 500 ]; then echo "NONE and POS must be <= 500 (seeds >= 1000 are held out)" >&2; exit 2; fi
+if [ $(( NONE + MORE_NONE )) -gt 500 ] || [ $(( POS + MORE_POS )) -gt 500 ]; then
+  echo "NONE+MORE_NONE and POS+MORE_POS must be <= 500 (seeds >= 1000 are held out)" >&2; exit 2
+fi
 half=$(( NONE / 2 ))
 # two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
 .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 --out "$WORK/demos" --overwrite &
@@ -48,7 +59,20 @@ wait
   --dataset "$WORK/dataset" --steps "$OBJ_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$OBJ_LR" \
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint" \
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_objects" --overwrite
+# stage 3: more demos (new seeds only; the first ones stay in $WORK/demos), all of them exported again
+half=$(( MORE_NONE / 2 ))
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed "$NONE" --out "$WORK/demos" &
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( MORE_NONE - half )) --seed $(( NONE + half )) --out "$WORK/demos"
+  if [ "$MORE_POS" -gt 0 ]; then
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$MORE_POS" --seed $(( 500 + POS )) --perturbation position --out "$WORK/demos"
+  fi; }
+wait
+.venv/bin/atomvla dataset export "$WORK/demos" --cameras head --out "$WORK/dataset_all" --overwrite
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset_all" --steps "$MORE_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
+  --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint_objects" \
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_more" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-cp -r "$WORK/checkpoint_objects"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+cp -r "$WORK/checkpoint_more"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
 echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"
