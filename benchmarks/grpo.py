@@ -6,7 +6,10 @@ Prints medians:
   - candidates scored per second by the subgoal reward, the K candidates of a state in one
     batched predictor pass vs one candidate per call (the baseline), and the ratio;
   - world-model latency: predictor rollout for 1 and for K candidates, encoder per frame;
-  - GRPO: candidates and states per second of full steps (SDE sampling + reward + update).
+  - GRPO: candidates and states per second of full steps (SDE sampling + reward + update);
+  - the on-disk latent cache (--latent-cache / world model --cache-dir): encoding every frame of
+    the episodes cold (V-JEPA2 forward + write) vs reading them back, and a whole GRPO run (setup +
+    steps) with a warm cache against the same run encoding the frames itself (the baseline).
 Random weights (latency does not depend on training). Does not assert.
 """
 
@@ -115,6 +118,33 @@ def main() -> None:
         f"{cps:8.1f} cand/s = {cps / K:6.2f} states/s (median of {len(rates)} steps; "
         f"{total:.1f} s total incl. caching {len(eps)} episodes' backbone features)"
     )
+
+    # -- latent cache: encode once, read back
+    import tempfile
+
+    from atomvla_core.world_model.encoder import LatentCache
+
+    with tempfile.TemporaryDirectory() as tmp:
+        frames = sum(len(e) for e in eps)
+        t = time.perf_counter()
+        LatentCache(enc, tmp).get_all(eps, progress=False)
+        cold = time.perf_counter() - t
+        warm = _median_s(lambda: LatentCache(enc, tmp).get_all(eps, progress=False), max(3, reps // 4), warmup=0)
+        print(
+            f"latents   {frames} frames: encode + write {cold * 1e3:8.1f} ms, read back {warm * 1e3:8.1f} ms "
+            f"({cold / warm:5.1f}x)"
+        )
+        runs = {}
+        for name, cache in (("encoding", None), ("warm cache", tmp)):
+            c = GRPOConfig(**{**cfg.__dict__, "latent_cache": cache})
+            pol = AtomVLAPolicy.build(pcfg, normalizer=Normalizer.fit(states, actions)).to(dev)
+            t = time.perf_counter()
+            train_grpo(pol, eps, c, None, world_model=wm)
+            runs[name] = time.perf_counter() - t
+        print(
+            f"grpo run  {steps} steps: {runs['encoding']:.2f} s encoding the frames, {runs['warm cache']:.2f} s "
+            f"with the warm cache ({runs['encoding'] / runs['warm cache']:.2f}x)"
+        )
 
 
 if __name__ == "__main__":
