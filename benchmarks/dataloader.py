@@ -103,25 +103,19 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     from atomvla_core.data.lerobot import read_dataset
+    from atomvla_core.train.datasets import load_dataset_episodes
     from atomvla_core.train.samples import EpisodeSampleDataset
 
     h, w = (int(x) for x in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
         root = args.dataset or _synthetic_dataset(Path(tmp), args.episodes, (320, 180))
-        cams = [c for c in args.cameras.split(",") if c] or None
+        cams = [c for c in args.cameras.split(",") if c] or read_dataset(root, load_images=False).cameras
         t = time.perf_counter()
-        eager_eps = list(read_dataset(root, cameras=cams, size=None))
-        from atomvla_core.train.datasets import _resize_frames
-
-        eager_eps = [
-            type(e)(**{**e.__dict__, "images": {c: _resize_frames(v, (h, w)) for c, v in e.images.items()}})
-            for e in eager_eps
-        ]
+        eager_eps = load_dataset_episodes(root, cams, image_size=(h, w), progress=False)  # what SFT does
         decode_s = time.perf_counter() - t
-        cams = cams or sorted(eager_eps[0].images)
         ram = sum(v.nbytes for e in eager_eps for v in e.images.values())
         eager = EpisodeSampleDataset(eager_eps, 10, cams)
-        lazy = EpisodeSampleDataset(list(read_dataset(root, cameras=cams, load_images="lazy", size=(h, w))), 10, cams)
+        lazy = EpisodeSampleDataset(load_dataset_episodes(root, cams, (h, w), progress=False, stream=True), 10, cams)
         idx = [int(i) for i in np.random.default_rng(0).choice(len(eager), min(args.samples, len(eager)), False)]
         frames = len(eager)
         print(f"dataset {root}: {len(eager_eps)} episodes, {frames} frames, cameras {cams}, frames resized to {h}x{w}")

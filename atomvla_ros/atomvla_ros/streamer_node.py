@@ -96,14 +96,12 @@ class StreamerNode(Node):
         if float(p["control_rate_hz"]) <= 0:
             raise ValueError(f"control_rate_hz must be > 0, got {p['control_rate_hz']}")
         self._config = streamer_config(p)
-        cpus = p["cpu_affinity"]  # "2-3", 3 or [2, 3] (dynamic typing)
-        cpus = ",".join(map(str, cpus)) if isinstance(cpus, (list, tuple)) else str(cpus)
-        for line in apply_realtime(int(p["realtime_priority"]), parse_cpus(cpus)):
+        for applied, line in apply_realtime(int(p["realtime_priority"]), parse_cpus(p["cpu_affinity"])):
             # one call site per severity (rclpy refuses a call site whose severity changes)
-            if "not applied" in line or "refused" in line:
-                self.get_logger().warning(line)
-            else:
+            if applied:
                 self.get_logger().info(line)
+            else:
+                self.get_logger().warning(line)
         self._scheduling = scheduling_summary()
         self._limits = load_joint_limits(str(p["joint_limits_path"]) or None)
         self._feedback_timeout = float(p["feedback_timeout"])

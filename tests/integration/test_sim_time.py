@@ -5,10 +5,6 @@ clock, not the other way round. Real rclpy on loopback in this run's ROS_DOMAIN_
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -31,19 +27,14 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 RTF = 0.5
 
 
-def _shim_cmd() -> list[str]:
-    args = [sys.executable, "-P", "-m", "atomvla_ros.sim_robot_node", "--ros-args"]
-    params = {"publish_clock": "true", "real_time_factor": str(RTF), "feedback_rate_hz": "100"}
-    params.update({f"cameras.{c}.rate_hz": "0.0" for c in topics.CAMERAS})  # physics only: a light shim
-    for k, v in params.items():
-        args += ["-p", f"{k}:={v}"]
-    return args
+# physics only (cameras off): a light shim; dotted names go through **{...}
+SHIM_PARAMS = {"publish_clock": "true", "real_time_factor": RTF, "feedback_rate_hz": 100}
+SHIM_PARAMS.update({f"cameras.{c}.rate_hz": 0.0 for c in topics.CAMERAS})
 
 
-def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path):
-    log = tmp_path / "shim.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen(_shim_cmd(), stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
+def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path, start_node):
+    start_node("sim_robot_node", **SHIM_PARAMS)  # stopped (SIGINT, then SIGKILL) by the fixture
+    log = tmp_path / "sim_robot_node.log"
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = Node("sim_time_probe", context=ctx, parameter_overrides=[Parameter("use_sim_time", value=True)])
@@ -99,9 +90,3 @@ def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()

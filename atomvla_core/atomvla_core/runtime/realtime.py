@@ -14,8 +14,12 @@ import os
 from collections.abc import Sequence
 
 
-def parse_cpus(text: str) -> list[int]:
-    """ "2,3" or "2-3" -> [2, 3]; "" or "any" -> [] (no pinning); ValueError naming a bad item."""
+def parse_cpus(value: str | int | Sequence[int]) -> list[int]:
+    """ "2,3", "2-3", [2, 3] or 3 (a dynamically typed ROS parameter) -> the CPU list; "" or "any"
+    -> [] (no pinning); ValueError naming a bad item."""
+    if isinstance(value, (list, tuple)):
+        value = ",".join(str(v) for v in value)
+    text = str(value)
     cpus: list[int] = []
     if text.strip().lower() == "any":
         return cpus
@@ -37,31 +41,33 @@ def parse_cpus(text: str) -> list[int]:
     return sorted(set(cpus))
 
 
-def apply_realtime(priority: int = 0, cpus: Sequence[int] = ()) -> list[str]:
+def apply_realtime(priority: int = 0, cpus: Sequence[int] = ()) -> list[tuple[bool, str]]:
     """SCHED_FIFO at `priority` (1-99; 0 leaves the policy alone) and affinity to `cpus` (empty:
-    leave) for the calling process; returns one line per request saying what happened."""
+    leave) for the calling process; returns (applied, what happened) per request."""
     if not 0 <= priority <= 99:
         raise ValueError(f"realtime_priority {priority}: must be 0 (off) or 1-99 (SCHED_FIFO)")
-    out: list[str] = []
+    out: list[tuple[bool, str]] = []
     if cpus:
         allowed = os.sched_getaffinity(0)
         bad = sorted(set(cpus) - allowed)
         if bad:
-            out.append(
-                f"cpu_affinity {list(cpus)} not applied: CPU(s) {bad} not available (allowed: {sorted(allowed)})"
-            )
+            why = f"CPU(s) {bad} not available (allowed: {sorted(allowed)})"
+            out.append((False, f"cpu_affinity {list(cpus)} not applied: {why}"))
         else:
             os.sched_setaffinity(0, set(cpus))
-            out.append(f"pinned to CPU(s) {sorted(cpus)}")
+            out.append((True, f"pinned to CPU(s) {sorted(cpus)}"))
     if priority:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            out.append(f"SCHED_FIFO priority {priority}")
+            out.append((True, f"SCHED_FIFO priority {priority}"))
         except PermissionError:
+            fix = "`ulimit -r`, /etc/security/limits.conf, or docker run --cap-add SYS_NICE --ulimit rtprio=99"
             out.append(
-                f"SCHED_FIFO priority {priority} refused (needs CAP_SYS_NICE or an rtprio limit >= {priority}: "
-                "`ulimit -r`, /etc/security/limits.conf, or docker run --cap-add SYS_NICE --ulimit rtprio=99); "
-                "running as a normal process"
+                (
+                    False,
+                    f"SCHED_FIFO priority {priority} refused (needs CAP_SYS_NICE or an rtprio limit >= {priority}: "
+                    f"{fix}); running as a normal process",
+                )
             )
     return out
 
