@@ -813,6 +813,11 @@ def eval_sim_cmd(
         help="WIDTHxHEIGHT rendered for every camera (default 320x180: what `sim collect` records the demos at and the ROS shim renders).",
     ),
     num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
+    samples: Optional[int] = typer.Option(
+        None,
+        "--samples",
+        help="Chunks drawn per inference and averaged (default: the checkpoint's flow.num_samples).",
+    ),
     plan_file: Optional[Path] = typer.Option(
         None, help="Subtask plan file for the monitor (default: the instruction templates)."
     ),
@@ -847,6 +852,7 @@ def eval_sim_cmd(
             inference_delay_s=parse_delay(inference_delay),
             camera_size=parse_camera_size(camera_size),
             num_steps=num_steps,
+            num_samples=samples,
             plan_file=str(plan_file) if plan_file else None,
         )
     except EvalInputError as e:

@@ -153,6 +153,32 @@ def test_noise_scale_shrinks_the_spread_of_chunks_and_zero_is_deterministic(poli
     np.testing.assert_array_equal(c1[0], policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=0))
 
 
+def test_num_samples_averages_that_many_draws_of_one_observation(policy):
+    k = 4
+    avg = policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=5, num_samples=k)
+    # by hand: the same K noise draws, each sampled alone, averaged in normalised units
+    gen = torch.Generator().manual_seed(5)
+    noise = torch.randn((k, 10, 14), generator=gen)
+    with torch.no_grad():
+        ctx = policy.encode_observations([_images()], home_position()[None], [INSTR], [SUB])
+        draws = torch.stack([policy.sample(ctx, noise=noise[i : i + 1]).actions[0] for i in range(k)])
+    by_hand = policy.normalizer.unnormalize_action(draws.mean(dim=0).double().numpy())
+    np.testing.assert_allclose(avg, by_hand, atol=1e-5)
+    single = policy.normalizer.unnormalize_action(draws.double().numpy())
+    assert not np.allclose(avg, single[0], atol=1e-4)  # it is not just the first draw
+    # the average varies less across seeds than one draw does
+    one = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s) for s in range(6)])
+    many = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, num_samples=8) for s in range(6)])
+    assert many.std(axis=0).mean() < 0.7 * one.std(axis=0).mean()
+    # 1 is the single-draw sampler exactly; < 1 is refused
+    np.testing.assert_array_equal(
+        policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=5, num_samples=1),
+        policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=5),
+    )
+    with pytest.raises(ValueError, match="num_samples"):
+        policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=5, num_samples=0)
+
+
 def test_batched_prediction_matches_single(policy):
     imgs = [_images(0), _images(1)]
     states = np.stack([home_position(), home_position() + 0.1])

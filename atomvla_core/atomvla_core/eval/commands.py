@@ -211,6 +211,8 @@ def eval_sim_command(
     from .sim_eval import SimEvalConfig, evaluate_in_sim
 
     cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
+    if cfg.num_samples is not None and policy != "checkpoint":
+        raise EvalInputError(f"--samples applies to --policy checkpoint only, not {policy}")
     pol, label, warnings = sim_policy(
         policy,
         checkpoint,

@@ -52,6 +52,7 @@ class SimEvalConfig:
     inference_delay_s: float | None = None  # None: the measured wall time of each inference
     camera_size: tuple[int, int] | None = None  # (width, height) rendered; None: the sim's default (640x360)
     num_steps: int | None = None  # flow Euler steps (None: the checkpoint's)
+    num_samples: int | None = None  # chunks averaged per inference (None: the checkpoint's flow.num_samples)
     plan_file: str | None = None  # subtask plan file for the monitor (else templates)
     trace_every: int = 2  # control cycles per recorded trace sample (plots)
     warmup: bool = True  # one predict call before the first episode, outside sim time
@@ -76,6 +77,8 @@ class SimEvalConfig:
             raise EvalInputError(f"--max-duration {self.max_duration_s}: must be > 0")
         if not self.policy_rate_hz > 0:
             raise EvalInputError(f"--policy-rate {self.policy_rate_hz}: must be > 0")
+        if self.num_samples is not None and self.num_samples < 1:
+            raise EvalInputError(f"--samples {self.num_samples}: must be >= 1")
         if self.inference_delay_s is not None and self.inference_delay_s < 0:
             raise EvalInputError(f"--inference-delay {self.inference_delay_s}: must be >= 0")
         if self.min_steps_between < 1:
@@ -242,6 +245,8 @@ class SimEvaluator:
         kw: dict = {"seed": seed}
         if self.config.num_steps is not None:
             kw["num_steps"] = self.config.num_steps
+        if self.config.num_samples is not None:
+            kw["num_samples"] = self.config.num_samples
         t0 = self.clock()
         if self._observe_hook is not None:
             self._observe_hook(self.sim)

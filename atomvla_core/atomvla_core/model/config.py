@@ -107,8 +107,15 @@ class FlowConfig:
     # distribution; < 1 draws chunks nearer its mode, so consecutive chunks of one observation
     # stream agree more (less jitter after blending). Training and GRPO always use N(0, I).
     noise_scale: float = 1.0
+    # Chunks drawn per observation at inference (predict_chunk), averaged in normalised action
+    # space: the mean of K samples of the learned distribution has 1/K of its variance, so the arm
+    # goes where the samples agree rather than where one draw lands (each draw starts from N(0, I),
+    # the noise the head was trained on; an all-zero a^(0) lies far outside it). 1: one sample.
+    num_samples: int = 1
 
     def __post_init__(self) -> None:
+        if self.num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
         if self.num_steps < 1:
             raise ValueError(f"num_steps must be >= 1, got {self.num_steps}")
         if not 0.0 <= self.noise_scale <= 1.0:

@@ -212,9 +212,12 @@ class AtomVLAPolicy(nn.Module):
         num_steps: int | None = None,
         seed: int | None = None,
         noise_scale: float | None = None,
+        num_samples: int | None = None,
     ) -> np.ndarray:
         """(B, N, 14) chunks in robot units (arm rad, gripper 0..100) for a batch of observations.
-        noise_scale: std of the initial noise (default: the config's flow.noise_scale)."""
+        noise_scale: std of the initial noise (default: the config's flow.noise_scale).
+        num_samples: chunks drawn per observation and averaged (default: the config's flow.num_samples);
+        the backbone runs once, the head K times in one batch."""
         was_training = self.training
         self.eval()
         try:
@@ -222,9 +225,14 @@ class AtomVLAPolicy(nn.Module):
             ctx = self.encode_observations(images, states, instructions, subtasks)
             gen = torch.Generator().manual_seed(seed) if seed is not None else None
             scale = self.config.flow.noise_scale if noise_scale is None else noise_scale
-            noise = scale * torch.randn((len(ctx), self.chunk_size, self.config.head.action_dim), generator=gen)
-            out = self.sample(ctx, num_steps=num_steps, noise=noise, generator=gen)
-            chunks = self.normalizer.unnormalize_action(out.actions.double().cpu().numpy())
+            k = self.config.flow.num_samples if num_samples is None else int(num_samples)
+            if k < 1:
+                raise ValueError(f"num_samples must be >= 1, got {k}")
+            B = len(ctx)
+            noise = scale * torch.randn((B * k, self.chunk_size, self.config.head.action_dim), generator=gen)
+            out = self.sample(ctx.repeat(k) if k > 1 else ctx, num_steps=num_steps, noise=noise, generator=gen)
+            actions = out.actions.reshape(B, k, *out.actions.shape[1:]).mean(dim=1)
+            chunks = self.normalizer.unnormalize_action(actions.double().cpu().numpy())
             states = np.asarray(states, dtype=np.float64).reshape(-1, ACTION_DIM)
             return from_model_actions(chunks, states, self.config.action_mode)
         finally:
@@ -240,6 +248,7 @@ class AtomVLAPolicy(nn.Module):
         num_steps: int | None = None,
         seed: int | None = None,
         noise_scale: float | None = None,
+        num_samples: int | None = None,
     ) -> np.ndarray:
         """One observation -> (N, 14) chunk in robot units."""
         return self.predict_chunks(
@@ -250,6 +259,7 @@ class AtomVLAPolicy(nn.Module):
             num_steps=num_steps,
             seed=seed,
             noise_scale=noise_scale,
+            num_samples=num_samples,
         )[0]
 
     def save(self, path: str | Path, **kwargs) -> Path:
