@@ -1,0 +1,201 @@
+"""CartesianJogger + keymap: each key moves the hand the way the help screen says (checked by FK),
+and no key sequence can take the command outside the joint limits, the speed and acceleration
+limits, or the workspace box. Time is synthetic (the jogger takes `now`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from atomvla_core.robot import load_joint_limits
+from atomvla_core.robot.kinematics import R1LiteKinematics
+from atomvla_core.robot.spec import GRIPPER_CLOSED, GRIPPER_OPEN, arm_slice, gripper_index, home_position
+from atomvla_core.teleop import CartesianJogger, JogConfig, decode_key, help_lines
+from atomvla_core.teleop.keymap import AXIS_NAMES, EVENT_KEYS, JOG_KEYS, RECORD_KEYS
+
+KIN = R1LiteKinematics()
+LIM = load_joint_limits()
+CFG = JogConfig()
+DT = CFG.dt
+
+
+def _hold(jog: CartesianJogger, key: str, seconds: float, t: float, settle: float = 0.6) -> float:
+    """Hold a key (auto-repeat every 30 ms) for `seconds`, then let the hand come to rest."""
+    action = decode_key(key)
+    next_press = t
+    end = t + seconds
+    while t < end:
+        if t >= next_press:
+            jog.press(action, t)
+            next_press += 0.03
+        jog.step(t)
+        t += DT
+    for _ in range(int(settle / DT)):
+        jog.step(t)
+        t += DT
+    return t
+
+
+def test_the_help_screen_names_every_jog_key_and_axis():
+    text = "\n".join(help_lines())
+    for key in JOG_KEYS:
+        assert key in text
+    for key in ("g", "tab", "h", "-", "=", "s", "space", "f", "d", "q"):
+        assert key in text
+    assert len(AXIS_NAMES) == 6
+    # the jog keys never shadow the recording keys of `atomvla record`
+    assert not set(JOG_KEYS) & set(RECORD_KEYS) and not set(EVENT_KEYS) & set(RECORD_KEYS)
+    assert decode_key("s", recording=False) is None and decode_key("q", recording=False) == "quit"
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+@pytest.mark.parametrize("key", sorted(JOG_KEYS))
+def test_each_key_moves_the_hand_along_its_axis(side, key):
+    jog = CartesianJogger(home_position(), active=side)
+    before = jog.hand_pose()
+    _hold(jog, key, 0.5, 0.0)
+    after = jog.hand_pose()
+    j = JOG_KEYS[key]
+    move = after[:3, 3] - before[:3, 3]
+    turn = pin.log3(after[:3, :3] @ before[:3, :3].T)  # rotation vector in base_link axes
+    if j.axis < 3:
+        along = j.sign * move[j.axis]
+        assert along > 0.015, f"{key!r} ({AXIS_NAMES[j.axis]}) moved {move} m"
+        assert np.linalg.norm(np.delete(move, j.axis)) < 0.1 * along
+        assert np.linalg.norm(turn) < 0.02
+    else:
+        about = j.sign * turn[j.axis - 3]
+        assert about > 0.08, f"{key!r} ({AXIS_NAMES[j.axis]}) turned {turn} rad"
+        assert np.linalg.norm(np.delete(turn, j.axis - 3)) < 0.1 * about
+        assert np.linalg.norm(move) < 0.005  # about the grasp centre
+    # the other arm did not move
+    other = "right" if side == "left" else "left"
+    np.testing.assert_allclose(jog.q[arm_slice(other)], home_position()[arm_slice(other)], atol=1e-12)
+
+
+def test_speed_keys_scale_the_distance_of_one_press():
+    def dist(presses: str) -> float:
+        jog = CartesianJogger(home_position())
+        for k in presses:
+            jog.press(decode_key(k), 0.0)
+        before = jog.hand_pose()[:3, 3]
+        _hold(jog, "o", 0.3, 0.0)
+        return float(np.linalg.norm(jog.hand_pose()[:3, 3] - before))
+
+    slow, normal, fast = dist("--"), dist(""), dist("=")
+    assert slow < 0.6 * normal < 0.6 * fast
+    assert CartesianJogger(home_position()).status(0.0).speed_scale == CFG.speed_scales[CFG.speed_index]
+
+
+def test_gripper_toggle_and_switch_arm_and_home():
+    jog = CartesianJogger(home_position())
+    t = 0.0
+    jog.press(decode_key("g"), t)
+    states = []
+    for _ in range(100):
+        q = jog.step(t)
+        states.append(q[gripper_index("left")])
+        t += DT
+    assert states[-1] == GRIPPER_CLOSED and jog.status(t).grippers["left"] == "closed"
+    rate = np.abs(np.diff(states)) / DT
+    assert rate.max() <= CFG.limit_fraction * LIM.max_velocity[gripper_index("left")] + 1e-9
+    jog.press(decode_key("\t"), t)
+    assert jog.status(t).active == "right"
+    right_before = jog.q[arm_slice("right")].copy()
+    left_before = jog.q[arm_slice("left")].copy()
+    t = _hold(jog, "i", 0.5, t)
+    assert np.abs(jog.q[arm_slice("right")] - right_before).max() > 0.01
+    np.testing.assert_array_equal(jog.q[arm_slice("left")], left_before)
+    assert jog.q[gripper_index("left")] == GRIPPER_CLOSED  # the inactive gripper holds
+    jog.press(decode_key("h"), t)
+    for _ in range(200):
+        jog.step(t)
+        t += DT
+    np.testing.assert_allclose(jog.q[arm_slice("right")], home_position()[arm_slice("right")], atol=1e-9)
+    assert not jog.status(t).homing
+    jog.press(decode_key("g"), t)  # left closed, active right: toggles the right gripper
+    for _ in range(100):
+        jog.step(t)
+        t += DT
+    assert jog.q[gripper_index("right")] == GRIPPER_CLOSED and jog.q[gripper_index("left")] == GRIPPER_CLOSED
+    jog.press(decode_key("g"), t)
+    for _ in range(100):
+        jog.step(t)
+        t += DT
+    assert jog.q[gripper_index("right")] == GRIPPER_OPEN
+
+
+def test_an_unreachable_goal_holds_the_arm_and_says_why():
+    # a box far larger than the arm's reach: only the IK can stop the hand
+    cfg = dataclasses.replace(CFG, workspace_min=(-3.0, -3.0, -3.0), workspace_max=(3.0, 3.0, 3.0))
+    jog = CartesianJogger(home_position(), cfg)
+    t = _hold(jog, "i", 12.0, 0.0)  # 0.7 m forward: beyond reach
+    assert jog.ik_failures > 0
+    assert any("IK" in w for w in jog.status(t - 0.5).warnings)
+    q_stuck = jog.q.copy()
+    assert np.all(LIM.within(q_stuck))
+    t = _hold(jog, "i", 1.0, t)
+    np.testing.assert_allclose(jog.q, q_stuck, atol=1e-6)  # it holds
+    t = _hold(jog, "k", 0.5, t)  # and comes back on the opposite key
+    assert jog.hand_pose()[0, 3] < KIN.pose("left_grasp", q_stuck)[0, 3] - 0.01
+
+
+def test_the_workspace_box_stops_the_hand_and_warns():
+    jog = CartesianJogger(home_position())
+    t = _hold(jog, "u", 3.0, 0.0)  # up: z 1.21 -> the box's top at 1.30
+    z = jog.hand_pose()[2, 3]
+    assert z == pytest.approx(CFG.workspace_max[2], abs=2e-3)
+    assert jog.box_clamps > 0
+
+
+keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h"])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    first=st.tuples(st.sampled_from(sorted(JOG_KEYS)), st.integers(5, 40)),
+    presses=st.lists(st.tuples(keys, st.integers(1, 40)), min_size=2, max_size=25),
+    fast=st.booleans(),
+)
+def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fast):
+    presses = [first, *presses]  # at least one held jog key: every example moves an arm
+    jog = CartesianJogger(home_position())
+    if fast:
+        jog.press(decode_key("="), 0.0)
+    vmax = CFG.limit_fraction * LIM.max_velocity
+    amax = CFG.limit_fraction * LIM.max_acceleration
+    lo, hi = np.asarray(CFG.workspace_min), np.asarray(CFG.workspace_max)
+    t, qs, goals = 0.0, [jog.q.copy()], []
+    for key, repeats in presses:
+        for _ in range(repeats):  # a held key: a press every 2 steps
+            jog.press(decode_key(key), t)
+            for _ in range(2):
+                qs.append(jog.step(t))
+                goals.append([jog.goal[s][:3, 3].copy() for s in ("left", "right")])
+                t += DT
+    for _ in range(60):
+        qs.append(jog.step(t))
+        t += DT
+    q = np.asarray(qs)
+    v = np.diff(q, axis=0) / DT
+    a = np.diff(v, axis=0) / DT
+    assert np.all(q >= LIM.lower - 1e-9) and np.all(q <= LIM.upper + 1e-9)
+    assert np.all(np.abs(v) <= vmax * (1 + 1e-9) + 1e-9)
+    assert np.all(np.abs(a) <= amax * (1 + 1e-6) + 1e-6)
+    goals = np.asarray(goals)  # (T, 2, 3)
+    for i, side in enumerate(("left", "right")):
+        start = KIN.pose(f"{side}_grasp", q[0])[:3, 3]
+        lo_s, hi_s = np.minimum(lo, start), np.maximum(hi, start)
+        # the goal: inside the box (or no further out than where the hand started) exactly
+        assert np.all(goals[:, i] >= lo_s - 1e-9) and np.all(goals[:, i] <= hi_s + 1e-9)
+        # the commanded hand: within the documented overshoot of the box
+        hands = np.array([KIN.pose(f"{side}_grasp", qi)[:3, 3] for qi in q[::2]])
+        tol = CFG.box_overshoot_m
+        assert np.all(hands >= lo_s - tol) and np.all(hands <= hi_s + tol)
+    # the example exercised the jogger: the arms moved
+    assert np.abs(v[:, :6]).max() + np.abs(v[:, 7:13]).max() > 0.05
