@@ -303,6 +303,59 @@ def record(
     raise typer.Exit(code)
 
 
+@app.command()
+def teleop(
+    device: str = typer.Option("keyboard", help="Input device: keyboard (a plain terminal; over SSH too)."),
+    arm: str = typer.Option("left", help="The arm the keys move first (tab / a switches)."),
+    sim: bool = typer.Option(False, help="Start the MuJoCo shim (sim_robot_node) here and drive it."),
+    task: str = typer.Option("cube_to_bowl", help="--sim: the task whose layout the shim loads."),
+    seed: int = typer.Option(0, help="--sim: layout seed (demos for training use seeds < 1000)."),
+    record: Optional[Path] = typer.Option(
+        None, help="Record episodes to this folder (starts or attaches to recorder_node; keys as `atomvla record`)."
+    ),
+    instruction: str = typer.Option("", help="With --record: the task every episode is labelled with."),
+    speed: float = typer.Option(0.06, help="Hand speed at speed scale 1 (m/s); -/= change the scale."),
+    rate: float = typer.Option(50.0, help="Command rate (Hz) on the vendor command topics."),
+    log_dir: Optional[Path] = typer.Option(
+        None, help="Logs of the processes started here (default: --record or runs/teleop)."
+    ),
+) -> None:
+    """Cartesian jogging of the hands through the project's IK, publishing the vendor command topics
+    (what the robot's own teleop publishes), inside the joint limits, a workspace box and half the
+    joint speed/acceleration limits. Keys: i/k x, j/l y, u/o z, U/O roll, I/K pitch, J/L yaw,
+    g gripper, tab arm, -/= speed, h home; with --record s start, space stop (success), f stop
+    (failure), d discard, q quit. Loopback-only discovery unless ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise."""
+    import os
+
+    try:
+        from atomvla_ros.teleop_cli import teleop_command
+    except ImportError as e:
+        raise UserError(
+            f"`atomvla teleop` needs rclpy and the atomvla_ros package (the project's .venv has them): {e}"
+        ) from None
+    from atomvla_core.teleop import JogConfig
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    try:
+        config = JogConfig(rate_hz=rate, linear_speed=speed)
+        if arm not in ("left", "right"):
+            raise ValueError(f"--arm {arm!r}: left or right")
+        code = teleop_command(
+            device=device,
+            arm=arm,  # type: ignore[arg-type]  # checked above
+            sim=sim,
+            task=task,
+            seed=seed,
+            record=record,
+            instruction=instruction,
+            config=config,
+            log_dir=log_dir,
+        )
+    except (ValueError, RuntimeError) as e:
+        raise UserError(str(e)) from None
+    raise typer.Exit(code)
+
+
 @bag_app.command("info")
 def bag_info(files: list[Path] = typer.Argument(..., help="MCAP files.")) -> None:
     """Topics, types, message counts, rates, duration, QoS and episode metadata (damaged files too)."""

@@ -168,7 +168,9 @@ def test_num_samples_averages_that_many_draws_of_one_observation(policy):
     assert not np.allclose(avg, single[0], atol=1e-4)  # it is not just the first draw
     # the average varies less across seeds than one draw does
     one = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s) for s in range(6)])
-    many = np.stack([policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, num_samples=8) for s in range(6)])
+    many = np.stack(
+        [policy.predict_chunk(_images(), home_position(), INSTR, SUB, seed=s, num_samples=8) for s in range(6)]
+    )
     assert many.std(axis=0).mean() < 0.7 * one.std(axis=0).mean()
     # 1 is the single-draw sampler exactly; < 1 is refused
     np.testing.assert_array_equal(

@@ -147,10 +147,11 @@ def test_an_unreachable_goal_holds_the_arm_and_says_why():
 
 def test_the_workspace_box_stops_the_hand_and_warns():
     jog = CartesianJogger(home_position())
-    t = _hold(jog, "u", 3.0, 0.0)  # up: z 1.21 -> the box's top at 1.30
+    t = _hold(jog, "u", 3.0, 0.0, settle=0.2)  # up: z 1.21 -> the box's top at 1.30
     z = jog.hand_pose()[2, 3]
     assert z == pytest.approx(CFG.workspace_max[2], abs=2e-3)
     assert jog.box_clamps > 0
+    assert any("workspace box: z" in w for w in jog.status(t).warnings)
 
 
 keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h"])

@@ -224,7 +224,11 @@ class CartesianJogger:
         self._slew(dt)
         for s in SIDES:
             sl = arm_slice(s)
-            if self._homing[s] and np.all(np.abs(self.q[sl] - self.q_goal[sl]) < 1e-4) and np.all(np.abs(self.v[sl]) < 1e-3):
+            if (
+                self._homing[s]
+                and np.all(np.abs(self.q[sl] - self.q_goal[sl]) < 1e-4)
+                and np.all(np.abs(self.v[sl]) < 1e-3)
+            ):
                 self._homing[s] = False
                 self.goal[s] = self._hand(self.q, s)
         return self.q.copy()
@@ -320,7 +324,7 @@ class CartesianJogger:
     def status(self, now: float | None = None) -> TeleopStatus:
         now = time.monotonic() if now is None else now
         self._warnings = {w: t for w, t in self._warnings.items() if t >= now}
-        grippers = {}
+        grippers: dict[str, str] = {}
         for s in SIDES:
             gi = gripper_index(s)
             goal_open = self.q_goal[gi] > 0.5 * (GRIPPER_OPEN + GRIPPER_CLOSED)

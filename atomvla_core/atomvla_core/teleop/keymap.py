@@ -90,6 +90,7 @@ def decode_key(key: str, recording: bool = True) -> Jog | str | None:
 
 def help_lines(recording: bool = True) -> list[str]:
     """The on-screen key reference, built from the tables above."""
+
     def pair(plus: str, minus: str, what: str) -> str:
         return f"[{plus}/{minus}] {what}"
 
