@@ -45,7 +45,7 @@ def test_the_help_screen_names_every_jog_key_and_axis():
     text = "\n".join(help_lines())
     for key in JOG_KEYS:
         assert key in text
-    for key in ("g", "tab", "h", "-", "=", "s", "space", "f", "d", "q"):
+    for key in ("g", "tab", "h", "p", "-", "=", "s", "space", "f", "d", "q"):
         assert key in text
     assert len(AXIS_NAMES) == 6
     # the jog keys never shadow the recording keys of `atomvla record`
@@ -130,6 +130,20 @@ def test_gripper_toggle_and_switch_arm_and_home():
     assert jog.q[gripper_index("right")] == GRIPPER_OPEN
 
 
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_ready_turns_the_hand_down_over_the_table_and_jogging_goes_on_from_there(side):
+    jog = CartesianJogger(home_position(), active=side)
+    t = _hold(jog, "p", 0.05, 0.0, settle=6.0)
+    H = jog.hand_pose()
+    x, y, z = CFG.ready_xyz
+    np.testing.assert_allclose(H[:3, 3], [x, y if side == "left" else -y, z], atol=2e-3)
+    assert H[:3, 0] @ np.array([0.0, 0.0, -1.0]) > 0.999  # approach axis straight down
+    assert not jog.status(t).homing
+    z0 = H[2, 3]
+    _hold(jog, "o", 1.0, t)  # from the ready pose the hand goes down towards the table
+    assert jog.hand_pose()[2, 3] < z0 - 0.04 and jog.ik_failures == 0
+
+
 def test_an_unreachable_goal_holds_the_arm_and_says_why():
     # a box far larger than the arm's reach: only the IK can stop the hand
     cfg = dataclasses.replace(CFG, workspace_min=(-3.0, -3.0, -3.0), workspace_max=(3.0, 3.0, 3.0))
@@ -154,7 +168,7 @@ def test_the_workspace_box_stops_the_hand_and_warns():
     assert any("workspace box: z" in w for w in jog.status(t).warnings)
 
 
-keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h"])
+keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h", "p"])
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -39,7 +39,7 @@ from atomvla_core.robot.spec import (
     load_joint_limits,
 )
 
-from .keymap import FASTER, GRIPPER_TOGGLE, HOME, SLOWER, SWITCH_ARM, Jog
+from .keymap import FASTER, GRIPPER_TOGGLE, HOME, READY, SLOWER, SWITCH_ARM, Jog
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,11 @@ class JogConfig:
     ik_pos_tol: float = 2e-3  # m: a goal solved worse than this is out of reach
     ik_rot_tol: float = 2e-2  # rad
     warning_s: float = 1.5  # how long a warning stays on screen
+    # The ready pose ([p]): the grasp centre here (left arm; y mirrored for the right), gripper
+    # pointing straight down, reached by a joint-space move. Jogging alone from the start pose
+    # (hand pointing forward, wrist near joint 4's limit) cannot turn the hand down: the local IK
+    # stops at the limit, and only a move to another IK branch gets there.
+    ready_xyz: tuple[float, float, float] = (0.48, 0.20, 0.90)
 
     def __post_init__(self) -> None:
         if not self.rate_hz > 0 or not self.linear_speed > 0 or not self.angular_speed > 0:
@@ -162,7 +167,8 @@ class CartesianJogger:
         self.speed_index = config.speed_index
         self._jog = np.zeros(6)
         self._jog_until = np.full(6, -np.inf)
-        self._homing = {s: False for s in SIDES}
+        self._homing = {s: False for s in SIDES}  # a joint-space move (home / ready) under way
+        self._ready: dict[str, np.ndarray | None] = {}
         self._warnings: dict[str, float] = {}
         self._last_step: float | None = None
         self.ik_failures = 0
@@ -195,13 +201,28 @@ class CartesianJogger:
             self.speed_index = max(0, self.speed_index - 1)
         elif action == FASTER:
             self.speed_index = min(len(self.cfg.speed_scales) - 1, self.speed_index + 1)
-        elif action == HOME:
+        elif action in (HOME, READY):
+            sl = arm_slice(self.active)
+            target = self.home if action == HOME else self.ready_pose(self.active)
+            if target is None:
+                self.warn("ready pose: no IK solution", now)
+                return
             self._stop_jog()
             self._homing[self.active] = True
-            sl = arm_slice(self.active)
-            self.q_goal[sl] = np.clip(self.home[sl], self._lo[sl], self._hi[sl])
+            self.q_goal[sl] = np.clip(target[sl], self._lo[sl], self._hi[sl])
         else:
             raise ValueError(f"not a teleop action: {action!r}")
+
+    def ready_pose(self, side: Side) -> np.ndarray | None:
+        """14-D joints with `side`'s hand at cfg.ready_xyz pointing down (cached), or None if unreachable."""
+        if side not in self._ready:
+            from atomvla_core.robot.kinematics import grasp_pose
+
+            x, y, z = self.cfg.ready_xyz
+            T = grasp_pose([x, y if side == "left" else -y, z], np.pi / 2, 0.0)
+            r = self.kin.ik(side, T, self.home, margin=self.cfg.position_margin + 0.05, restarts=40)
+            self._ready[side] = r.q if r.success else None
+        return self._ready[side]
 
     def _stop_jog(self) -> None:
         self._jog[:] = 0.0

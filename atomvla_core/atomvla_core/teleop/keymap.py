@@ -35,6 +35,7 @@ SWITCH_ARM = "switch_arm"
 SLOWER = "slower"
 FASTER = "faster"
 HOME = "home"
+READY = "ready"
 START = "start"
 STOP_SUCCESS = "stop_success"
 STOP_FAILURE = "stop_failure"
@@ -63,6 +64,7 @@ EVENT_KEYS: dict[str, str] = {
     "=": FASTER,
     "+": FASTER,
     "h": HOME,
+    "p": READY,
 }
 RECORD_KEYS: dict[str, str] = {
     "s": START,
@@ -109,7 +111,7 @@ def help_lines(recording: bool = True) -> list[str]:
                 pair("J", "L", "yaw +/-"),
             )
         ),
-        "[g] gripper open/close  [tab/a] switch arm  [-/=] speed  [h] home (active arm)",
+        "[g] gripper open/close  [tab/a] switch arm  [-/=] speed  [h] home  [p] ready: pointing down over the table",
     ]
     if recording:
         lines.append("[s] start episode  [space/enter] stop: success  [f] stop: failure  [d] discard  [q] quit")
