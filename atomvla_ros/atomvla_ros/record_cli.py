@@ -33,6 +33,8 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from atomvla_core.runtime.supervisor import die_with_parent
+
 from . import topics
 
 SHORT = {
@@ -191,7 +193,12 @@ def _spawn_recorder(
     ]
     with open(log, "ab") as f:
         proc = subprocess.Popen(
-            cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+            cmd,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            preexec_fn=die_with_parent,  # the recorder saves an open episode (as unknown) if the console dies
         )
     return proc, log
 

@@ -10,8 +10,9 @@ sensor_msgs/JointState), at --rate Hz, from atomvla_core.teleop.CartesianJogger:
 of the active hand through the project's pinocchio IK, inside the joint limits, a workspace box
 and half the joint velocity/acceleration limits. Nothing is published before feedback of both
 arms and grippers has arrived (the jogger starts where the robot is); when feedback stops for
---feedback-timeout s publishing stops (the robot holds its last target) and resumes from the
-fresh feedback, never from a stale pose. Malformed feedback is counted, shown and ignored.
+feedback_timeout_s publishing stops (the robot holds its last target); when it is back the
+jogger carries on if the robot is where the command left it, else starts over from the fresh
+feedback, never from a stale pose. Malformed feedback is counted, shown and ignored.
 
 --record DIR starts (or attaches to) a recorder_node as `atomvla record` does, with its keys:
 s start, space/enter stop as success, f stop as failure, d discard, q quit. Without a terminal
@@ -37,6 +38,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from atomvla_core.robot import SIDES, arm_slice, gripper_index
+from atomvla_core.runtime.supervisor import die_with_parent
 from atomvla_core.robot.spec import Side
 from atomvla_core.teleop import CartesianJogger, JogConfig, decode_key, help_lines
 from atomvla_core.teleop.keymap import QUIT, RECORD_KEYS, Jog
@@ -56,6 +58,9 @@ class TeleopNode(Node):
         self.active: Side = active
         self.feedback_timeout_s = feedback_timeout_s
         self.jogger: CartesianJogger | None = None
+        self._paused = False
+        # rad: after a feedback gap the jogger carries on if every arm joint is this close to its command
+        self.resync_tolerance = 0.1
         self.counts: Counter[str] = Counter()
         self.published = 0
         self._lock = threading.Lock()
@@ -109,11 +114,19 @@ class TeleopNode(Node):
         with self._lock:
             fresh, _ = self.feedback_state()
             if not fresh:
-                if self.jogger is not None:
-                    self.active = self.jogger.active
-                    self.jogger = None  # publish nothing; restart from the next fresh feedback
+                if self.jogger is not None and not self._paused:
+                    self._paused = True  # publish nothing until feedback is back
                     self.counts["feedback_lost"] += 1
                 return
+            if self.jogger is not None and self._paused:
+                # back after a gap: carry on (goals, a home/ready move) if the robot is where the
+                # command left it, else start over from where it is now
+                arms = np.r_[0:6, 7:13]
+                if np.abs(self._fb[arms] - self.jogger.q[arms]).max() > self.resync_tolerance:
+                    self.active = self.jogger.active
+                    self.jogger = None
+                    self.counts["resynced"] += 1
+                self._paused = False
             if self.jogger is None:
                 self.jogger = CartesianJogger(self._fb.copy(), self.config, active=self.active)
             cmd = self.jogger.step(time.monotonic())
@@ -158,7 +171,12 @@ def _spawn(module: str, params: dict[str, object], log: Path) -> subprocess.Pope
     log.parent.mkdir(parents=True, exist_ok=True)
     with open(log, "ab") as f:
         return subprocess.Popen(
-            _args(module, params), stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True
+            _args(module, params),
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            preexec_fn=die_with_parent,
         )
 
 
@@ -200,10 +218,19 @@ def teleop_command(
     if record is not None and not instruction.strip():
         raise ValueError("--record needs --instruction TEXT: every episode is labelled with its task")
     console = Console()
+
+    def _hangup(signum, frame):  # SIGHUP (terminal gone) / SIGTERM: leave through the cleanup below
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGHUP, signal.SIGTERM):
+        signal.signal(sig, _hangup)
     logs = Path(log_dir or (record or Path("runs/teleop")))
     shim = None
     if sim:
-        shim = _spawn("sim_robot_node", {"task": task, "seed": seed}, logs / "sim_robot_node.log")
+        # 320x180 renders: what `sim collect` records demos at (and `run sim` uses), so a teleop
+        # demo exports like a scripted one, and a CPU keeps all three cameras at their rate
+        size = {f"cameras.{c}.{k}": v for c in topics.CAMERAS for k, v in (("width", 320), ("height", 180))}
+        shim = _spawn("sim_robot_node", {"task": task, "seed": seed, **size}, logs / "sim_robot_node.log")
         console.print(f"started the MuJoCo shim (task {task}, seed {seed}; log {logs / 'sim_robot_node.log'})")
     rclpy.init(args=None)
     node = TeleopNode(config or JogConfig(), active=arm, feedback_timeout_s=feedback_timeout_s)

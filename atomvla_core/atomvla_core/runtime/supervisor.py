@@ -18,6 +18,18 @@ from dataclasses import dataclass, field
 from typing import IO, Callable
 
 
+def die_with_parent() -> None:
+    """preexec_fn for a child that must not outlive the process starting it: on Linux it gets
+    SIGINT (rclpy's clean path) when the parent dies, however it dies (a closed SSH session or
+    tmux pane, SIGKILL); elsewhere a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGINT))
+
+
 @dataclass(frozen=True)
 class ProcessSpec:
     name: str
