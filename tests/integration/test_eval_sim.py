@@ -202,6 +202,7 @@ def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
         assert e["inferences"] - 1 <= e["chunks_accepted"] + sum(e["rejections"].values()) <= e["inferences"]
     assert doc["overall"]["latency"]["count"] == sum(e["inferences"] for e in doc["episodes"])
     html = (out / "index.html").read_text()
+    assert "Watch in Foxglove" in html and "atomvla_layout.json" in html
     assert (
         "plots/success.png" in html
         and (out / "plots/latency.png").is_file()

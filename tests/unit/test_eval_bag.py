@@ -280,6 +280,8 @@ def test_truncated_bag_is_evaluated_on_its_readable_part(tmp_path):
     index = write_bag_report(result, tmp_path / "report")
     html = index.read_text()
     assert "damaged bag" in html and f"{ev.damage.lost_bytes} of {ev.damage.file_bytes} bytes" in html
+    # the report says how to watch the bag in Foxglove: its link, the viz command, the layout
+    assert cut.resolve().as_uri() in html and f"atomvla viz {cut}" in html and "atomvla_layout.json" in html
     doc = json.loads((tmp_path / "report" / "metrics.json").read_text())
     assert doc["bags"][0]["damage"]["lost_bytes"] == ev.damage.lost_bytes
     assert doc["overall"]["damaged_bags"] == [str(cut)]

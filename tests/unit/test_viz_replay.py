@@ -54,3 +54,37 @@ def test_link_poses_agree_with_the_project_kinematics():
     kin = R1LiteKinematics()
     for side in ("left", "right"):
         np.testing.assert_allclose(poses[f"{side}_gripper_link"], kin.pose(f"{side}_gripper_link", q), atol=1e-9)
+
+
+def test_the_committed_layout_points_at_channels_the_bridge_serves():
+    import re
+
+    from atomvla_core.viz import URDF_URI, layout_path
+    from atomvla_core.viz import foxglove_bridge as fb
+
+    doc = json.loads(layout_path().read_text())
+    served = {
+        fb.JOINTS,
+        fb.JOINT_STATES,
+        fb.TF,
+        fb.CHUNK,
+        fb.SUBTASK,
+        fb.INSTRUCTION,
+        fb.DIAGNOSTICS,
+        *fb.CAMERA_CHANNELS.values(),
+    }
+    text = json.dumps(doc["configById"])
+    used = set(re.findall(r'"(/[a-z_]+(?:/[a-z_]+)?)[.\[]?', text))
+    used |= {c["imageMode"]["imageTopic"] for k, c in doc["configById"].items() if k.startswith("Image!")}
+    assert used and used <= served, used - served
+    assert all(k in doc["configById"] for k in _panels(doc["layout"])), "layout tree names a panel without config"
+    assert URDF_URI in text
+    assert {c["imageMode"]["imageTopic"] for k, c in doc["configById"].items() if k.startswith("Image!")} == set(
+        fb.CAMERA_CHANNELS.values()
+    )
+
+
+def _panels(node) -> list[str]:
+    if isinstance(node, str):
+        return [node]
+    return _panels(node["first"]) + _panels(node["second"])

@@ -70,6 +70,23 @@ def _card(value: str, label: str) -> str:
     return f"<div class='card'><div class='v'>{_e(value)}</div><div class='l'>{_e(label)}</div></div>"
 
 
+def _foxglove(mcaps: list[Path], note: str = "") -> str:
+    """How to watch these episodes in Foxglove: a link to each MCAP and to the committed layout."""
+    from atomvla_core.viz.foxglove_bridge import layout_path
+
+    layout = layout_path()
+    items = "".join(
+        f"<li><a href='{_e(Path(m).resolve().as_uri())}'>{_e(Path(m).name)}</a>: <code>atomvla viz {_e(m)}</code></li>"
+        for m in mcaps
+    )
+    return (
+        "<h2>Watch in Foxglove</h2><div class='meta'>"
+        + (f"<ul>{items}</ul>" if items else _e(note))
+        + f"Then open <code>ws://127.0.0.1:8765</code> in Foxglove and import the layout "
+        f"<a href='{_e(layout.as_uri())}'>{_e(layout.name)}</a> (docs/foxglove/README.md).</div>"
+    )
+
+
 def _img(rel: str, alt: str) -> str:
     return f"<img src='{_e(rel)}' alt='{_e(alt)}'>"
 
@@ -175,6 +192,7 @@ def write_bag_report(result, out: str | Path) -> Path:
         )
         + "</div>"
     )
+    parts.append(_foxglove([b.path for b in result.bags]))
     parts.append("<h2>Error against horizon step</h2>")
     parts.append(_img("plots/error_vs_horizon.png", "error vs horizon"))
     N = ov["horizon"]
@@ -394,6 +412,14 @@ def write_sim_report(result, out: str | Path) -> Path:
             ]
         )
         + "</div>"
+    )
+    mcaps = [Path(m) for m in getattr(result, "recordings", [])]
+    parts.append(
+        _foxglove(
+            mcaps,
+            "This in-process evaluation records no MCAP; `atomvla run sim --seed S --record DIR` records one "
+            "episode through the ROS graph, `atomvla viz` shows a running stack live. ",
+        )
     )
     rej = ov["rejections"]
     if rej:
