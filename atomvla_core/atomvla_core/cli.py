@@ -305,7 +305,13 @@ def record(
 
 @app.command()
 def teleop(
-    device: str = typer.Option("keyboard", help="Input device: keyboard (a plain terminal; over SSH too)."),
+    device: str = typer.Option(
+        "keyboard",
+        help="keyboard (a plain terminal; over SSH too) | gamepad (evdev: sticks move, buttons as in atomvla_core/teleop/gamepad.py; the keyboard still works).",
+    ),
+    gamepad_path: Optional[str] = typer.Option(
+        None, help="--device gamepad: /dev/input/eventN (default: the first gamepad found)."
+    ),
     arm: str = typer.Option("left", help="The arm the keys move first (tab / a switches)."),
     sim: bool = typer.Option(False, help="Start the MuJoCo shim (sim_robot_node) here and drive it."),
     task: str = typer.Option("cube_to_bowl", help="--sim: the task whose layout the shim loads."),
@@ -350,6 +356,7 @@ def teleop(
             instruction=instruction,
             config=config,
             log_dir=log_dir,
+            gamepad_path=gamepad_path,
         )
     except (ValueError, RuntimeError) as e:
         raise UserError(str(e)) from None

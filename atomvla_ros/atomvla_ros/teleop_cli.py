@@ -41,12 +41,13 @@ from atomvla_core.robot import SIDES, arm_slice, gripper_index
 from atomvla_core.runtime.supervisor import die_with_parent
 from atomvla_core.robot.spec import Side
 from atomvla_core.teleop import CartesianJogger, JogConfig, decode_key, help_lines
+from atomvla_core.teleop.gamepad import GamepadReader
 from atomvla_core.teleop.keymap import QUIT, RECORD_KEYS, Jog
 
 from . import topics
 from .conversions import joint_state
 
-DEVICES = ("keyboard",)
+DEVICES = ("keyboard", "gamepad")
 
 
 class TeleopNode(Node):
@@ -59,6 +60,7 @@ class TeleopNode(Node):
         self.feedback_timeout_s = feedback_timeout_s
         self.jogger: CartesianJogger | None = None
         self._paused = False
+        self.device_problem: str | None = None  # shown on screen (a gamepad unplugged, ...)
         # rad: after a feedback gap the jogger carries on if every arm joint is this close to its command
         self.resync_tolerance = 0.1
         self.counts: Counter[str] = Counter()
@@ -101,6 +103,13 @@ class TeleopNode(Node):
         return not stale, stale
 
     # ---- keys (any thread)
+    def set_twist(self, twist: np.ndarray, hold_s: float) -> bool:
+        with self._lock:
+            if self.jogger is None:
+                return False
+            self.jogger.set_twist(twist, time.monotonic(), hold_s)
+            return True
+
     def press(self, action: Jog | str) -> bool:
         """Apply a jog key or event; False while there is no jogger yet (no feedback)."""
         with self._lock:
@@ -156,6 +165,8 @@ class TeleopNode(Node):
             t.append("\n")
             for w in st.warnings:
                 t.append(f"! {w}\n", style="bold yellow")
+        if self.device_problem:
+            t.append(f"! {self.device_problem}\n", style="bold red")
         if self.counts:
             t.append("  ".join(f"{k} {v}" for k, v in sorted(self.counts.items())) + "\n", style="red")
         if recorder_line is not None:
@@ -202,6 +213,7 @@ def teleop_command(
     feedback_timeout_s: float = 0.5,
     wait_feedback_s: float = 20.0,
     log_dir: Path | None = None,
+    gamepad_path: str | None = None,
 ) -> int:
     """Run the teleop console; returns the exit code."""
     from rich.console import Console
@@ -211,7 +223,7 @@ def teleop_command(
 
     if device not in DEVICES:
         raise ValueError(
-            f"--device {device!r}: this build has {', '.join(DEVICES)} (gamepad and spacemouse are not implemented yet)"
+            f"--device {device!r}: this build has {', '.join(DEVICES)} (the SpaceMouse is not implemented yet)"
         )
     if arm not in SIDES:
         raise ValueError(f"--arm {arm!r}: left or right")
@@ -249,6 +261,7 @@ def teleop_command(
     spin = threading.Thread(target=_spin, daemon=True)
     spin.start()
     recorder = None
+    pad = None
     try:
         end = time.monotonic() + wait_feedback_s
         while not node.feedback_state()[0]:
@@ -275,31 +288,40 @@ def teleop_command(
 
             client.instruction_pub.publish(String(data=instruction))
         recording = False
+        pad = GamepadReader(gamepad_path).start() if device == "gamepad" else None
         with _keys() as next_key, Live(node.screen(), console=console, refresh_per_second=8) as live:
             while True:
-                key = next_key()
+                key = next_key()  # ~0.1 s without a key
+                actions: list = []
+                if pad is not None:
+                    twist, pressed, problem = pad.poll()
+                    node.device_problem = problem
+                    node.set_twist(twist, hold_s=0.3)  # renewed every loop: a lost pad stops within 0.3 s
+                    actions += pressed
                 live.update(node.screen(_status_line(client, recorder is not None) if client else None))
-                if key is None:
-                    continue
-                action = decode_key(key, recording=client is not None)
-                if action is None:
-                    continue
-                if action == QUIT:
-                    if recording and client is not None:
-                        ok, msg = client.call("stop_failure")
-                        console.print(msg, highlight=False)
-                    break
-                if isinstance(action, str) and action in RECORD_KEYS.values():
-                    assert client is not None
-                    ok, msg = client.call(action)
-                    console.print(("[green]" if ok else "[yellow]") + msg + "[/]", highlight=False)
-                    if ok:
-                        recording = action == "start"
-                    continue
-                if not node.press(action):
-                    console.print("[yellow]no feedback from the robot: key ignored[/]")
-        return 0
+                if key is not None:
+                    actions.append(decode_key(key, recording=client is not None))
+                for action in actions:
+                    if action is None:
+                        continue
+                    if action == QUIT:
+                        if recording and client is not None:
+                            ok, msg = client.call("stop_failure")
+                            console.print(msg, highlight=False)
+                        return 0
+                    if isinstance(action, str) and action in RECORD_KEYS.values():
+                        if client is None:
+                            continue  # not recording: the recording buttons do nothing
+                        ok, msg = client.call(action)
+                        console.print(("[green]" if ok else "[yellow]") + msg + "[/]", highlight=False)
+                        if ok:
+                            recording = action == "start"
+                        continue
+                    if not node.press(action):
+                        console.print("[yellow]no feedback from the robot: input ignored[/]")
     finally:
+        if pad is not None:
+            pad.close()
         _stop(recorder)
         if rclpy.ok():
             rclpy.shutdown()

@@ -5,6 +5,7 @@ limits, or the workspace box. Time is synthetic (the jogger takes `now`)."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pinocchio as pin
@@ -214,3 +215,89 @@ def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fas
         assert np.all(hands >= lo_s - tol) and np.all(hands <= hi_s + tol)
     # the example exercised the jogger: the arms moved
     assert np.abs(v[:, :6]).max() + np.abs(v[:, 7:13]).max() > 0.05
+
+
+# ---- gamepad (through the evdev event layer: no /dev/uinput in this container)
+def _pad():
+    from atomvla_core.teleop.gamepad import ABS_HAT0X, ABS_HAT0Y, ABS_RX, ABS_RY, ABS_X, ABS_Y, AxisRange, GamepadState
+
+    stick = AxisRange(-32768, 32767, flat=128)
+    return GamepadState(
+        {
+            ABS_X: stick,
+            ABS_Y: stick,
+            ABS_RX: stick,
+            ABS_RY: stick,
+            ABS_HAT0X: AxisRange(-1, 1),
+            ABS_HAT0Y: AxisRange(-1, 1),
+        }
+    )
+
+
+@pytest.mark.parametrize(
+    "code,value,axis,sign",
+    [
+        (1, -32768, 0, +1),
+        (1, 32767, 0, -1),
+        (0, -32768, 1, +1),
+        (4, -32768, 2, +1),
+        (4, 32767, 2, -1),
+        (3, -32768, 5, +1),
+        (17, -1, 4, +1),
+        (16, 1, 3, +1),
+    ],
+)
+def test_each_gamepad_axis_moves_the_hand_as_documented(code, value, axis, sign):
+    from evdev import InputEvent, ecodes
+
+    pad = _pad()
+    ev = InputEvent(0, 0, ecodes.EV_ABS, code, value)  # the library's own event type
+    assert pad.apply(ev.type, ev.code, ev.value) == []
+    twist = pad.twist()
+    assert twist[axis] == pytest.approx(sign, abs=1e-3) and np.count_nonzero(twist) == 1
+    jog = CartesianJogger(home_position())
+    jog.press(decode_key("p"), 0.0)
+    t = 0.0
+    for _ in range(300):  # to the ready pose, where every axis has room
+        jog.step(t)
+        t += DT
+    before = jog.hand_pose()
+    for _ in range(25):  # the console renews the twist every loop
+        jog.set_twist(pad.twist(), t, hold_s=0.3)
+        jog.step(t)
+        t += DT
+    pad.apply(ecodes.EV_ABS, code, 0)  # stick released: centred
+    for _ in range(40):
+        jog.set_twist(pad.twist(), t, hold_s=0.3)
+        jog.step(t)
+        t += DT
+    after = jog.hand_pose()
+    if axis < 3:
+        assert sign * (after[axis, 3] - before[axis, 3]) > 0.01
+    else:
+        assert sign * pin.log3(after[:3, :3] @ before[:3, :3].T)[axis - 3] > 0.05
+    assert not jog.status(t).moving  # centred stick: stopped
+
+
+def test_gamepad_deadzone_buttons_and_a_lost_device():
+    from atomvla_core.teleop.gamepad import BTN_SOUTH, BTN_START, EV_ABS, EV_KEY, GamepadReader
+
+    pad = _pad()
+    pad.apply(EV_ABS, 0, 100)  # inside the device's flat: no motion
+    assert not np.any(pad.twist())
+    pad.apply(EV_ABS, 0, 16384)  # half right: -y at about half speed
+    assert -0.55 < pad.twist()[1] < -0.45
+    assert pad.apply(EV_KEY, BTN_SOUTH, 1) == ["gripper_toggle"] and pad.apply(EV_KEY, BTN_SOUTH, 0) == []
+    assert pad.apply(EV_KEY, BTN_START, 1) == ["start"]
+    # a device path that does not exist: no motion, and the reason to show on screen
+    reader = GamepadReader("/dev/input/event_missing").start()
+    try:
+        for _ in range(50):
+            twist, actions, problem = reader.poll()
+            if problem and "event_missing" in problem:
+                break
+            time.sleep(0.05)
+        assert problem is not None and "event_missing" in problem and "holding" in problem
+        assert not np.any(twist) and actions == []
+    finally:
+        reader.close()

@@ -224,6 +224,18 @@ class CartesianJogger:
             self._ready[side] = r.q if r.success else None
         return self._ready[side]
 
+    def set_twist(self, twist: np.ndarray, now: float | None = None, hold_s: float | None = None) -> None:
+        """Analog jog (a gamepad's sticks): each axis in [-1, 1] of the speed, for hold_s (default
+        key_hold_s) unless renewed; all zeros stops at once."""
+        now = time.monotonic() if now is None else now
+        v = np.clip(np.nan_to_num(np.asarray(twist, dtype=float).reshape(6)), -1.0, 1.0)
+        if np.any(v) and self._homing[self.active]:
+            self._homing[self.active] = False
+            self.goal[self.active] = self._hand(self.q, self.active)
+            self.q_goal[arm_slice(self.active)] = self.q[arm_slice(self.active)]
+        self._jog[:] = v
+        self._jog_until[:] = now + (self.cfg.key_hold_s if hold_s is None else hold_s)
+
     def _stop_jog(self) -> None:
         self._jog[:] = 0.0
         self._jog_until[:] = -np.inf
