@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(iproute2 util-linux libegl1 libgl1 libosmesa6 tmux)
+APT_PACKAGES=(iproute2 util-linux libegl1 libgl1 libosmesa6 tmux libhidapi-hidraw0)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if ((${#missing[@]})); then

@@ -307,7 +307,7 @@ def record(
 def teleop(
     device: str = typer.Option(
         "keyboard",
-        help="keyboard (a plain terminal; over SSH too) | gamepad (evdev: sticks move, buttons as in atomvla_core/teleop/gamepad.py; the keyboard still works).",
+        help="keyboard (a plain terminal; over SSH too) | gamepad (evdev: sticks move, buttons as in atomvla_core/teleop/gamepad.py) | spacemouse (pyspacemouse/HID: the cap is the hand's twist); the keyboard keys work with either.",
     ),
     gamepad_path: Optional[str] = typer.Option(
         None, help="--device gamepad: /dev/input/eventN (default: the first gamepad found)."

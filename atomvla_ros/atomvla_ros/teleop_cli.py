@@ -42,12 +42,13 @@ from atomvla_core.runtime.supervisor import die_with_parent
 from atomvla_core.robot.spec import Side
 from atomvla_core.teleop import CartesianJogger, JogConfig, decode_key, help_lines
 from atomvla_core.teleop.gamepad import GamepadReader
+from atomvla_core.teleop.spacemouse import SpaceMouseReader
 from atomvla_core.teleop.keymap import QUIT, RECORD_KEYS, Jog
 
 from . import topics
 from .conversions import joint_state
 
-DEVICES = ("keyboard", "gamepad")
+DEVICES = ("keyboard", "gamepad", "spacemouse")
 
 
 class TeleopNode(Node):
@@ -222,9 +223,7 @@ def teleop_command(
     from .record_cli import RecorderClient, _keys, _spawn_recorder, _status_line
 
     if device not in DEVICES:
-        raise ValueError(
-            f"--device {device!r}: this build has {', '.join(DEVICES)} (the SpaceMouse is not implemented yet)"
-        )
+        raise ValueError(f"--device {device!r}: one of {', '.join(DEVICES)}")
     if arm not in SIDES:
         raise ValueError(f"--arm {arm!r}: left or right")
     if record is not None and not instruction.strip():
@@ -261,7 +260,7 @@ def teleop_command(
     spin = threading.Thread(target=_spin, daemon=True)
     spin.start()
     recorder = None
-    pad = None
+    pad: GamepadReader | SpaceMouseReader | None = None
     try:
         end = time.monotonic() + wait_feedback_s
         while not node.feedback_state()[0]:
@@ -288,7 +287,10 @@ def teleop_command(
 
             client.instruction_pub.publish(String(data=instruction))
         recording = False
-        pad = GamepadReader(gamepad_path).start() if device == "gamepad" else None
+        if device == "gamepad":
+            pad = GamepadReader(gamepad_path).start()
+        elif device == "spacemouse":
+            pad = SpaceMouseReader().start()
         with _keys() as next_key, Live(node.screen(), console=console, refresh_per_second=8) as live:
             while True:
                 key = next_key()  # ~0.1 s without a key

@@ -301,3 +301,61 @@ def test_gamepad_deadzone_buttons_and_a_lost_device():
         assert not np.any(twist) and actions == []
     finally:
         reader.close()
+
+
+# ---- SpaceMouse (through pyspacemouse's own HID report parser: no device here)
+def _report(x=0, y=0, z=0, a=0, b=0, c=0) -> bytes:
+    """A SpaceMouse Wireless motion report (channel 1, six little-endian int16)."""
+    import struct
+
+    return bytes([1]) + struct.pack("<6h", x, y, z, a, b, c)
+
+
+@pytest.mark.parametrize("axis", range(6))
+def test_each_spacemouse_axis_is_the_same_twist_axis_and_moves_the_hand(axis):
+    pytest.importorskip("pyspacemouse", reason="pyspacemouse is in requirements.txt")
+    from pyspacemouse import AxisConvention, SpaceMouseDevice, apply_axis_convention, get_device_specs
+
+    from atomvla_core.teleop.spacemouse import AXES, ButtonEdges, twist_of
+
+    info = apply_axis_convention(get_device_specs()["SpaceMouseWireless"], AxisConvention.ROS)
+    dev = SpaceMouseDevice(info)
+    # find the raw report that pushes the cap along +AXES[axis] in the ROS convention
+    for sign in (1, -1):
+        for slot in range(6):
+            raw = [0] * 6
+            raw[slot] = sign * 300
+            dev._process(_report(*raw))
+            v = twist_of(dev.state)
+            if v[axis] > 0.5 and np.count_nonzero(v) == 1:
+                break
+        else:
+            continue
+        break
+    else:
+        pytest.fail(f"no HID report moves the twist along {AXES[axis]}")
+    jog = CartesianJogger(home_position())
+    jog.press(decode_key("p"), 0.0)
+    t = 0.0
+    for _ in range(300):
+        jog.step(t)
+        t += DT
+    before = jog.hand_pose()
+    for _ in range(25):
+        jog.set_twist(twist_of(dev.state), t, hold_s=0.3)
+        jog.step(t)
+        t += DT
+    dev._process(_report())  # cap released
+    assert not np.any(twist_of(dev.state))
+    for _ in range(40):
+        jog.set_twist(twist_of(dev.state), t, hold_s=0.3)
+        jog.step(t)
+        t += DT
+    after = jog.hand_pose()
+    if axis < 3:
+        assert after[axis, 3] - before[axis, 3] > 0.01
+    else:
+        assert pin.log3(after[:3, :3] @ before[:3, :3].T)[axis - 3] > 0.05
+    assert not jog.status(t).moving
+    edges = ButtonEdges()
+    assert edges([1, 0]) == ["gripper_toggle"] and edges([1, 0]) == [] and edges([0, 1]) == ["switch_arm"]
