@@ -194,7 +194,7 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
         "tiny", tmp_path / "wm", steps=2, dataset=ds, progress=False, device="cpu", cache_dir=str(cache)
     )
     assert final["train_episodes"] + final["val_episodes"] == 3 and 0.0 <= final["ranking_acc_latent"] <= 1.0
-    cached = sorted(cache.rglob("*.safetensors"))
+    cached = sorted(cache.rglob("*.npy"))
     assert len(cached) == 3  # one file per episode, under the encoder's fingerprint
     stamps = [p.stat().st_mtime_ns for p in cached]
     res = run_grpo_training(
@@ -212,7 +212,7 @@ def test_world_model_and_grpo_from_a_lerobot_dataset(ckpts, tmp_path):
     )
     assert res.history[0]["reward_mean"] < 0 and (tmp_path / "grpo" / "model.safetensors").is_file()
     # GRPO read the world model's encodings instead of encoding the frames again
-    assert sorted(cache.rglob("*.safetensors")) == cached and [p.stat().st_mtime_ns for p in cached] == stamps
+    assert sorted(cache.rglob("*.npy")) == cached and [p.stat().st_mtime_ns for p in cached] == stamps
     with pytest.raises(FileNotFoundError, match="atomvla dataset export"):
         run_world_model_training("tiny", tmp_path / "x", steps=1, dataset=tmp_path / "missing")
 

@@ -77,19 +77,38 @@ def test_memory_and_file_cache(tmp_path, encoder, episode):
     z1 = cache.get(episode)
     assert (cache.misses, cache.hits) == (1, 0)
     assert cache.get(episode) is z1 and cache.hits == 1
-    files = list(tmp_path.rglob("*.safetensors"))
+    files = list(tmp_path.rglob("*.npy"))
     assert len(files) == 1 and files[0].parent.name == encoder.fingerprint()
-    # a fresh cache (new process) reads the file instead of encoding: identical values
+    # a fresh cache (new process) maps the file instead of encoding: identical values, file-backed
     fresh = LatentCache(LatentEncoder(TINY), tmp_path)
     z2 = fresh.get(episode)
     assert fresh.misses == 0 and fresh.hits == 1 and torch.equal(z1, z2)
+    assert z2.dtype == torch.float16 and z2.untyped_storage().nbytes() == files[0].stat().st_size - _npy_header(files[0])
+    z2[0] += 1  # copy-on-write: the cache file is never changed by a consumer
+    assert torch.equal(LatentCache(LatentEncoder(TINY), tmp_path).get(episode), z1)
+    # a damaged entry is encoded again, not read (replaced, as writers do: truncating a file in
+    # place under a live memory map would fault its readers)
+    bad = files[0].with_name("bad.tmp")
+    bad.write_bytes(b"not a numpy file")
+    bad.replace(files[0])
+    broken = LatentCache(LatentEncoder(TINY), tmp_path)
+    assert torch.equal(broken.get(episode), z1) and broken.misses == 1
     # changed pixels -> another key; another encoder (seed) -> another fingerprint directory
     other = dataclasses.replace(episode, images={"head": episode.images["head"][::-1].copy()})
     assert episode_key(other, ("head",)) != episode_key(episode, ("head",))
     enc_b = LatentEncoder(dataclasses.replace(TINY, init_seed=1))
     assert enc_b.fingerprint() != encoder.fingerprint()
     LatentCache(enc_b, tmp_path).get(episode)
-    assert len(list(tmp_path.rglob("*.safetensors"))) == 2
+    assert len(list(tmp_path.rglob("*.npy"))) == 2
+
+
+def _npy_header(path) -> int:
+    import numpy as np
+
+    with open(path, "rb") as f:
+        np.lib.format.read_magic(f)
+        np.lib.format.read_array_header_1_0(f)
+        return f.tell()
 
 
 def test_loads_from_a_local_pretrained_directory(tmp_path, encoder, episode):

@@ -170,8 +170,13 @@ def episode_key(episode: Episode, cameras: tuple[str, ...]) -> str:
 
 
 class LatentCache:
-    """Per-episode-frame encodings: in memory, plus an optional directory of safetensors files
-    `<encoder fingerprint>/<episode content hash>.safetensors` holding `latents` (T, tokens, D) float16."""
+    """Per-episode-frame encodings: in memory, plus an optional directory of memory-mapped .npy files
+    `<encoder fingerprint>/<episode content hash>.npy` holding the latents (T, tokens, D) float16.
+
+    With a directory, what `get` returns is backed by the file (np.load mmap_mode "c"): the OS pages
+    frames in as training touches them, so a dataset's latents need not fit in RAM; a cache written
+    by another encoder (weights, resolution, frames per clip: the fingerprint) is never read, and an
+    entry whose frame count disagrees with the episode is encoded again."""
 
     def __init__(self, encoder: LatentEncoder, cache_dir: str | Path | None = None) -> None:
         self.encoder = encoder
@@ -183,30 +188,40 @@ class LatentCache:
     def _path(self, key: str) -> Path | None:
         if self.cache_dir is None:
             return None
-        return self.cache_dir / self.encoder.fingerprint() / f"{key}.safetensors"
+        return self.cache_dir / self.encoder.fingerprint() / f"{key}.npy"
+
+    @staticmethod
+    def _map(path: Path) -> torch.Tensor:
+        # copy-on-write map: torch gets a writable view (no warning), the file is never modified
+        arr = np.load(path, mmap_mode="c")
+        if arr.dtype != np.float16 or arr.ndim != 3:
+            raise ValueError(f"{path}: not a latent cache entry (dtype {arr.dtype}, shape {arr.shape})")
+        return torch.from_numpy(arr)
 
     def get(self, episode: Episode, progress: bool = False) -> torch.Tensor:
-        from safetensors.torch import load_file, save_file
-
         key = episode_key(episode, self.encoder.cfg.cameras)
         if key in self._mem:
             self.hits += 1
             return self._mem[key]
         path = self._path(key)
         if path is not None and path.is_file():
-            z = load_file(str(path))["latents"].to(LATENT_DTYPE)
-            if z.shape[0] == len(episode):
+            try:
+                z = self._map(path)
+            except (ValueError, OSError, EOFError):
+                z = None  # damaged or foreign: encode again below
+            if z is not None and z.shape[0] == len(episode):
                 self.hits += 1
                 self._mem[key] = z
                 return z
         self.misses += 1
-        z = self.encoder.encode_episode(episode, progress=progress)
-        self._mem[key] = z
+        z = self.encoder.encode_episode(episode, progress=progress).to(LATENT_DTYPE)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp")
-            save_file({"latents": z.contiguous()}, str(tmp))
+            tmp = path.with_name(path.stem + ".tmp.npy")
+            np.save(tmp, z.contiguous().numpy())
             tmp.replace(path)
+            z = self._map(path)  # keep the file-backed view, not the in-RAM copy
+        self._mem[key] = z
         return z
 
     def get_all(self, episodes: list[Episode], progress: bool = True) -> list[torch.Tensor]:
