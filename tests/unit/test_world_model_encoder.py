@@ -83,7 +83,9 @@ def test_memory_and_file_cache(tmp_path, encoder, episode):
     fresh = LatentCache(LatentEncoder(TINY), tmp_path)
     z2 = fresh.get(episode)
     assert fresh.misses == 0 and fresh.hits == 1 and torch.equal(z1, z2)
-    assert z2.dtype == torch.float16 and z2.untyped_storage().nbytes() == files[0].stat().st_size - _npy_header(files[0])
+    assert z2.dtype == torch.float16 and z2.untyped_storage().nbytes() == files[0].stat().st_size - _npy_header(
+        files[0]
+    )
     z2[0] += 1  # copy-on-write: the cache file is never changed by a consumer
     assert torch.equal(LatentCache(LatentEncoder(TINY), tmp_path).get(episode), z1)
     # a damaged entry is encoded again, not read (replaced, as writers do: truncating a file in

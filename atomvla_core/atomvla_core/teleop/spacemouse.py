@@ -39,7 +39,11 @@ class ButtonEdges:
         now = [int(b) for b in buttons]
         last = self._last + [0] * (len(now) - len(self._last))
         self._last = now
-        return [self.actions[i] for i, (a, b) in enumerate(zip(last, now, strict=True)) if b and not a and i < len(self.actions)]
+        return [
+            self.actions[i]
+            for i, (a, b) in enumerate(zip(last, now, strict=True))
+            if b and not a and i < len(self.actions)
+        ]
 
 
 class SpaceMouseReader:
