@@ -313,7 +313,6 @@ def _report(x=0, y=0, z=0, a=0, b=0, c=0) -> bytes:
 
 @pytest.mark.parametrize("axis", range(6))
 def test_each_spacemouse_axis_is_the_same_twist_axis_and_moves_the_hand(axis):
-    pytest.importorskip("pyspacemouse", reason="pyspacemouse is in requirements.txt")
     from pyspacemouse import AxisConvention, SpaceMouseDevice, apply_axis_convention, get_device_specs
 
     from atomvla_core.teleop.spacemouse import AXES, ButtonEdges, twist_of

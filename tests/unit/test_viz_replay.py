@@ -8,14 +8,13 @@ import json
 import numpy as np
 import pytest
 
-foxglove = pytest.importorskip("foxglove", reason="foxglove-sdk is in requirements.txt; skipped only outside the venv")
+import foxglove
+from mcap.reader import make_reader
 
-from mcap.reader import make_reader  # noqa: E402
-
-from atomvla_core.data.synthetic import write_synthetic_episode  # noqa: E402
-from atomvla_core.robot.kinematics import R1LiteKinematics  # noqa: E402
-from atomvla_core.viz import VizBridge, replay_mcap  # noqa: E402
-from atomvla_core.viz.foxglove_bridge import LinkPoses  # noqa: E402
+from atomvla_core.data.synthetic import write_synthetic_episode
+from atomvla_core.robot.kinematics import R1LiteKinematics
+from atomvla_core.viz import VizBridge, replay_mcap
+from atomvla_core.viz.foxglove_bridge import LinkPoses
 
 
 def test_replay_sends_every_frame_and_joints_at_20_hz(tmp_path):
