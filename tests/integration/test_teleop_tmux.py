@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -17,11 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-pytestmark = [
-    pytest.mark.ros,
-    pytest.mark.slow,
-    pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (scripts/setup.sh installs it)"),
-]
+pytestmark = [pytest.mark.ros, pytest.mark.slow]  # tmux: one of scripts/setup.sh's apt packages
 INSTRUCTION = "put the red cube into the bowl"
 SEED = 3  # a training-range layout (< 1000)
 
