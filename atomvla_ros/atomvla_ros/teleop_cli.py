@@ -27,7 +27,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections import Counter
 from functools import partial
 from pathlib import Path
 
@@ -36,12 +35,14 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Bool
 
 from atomvla_core.robot import SIDES, arm_slice, gripper_index
 from atomvla_core.runtime.supervisor import die_with_parent
 from atomvla_core.robot.spec import Side
-from atomvla_core.teleop import CartesianJogger, JogConfig, decode_key, help_lines
+from atomvla_core.teleop import JogConfig, decode_key, help_lines
 from atomvla_core.teleop.gamepad import GamepadReader
+from atomvla_core.teleop.session import TeleopSession
 from atomvla_core.teleop.spacemouse import SpaceMouseReader
 from atomvla_core.teleop.keymap import QUIT, RECORD_KEYS, Jog
 
@@ -52,94 +53,47 @@ DEVICES = ("keyboard", "gamepad", "spacemouse")
 
 
 class TeleopNode(Node):
-    """Feedback in, jogger commands out at the jog rate; keys come from another thread via press()."""
+    """Thin: feedback and /atomvla/estop into a TeleopSession, its commands out at the jog rate."""
 
     def __init__(self, config: JogConfig, active: Side = "left", feedback_timeout_s: float = 0.5) -> None:
         super().__init__(f"atomvla_teleop_{os.getpid()}")
-        self.config = config
-        self.active: Side = active
-        self.feedback_timeout_s = feedback_timeout_s
-        self.jogger: CartesianJogger | None = None
-        self._paused = False
+        self.session = TeleopSession(config, active, feedback_timeout_s)
         self.device_problem: str | None = None  # shown on screen (a gamepad unplugged, ...)
-        # rad: after a feedback gap the jogger carries on if every arm joint is this close to its command
-        self.resync_tolerance = 0.1
-        self.counts: Counter[str] = Counter()
         self.published = 0
-        self._lock = threading.Lock()
-        self._fb = np.full(14, np.nan)
-        self._fb_time: dict[str, float] = {}
+        self.armed = False  # set by the console once its checks pass: nothing is published before
         q = topics.VENDOR_QOS
         self._pub_arm = {s: self.create_publisher(JointState, topics.command_arm(s), q) for s in SIDES}
         self._pub_grip = {s: self.create_publisher(JointState, topics.command_gripper(s), q) for s in SIDES}
         for s in SIDES:
-            self.create_subscription(JointState, topics.feedback_arm(s), partial(self._on_arm, s), q)
-            self.create_subscription(JointState, topics.feedback_gripper(s), partial(self._on_grip, s), q)
+            for kind, topic in (("arm", topics.feedback_arm(s)), ("gripper", topics.feedback_gripper(s))):
+                self.create_subscription(JointState, topic, partial(self._on_feedback, f"{kind}_{s}"), q)
+        self.create_subscription(Bool, topics.ESTOP, self._on_estop, topics.ESTOP_QOS)
         self.create_timer(config.dt, self._on_cycle)
 
-    # ---- feedback
-    def _on_arm(self, side: Side, msg: JointState) -> None:
-        q = np.asarray(msg.position, dtype=float)
-        if q.size < 6 or not np.all(np.isfinite(q[:6])):
-            self.counts["bad_feedback"] += 1
-            return
-        with self._lock:
-            self._fb[arm_slice(side)] = q[:6]
-            self._fb_time[f"arm_{side}"] = time.monotonic()
+    def _on_feedback(self, part: str, msg: JointState) -> None:
+        self.session.feedback(part, msg.position, time.monotonic())
 
-    def _on_grip(self, side: Side, msg: JointState) -> None:
-        g = np.asarray(msg.position, dtype=float)
-        if g.size < 1 or not np.isfinite(g[0]):
-            self.counts["bad_feedback"] += 1
-            return
-        with self._lock:
-            self._fb[gripper_index(side)] = g[0]
-            self._fb_time[f"gripper_{side}"] = time.monotonic()
+    def _on_estop(self, msg: Bool) -> None:
+        if msg.data:
+            self.session.estop()
 
-    def feedback_state(self) -> tuple[bool, list[str]]:
-        """(all four parts fresh, the parts missing or stale)."""
-        now = time.monotonic()
-        parts = [f"{k}_{s}" for k in ("arm", "gripper") for s in SIDES]
-        stale = [p for p in parts if now - self._fb_time.get(p, -1e9) > self.feedback_timeout_s]
-        return not stale, stale
-
-    # ---- keys (any thread)
-    def set_twist(self, twist: np.ndarray, hold_s: float) -> bool:
-        with self._lock:
-            if self.jogger is None:
-                return False
-            self.jogger.set_twist(twist, time.monotonic(), hold_s)
-            return True
+    def other_commanders(self) -> list[str]:
+        """Vendor command topics someone else also publishes on (a streamer, another teleop)."""
+        names = [topics.command_arm(s) for s in SIDES] + [topics.command_gripper(s) for s in SIDES]
+        return [t for t in names if self.count_publishers(t) > 1]  # 1: this node's own
 
     def press(self, action: Jog | str) -> bool:
-        """Apply a jog key or event; False while there is no jogger yet (no feedback)."""
-        with self._lock:
-            if self.jogger is None:
-                return False
-            self.jogger.press(action, time.monotonic())
-            return True
+        return self.session.press(action, time.monotonic())
 
-    # ---- the loop
+    def set_twist(self, twist: np.ndarray, hold_s: float) -> bool:
+        return self.session.set_twist(twist, time.monotonic(), hold_s)
+
     def _on_cycle(self) -> None:
-        with self._lock:
-            fresh, _ = self.feedback_state()
-            if not fresh:
-                if self.jogger is not None and not self._paused:
-                    self._paused = True  # publish nothing until feedback is back
-                    self.counts["feedback_lost"] += 1
-                return
-            if self.jogger is not None and self._paused:
-                # back after a gap: carry on (goals, a home/ready move) if the robot is where the
-                # command left it, else start over from where it is now
-                arms = np.r_[0:6, 7:13]
-                if np.abs(self._fb[arms] - self.jogger.q[arms]).max() > self.resync_tolerance:
-                    self.active = self.jogger.active
-                    self.jogger = None
-                    self.counts["resynced"] += 1
-                self._paused = False
-            if self.jogger is None:
-                self.jogger = CartesianJogger(self._fb.copy(), self.config, active=self.active)
-            cmd = self.jogger.step(time.monotonic())
+        if not self.armed:
+            return
+        cmd = self.session.step(time.monotonic())
+        if cmd is None:
+            return
         stamp = self.get_clock().now().nanoseconds * 1e-9
         for s in SIDES:
             self._pub_arm[s].publish(joint_state(cmd[arm_slice(s)], stamp))
@@ -150,13 +104,20 @@ class TeleopNode(Node):
         from rich.text import Text
 
         t = Text()
-        with self._lock:
-            jog = self.jogger
-            fresh, stale = self.feedback_state()
-            st = jog.status() if jog is not None else None
-        if st is None:
+        ses = self.session
+        now = time.monotonic()
+        st = ses.status(now)
+        if ses.estopped:
+            t.append(
+                "E-STOP received on /atomvla/estop: nothing is commanded; restart the console\n",
+                style="bold white on red",
+            )
+        elif ses.last_error:
+            t.append(f"! internal error, commanding stopped: {ses.last_error}\n", style="bold red")
+        stale = ses.stale_parts(now)
+        if stale:
             t.append("waiting for robot feedback on " + ", ".join(stale) + " ...\n", style="yellow")
-        else:
+        if st is not None:
             t.append(f"arm: {st.active.upper():5s} ", style="bold cyan")
             t.append(f"speed x{st.speed_scale:g}  ")
             t.append("grippers: " + "  ".join(f"{s} {st.grippers[s]}" for s in SIDES) + "  ")
@@ -168,8 +129,8 @@ class TeleopNode(Node):
                 t.append(f"! {w}\n", style="bold yellow")
         if self.device_problem:
             t.append(f"! {self.device_problem}\n", style="bold red")
-        if self.counts:
-            t.append("  ".join(f"{k} {v}" for k, v in sorted(self.counts.items())) + "\n", style="red")
+        if ses.counts:
+            t.append("  ".join(f"{k} {v}" for k, v in sorted(ses.counts.items())) + "\n", style="red")
         if recorder_line is not None:
             t.append_text(recorder_line)
             t.append("\n")
@@ -263,14 +224,21 @@ def teleop_command(
     pad: GamepadReader | SpaceMouseReader | None = None
     try:
         end = time.monotonic() + wait_feedback_s
-        while not node.feedback_state()[0]:
+        while node.session.stale_parts(time.monotonic()):
             if time.monotonic() > end or (shim is not None and shim.poll() is not None):
-                _, stale = node.feedback_state()
+                stale = node.session.stale_parts(time.monotonic())
                 raise RuntimeError(
                     f"no feedback from the robot on {', '.join(stale)} within {wait_feedback_s:.0f} s: is the robot "
                     "(or a shim: `atomvla teleop --sim`) running, with the same ROS_DOMAIN_ID?"
                 )
             time.sleep(0.05)
+        others = node.other_commanders()
+        if others:
+            raise RuntimeError(
+                f"something else already commands the robot on {', '.join(others)} (a streamer_node, another "
+                "teleop?): stop it first; two command sources fight"
+            )
+        node.armed = True
         if client is not None:
             if not client.available(3.0):
                 assert record is not None
@@ -287,6 +255,8 @@ def teleop_command(
 
             client.instruction_pub.publish(String(data=instruction))
         recording = False
+        quit_armed = -1e9
+        last_twist = np.zeros(6)
         if device == "gamepad":
             pad = GamepadReader(gamepad_path).start()
         elif device == "spacemouse":
@@ -298,7 +268,11 @@ def teleop_command(
                 if pad is not None:
                     twist, pressed, problem = pad.poll()
                     node.device_problem = problem
-                    node.set_twist(twist, hold_s=0.3)  # renewed every loop: a lost pad stops within 0.3 s
+                    # renewed every loop while deflected (a lost device stops the hand within 0.3 s);
+                    # a centred device sends one stop, then leaves the keyboard's jogs alone
+                    if np.any(twist) or np.any(last_twist):
+                        node.set_twist(twist, hold_s=0.3)
+                    last_twist = twist
                     actions += pressed
                 live.update(node.screen(_status_line(client, recorder is not None) if client else None))
                 if key is not None:
@@ -308,6 +282,13 @@ def teleop_command(
                         continue
                     if action == QUIT:
                         if recording and client is not None:
+                            if time.monotonic() - quit_armed > 3.0:  # as `atomvla record`: q twice
+                                quit_armed = time.monotonic()
+                                console.print(
+                                    "[yellow]an episode is recording: stop it (space / f) or discard it (d) "
+                                    "first; q again saves it as a failure and quits[/]"
+                                )
+                                continue
                             ok, msg = client.call("stop_failure")
                             console.print(msg, highlight=False)
                         return 0

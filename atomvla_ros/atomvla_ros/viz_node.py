@@ -3,7 +3,7 @@
 Subscribes to the cameras, joint feedback and commands, the action chunk, the subtask, the
 instruction and /diagnostics, and forwards them to atomvla_core.viz.VizBridge; /joints and /tf
 go out at joints_rate_hz. Read-only: it publishes nothing on ROS. A message it cannot convert is
-counted (shown by `atomvla viz`) and dropped.
+counted (`errors`; `atomvla viz` prints them when it stops) and dropped.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from atomvla_core.robot import SIDES, arm_slice, gripper_index
 from atomvla_core.viz import VizBridge
+from atomvla_core.viz.foxglove_bridge import diagnostic_status_dicts
 
 from . import topics
 from .conversions import msg_to_chunk, stamp_to_sec
@@ -65,7 +66,13 @@ class VizNode(Node):
 
     def _on_camera(self, cam: str, msg: CompressedImage) -> None:
         self._guard(
-            "camera", self.bridge.camera, cam, bytes(msg.data), stamp_to_sec(msg.header.stamp), msg.format or "jpeg"
+            "camera",
+            self.bridge.camera,
+            cam,
+            bytes(msg.data),
+            stamp_to_sec(msg.header.stamp),
+            msg.format or "jpeg",
+            self._now(),  # the timeline: receive time on this node's clock, like every other channel
         )
 
     def _on_joints(self, kind: str, index, msg: JointState) -> None:
@@ -91,16 +98,7 @@ class VizNode(Node):
         self._guard("instruction", self.bridge.instruction, msg.data, self._now())
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
-        status = [
-            {
-                "name": s.name,
-                "level": s.level[0] if isinstance(s.level, (bytes, bytearray)) else int(s.level),
-                "message": s.message,
-                "values": {kv.key: kv.value for kv in s.values},
-            }
-            for s in msg.status
-        ]
-        self._guard("diagnostics", self.bridge.diagnostics, status, self._now())
+        self._guard("diagnostics", lambda: self.bridge.diagnostics(diagnostic_status_dicts(msg.status), self._now()))
 
     def _on_timer(self) -> None:
         self._guard("joints", self.bridge.publish_joints, self._now())

@@ -24,7 +24,11 @@ def test_keys_jog_the_sim_hand_and_close_the_gripper(tmp_path, start_node, ros_n
 
     kin = R1LiteKinematics()
     fb = {}
-    for part, topic in (("arm", topics.feedback_arm("left")), ("grip", topics.feedback_gripper("left"))):
+    for part, topic in (
+        ("arm", topics.feedback_arm("left")),
+        ("grip", topics.feedback_gripper("left")),
+        ("cmd", topics.command_arm("left")),
+    ):
         ros_node.create_subscription(
             JointState, topic, lambda m, part=part: fb.__setitem__(part, np.array(m.position)), topics.VENDOR_QOS
         )
@@ -43,7 +47,8 @@ def test_keys_jog_the_sim_hand_and_close_the_gripper(tmp_path, start_node, ros_n
         stderr=subprocess.STDOUT,
     )
     try:
-        spin_until(ros_node, lambda: False, 5.0)  # the console starts and syncs to the feedback
+        # the console is up when it commands (it starts only once it has the feedback)
+        assert spin_until(ros_node, lambda: "cmd" in fb, 30.0), "the console never published a command"
         start = hand()
 
         def hold(key: bytes, seconds: float) -> None:

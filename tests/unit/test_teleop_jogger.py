@@ -44,8 +44,10 @@ def _hold(jog: CartesianJogger, key: str, seconds: float, t: float, settle: floa
 
 def test_the_help_screen_names_every_jog_key_and_axis():
     text = "\n".join(help_lines())
-    for key in JOG_KEYS:
-        assert key in text
+    for axis in range(6):  # each axis appears as "[plus/minus] what", the keys as the table binds them
+        plus = next(k for k, j in JOG_KEYS.items() if (j.axis, j.sign) == (axis, 1))
+        minus = next(k for k, j in JOG_KEYS.items() if (j.axis, j.sign) == (axis, -1))
+        assert f"[{plus}/{minus}]" in text
     for key in ("g", "tab", "h", "p", "-", "=", "s", "space", "f", "d", "q"):
         assert key in text
     assert len(AXIS_NAMES) == 6

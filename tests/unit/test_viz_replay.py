@@ -41,7 +41,8 @@ def test_replay_sends_every_frame_and_joints_at_20_hz(tmp_path):
             if channel.topic == "/joints":
                 last_joints = json.loads(message.data)
     assert counts["/camera/head"] == bridge.counts["camera/head"] == 30
-    assert 38 <= counts["/joints"] <= 42 and counts["/tf"] == counts["/joints"]
+    # /tf (the robot drawn) only once every arm and gripper has reported: at most the first beat later
+    assert 38 <= counts["/joints"] <= 42 and counts["/joints"] - 2 <= counts["/tf"] < counts["/joints"]
     assert len(last_joints["feedback"]) >= 12 and len(last_joints["command"]) >= 12
 
 

@@ -18,16 +18,29 @@ from dataclasses import dataclass, field
 from typing import IO, Callable
 
 
+def _prctl() -> Callable[..., int] | None:
+    """libc's prctl, resolved here in the parent: between fork and exec of a threaded parent (rclpy,
+    DDS) the child may only make plain calls, not import or dlopen."""
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _prctl()
+_PR_SET_PDEATHSIG = 1
+
+
 def die_with_parent() -> None:
     """preexec_fn for a child that must not outlive the process starting it: on Linux it gets
     SIGINT (rclpy's clean path) when the parent dies, however it dies (a closed SSH session or
     tmux pane, SIGKILL); elsewhere a no-op."""
-    if not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    PR_SET_PDEATHSIG = 1
-    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGINT))
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, int(signal.SIGINT))
 
 
 @dataclass(frozen=True)

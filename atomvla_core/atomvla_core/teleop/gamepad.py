@@ -7,6 +7,8 @@ reports it; base_link axes as for the keyboard):
     right stick   up/down = z up/down, left/right = yaw
     d-pad         up/down = pitch, left/right = roll
     A (south)  gripper open/close      B (east)  home      X (west)  ready      Y (north)  switch arm
+    (buttons by position, as the kernel's gamepad API names them; a driver that reports X/Y by
+    label instead, as xpad historically does, swaps ready and switch arm: remap with GamepadMapping)
     LB / RB    slower / faster         START  start episode     SELECT  stop: success     MODE  stop: failure
 
 Sticks are analog (a deadzone from the device's `flat`, else 10 %); the state is resent to the
@@ -127,6 +129,7 @@ class GamepadReader:
         self.problem: str | None = "no gamepad opened yet"
         self.name = ""
         self._actions: list[str] = []
+        self._dev = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="gamepad", daemon=True)
@@ -137,6 +140,13 @@ class GamepadReader:
 
     def close(self) -> None:
         self._stop.set()
+        with self._lock:
+            dev = self._dev
+        if dev is not None:
+            try:
+                dev.close()  # unblocks read_loop
+            except OSError:
+                pass
 
     def poll(self) -> tuple[np.ndarray, list[str], str | None]:
         with self._lock:
@@ -170,6 +180,7 @@ class GamepadReader:
             self.problem = "the gamepad needs the evdev package (pip install evdev; Linux only)"
             return
         while not self._stop.is_set():
+            dev = None
             try:
                 dev = self._find()
                 ranges = {
@@ -178,14 +189,24 @@ class GamepadReader:
                 with self._lock:
                     self.state = GamepadState(ranges, self.mapping)
                     self.name, self.problem = dev.name, None
+                    self._dev = dev
                 for ev in dev.read_loop():
                     if self._stop.is_set():
                         break
                     with self._lock:
                         self._actions.extend(self.state.apply(ev.type, ev.code, ev.value))
-            except OSError as e:
+            except Exception as e:  # unplugged (OSError), or anything else: never a stuck stick
                 with self._lock:
                     if self.state is not None:
                         self.state.release_all()
-                    self.problem = f"gamepad: {e.strerror or e} (holding; plug it back in)"
+                    why = e.strerror if isinstance(e, OSError) and e.strerror else str(e) or type(e).__name__
+                    self.problem = f"gamepad: {why} (holding; plug it back in)"
                 time.sleep(1.0)
+            finally:
+                with self._lock:
+                    self._dev = None
+                if dev is not None:
+                    try:
+                        dev.close()
+                    except OSError:
+                        pass

@@ -117,6 +117,23 @@ def _rotation(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * K + (1 - np.cos(theta)) * K @ K
 
 
+def solve_ready_poses(
+    kin: R1LiteKinematics, cfg: JogConfig, home: np.ndarray | None = None, sides: tuple[Side, ...] = SIDES
+) -> dict[str, np.ndarray | None]:
+    """The ready pose ([p]) of each side: 14-D joints with the hand at cfg.ready_xyz (y mirrored for
+    the right arm) pointing straight down, or None where the IK finds none."""
+    from atomvla_core.robot.kinematics import grasp_pose
+
+    seed = np.asarray(home if home is not None else home_position(), dtype=float)
+    out: dict[str, np.ndarray | None] = {}
+    x, y, z = cfg.ready_xyz
+    for side in sides:
+        T = grasp_pose([x, y if side == "left" else -y, z], np.pi / 2, 0.0)
+        r = kin.ik(side, T, seed, margin=cfg.position_margin + 0.05, restarts=40)
+        out[side] = r.q if r.success else None
+    return out
+
+
 def _angle(R: np.ndarray) -> float:
     """Rotation angle (rad) of a rotation matrix."""
     return float(np.arccos(np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)))
@@ -141,6 +158,7 @@ class CartesianJogger:
         kinematics: R1LiteKinematics | None = None,
         limits: JointLimits | None = None,
         home: np.ndarray | None = None,
+        ready: dict[str, np.ndarray | None] | None = None,
     ) -> None:
         if active not in SIDES:
             raise ValueError(f"active must be 'left' or 'right', got {active!r}")
@@ -168,7 +186,8 @@ class CartesianJogger:
         self._jog = np.zeros(6)
         self._jog_until = np.full(6, -np.inf)
         self._homing = {s: False for s in SIDES}  # a joint-space move (home / ready) under way
-        self._ready: dict[str, np.ndarray | None] = {}
+        # ready poses per side (solve_ready_poses; a 40-restart IK each: solve once, pass them on)
+        self._ready: dict[str, np.ndarray | None] = dict(ready) if ready else {}
         self._warnings: dict[str, float] = {}
         self._last_step: float | None = None
         self.ik_failures = 0
@@ -214,15 +233,18 @@ class CartesianJogger:
             raise ValueError(f"not a teleop action: {action!r}")
 
     def ready_pose(self, side: Side) -> np.ndarray | None:
-        """14-D joints with `side`'s hand at cfg.ready_xyz pointing down (cached), or None if unreachable."""
+        """14-D joints with `side`'s hand at cfg.ready_xyz pointing down, or None if unreachable."""
         if side not in self._ready:
-            from atomvla_core.robot.kinematics import grasp_pose
-
-            x, y, z = self.cfg.ready_xyz
-            T = grasp_pose([x, y if side == "left" else -y, z], np.pi / 2, 0.0)
-            r = self.kin.ik(side, T, self.home, margin=self.cfg.position_margin + 0.05, restarts=40)
-            self._ready[side] = r.q if r.success else None
+            self._ready.update(solve_ready_poses(self.kin, self.cfg, self.home, sides=(side,)))
         return self._ready[side]
+
+    def ready_poses(self) -> dict[str, np.ndarray | None]:
+        return {s: self.ready_pose(s) for s in SIDES}
+
+    def halt(self) -> None:
+        """Forget the motion under way (velocity, held keys): the robot is at rest where the command is."""
+        self.v[:] = 0.0
+        self._stop_jog()
 
     def set_twist(self, twist: np.ndarray, now: float | None = None, hold_s: float | None = None) -> None:
         """Analog jog (a gamepad's sticks): each axis in [-1, 1] of the speed, for hold_s (default

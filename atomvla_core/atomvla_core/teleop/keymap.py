@@ -91,26 +91,13 @@ def decode_key(key: str, recording: bool = True) -> Jog | str | None:
 
 
 def help_lines(recording: bool = True) -> list[str]:
-    """The on-screen key reference, built from the tables above."""
-
-    def pair(plus: str, minus: str, what: str) -> str:
-        return f"[{plus}/{minus}] {what}"
-
+    """The on-screen key reference, built from JOG_KEYS (each axis: its + and - key)."""
+    names = ("x fwd/back", "y left/right", "z up/down", "roll +/-", "pitch +/-", "yaw +/-")
+    keys = {(j.axis, j.sign): k for k, j in JOG_KEYS.items()}
+    pairs = [f"[{keys[(a, 1)]}/{keys[(a, -1)]}] {names[a]}" for a in range(6)]
     lines = [
-        "  ".join(
-            (
-                pair("i", "k", "x fwd/back"),
-                pair("j", "l", "y left/right"),
-                pair("u", "o", "z up/down"),
-            )
-        ),
-        "  ".join(
-            (
-                pair("U", "O", "roll +/-"),
-                pair("I", "K", "pitch +/-"),
-                pair("J", "L", "yaw +/-"),
-            )
-        ),
+        "  ".join(pairs[:3]),
+        "  ".join(pairs[3:]),
         "[g] gripper open/close  [tab/a] switch arm  [-/=] speed  [h] home  [p] ready: pointing down over the table",
     ]
     if recording:

@@ -49,8 +49,9 @@ class ButtonEdges:
 class SpaceMouseReader:
     """Reads the first SpaceMouse in a thread; poll() -> (twist, actions, problem or None)."""
 
-    def __init__(self, deadzone: float = 0.05, rate_hz: float = 100.0) -> None:
+    def __init__(self, deadzone: float = 0.05, rate_hz: float = 100.0, stale_s: float = 0.2) -> None:
         self.deadzone = deadzone
+        self.stale_s = stale_s
         self.period = 1.0 / rate_hz
         self.problem: str | None = "no SpaceMouse opened yet"
         self._twist = np.zeros(6)
@@ -84,10 +85,27 @@ class SpaceMouseReader:
                 with pyspacemouse.open(axis_convention=AxisConvention.ROS) as dev:
                     with self._lock:
                         self.problem = None
+                    last_t, last_seen = -1.0, time.monotonic()
                     while not self._stop.is_set():
                         state = dev.read()
+                        for _ in range(64):  # drain what queued up (one HID report per read)
+                            t_before = state.t
+                            state = dev.read()
+                            if state.t == t_before:
+                                break
+                        now = time.monotonic()
+                        if state.t != last_t:
+                            last_t, last_seen = state.t, now
+                        twist = twist_of(state, self.deadzone)
                         with self._lock:
-                            self._twist = twist_of(state, self.deadzone)
+                            # a wireless puck out of range leaves the receiver up and the last
+                            # deflection in the state: no report for stale_s while deflected = lost
+                            if np.any(twist) and now - last_seen > self.stale_s:
+                                self._twist[:] = 0.0
+                                self.problem = f"SpaceMouse: no report for {now - last_seen:.1f} s (holding)"
+                            else:
+                                self._twist = twist
+                                self.problem = None
                             self._actions.extend(edges(state.buttons))
                         time.sleep(self.period)
             except Exception as e:  # not found, unplugged, no permission on /dev/hidraw*

@@ -50,10 +50,19 @@ def viz_command(
         pass
     finally:
         server.stop()
+        shown = ", ".join(f"{k} {v}" for k, v in sorted(bridge.counts.items())) or "nothing"
+        console.print(f"shown: {shown}")
+        if bridge.dropped:
+            console.print(
+                "[yellow]dropped: " + ", ".join(f"{k} {v}" for k, v in sorted(bridge.dropped.items())) + "[/]"
+            )
     return 0
 
 
 def _live(bridge, console) -> None:
+    import os
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")  # loopback unless told otherwise
     try:
         import rclpy
         from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -71,5 +80,7 @@ def _live(bridge, console) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for what, n in sorted(node.errors.items()):
+            bridge.dropped[f"live {what}"] = n
         node.destroy_node()
         rclpy.try_shutdown()

@@ -40,8 +40,21 @@ URDF_URI = "package://robot_description/urdf/r1lite.urdf"
 def _ts(stamp_s: float):
     from foxglove.messages import Timestamp
 
-    sec = int(np.floor(stamp_s))
-    return Timestamp(sec=sec, nsec=int(round((stamp_s - sec) * 1e9)) % 1_000_000_000)
+    sec, nsec = divmod(int(round(stamp_s * 1e9)), 1_000_000_000)
+    return Timestamp(sec=sec, nsec=nsec)
+
+
+def diagnostic_status_dicts(status) -> list[dict]:
+    """diagnostic_msgs/DiagnosticStatus objects (rclpy or decoded CDR) -> the /diagnostics JSON."""
+    return [
+        {
+            "name": s.name,
+            "level": int(s.level[0] if isinstance(s.level, (bytes, bytearray)) else s.level),
+            "message": s.message,
+            "values": {kv.key: kv.value for kv in s.values},
+        }
+        for s in status
+    ]
 
 
 class LinkPoses:
@@ -99,7 +112,8 @@ class VizBridge:
         self.link_poses = link_poses or LinkPoses()
         self.feedback = np.full(ACTION_DIM, np.nan)
         self.command = np.full(ACTION_DIM, np.nan)
-        self.counts: dict[str, int] = {}
+        self.counts: dict[str, int] = {}  # messages shown, per kind
+        self.dropped: dict[str, int] = {}  # messages that could not be shown, per topic and reason
 
     @staticmethod
     def _ns(stamp_s: float) -> int:
@@ -109,7 +123,11 @@ class VizBridge:
         self.counts[what] = self.counts.get(what, 0) + 1
 
     # ---- inputs
-    def camera(self, name: str, jpeg: bytes, stamp_s: float, fmt: str = "jpeg") -> None:
+    def camera(
+        self, name: str, jpeg: bytes, stamp_s: float, fmt: str = "jpeg", log_time_s: float | None = None
+    ) -> None:
+        """stamp_s: the image's header stamp (kept in the message); log_time_s: when it arrived (the
+        timeline, one clock for every channel; default stamp_s)."""
         from foxglove.messages import CompressedImage
 
         ch = self.cameras.get(name)
@@ -117,7 +135,7 @@ class VizBridge:
             raise ValueError(f"unknown camera {name!r}; known: {', '.join(self.cameras)}")
         ch.log(
             CompressedImage(timestamp=_ts(stamp_s), frame_id=name, data=bytes(jpeg), format=fmt),
-            log_time=self._ns(stamp_s),
+            log_time=self._ns(stamp_s if log_time_s is None else log_time_s),
         )
         self._count(f"camera/{name}")
 
@@ -149,7 +167,9 @@ class VizBridge:
             return {n: float(x) for n, x in zip(JOINT_NAMES, v, strict=True) if np.isfinite(x)}
 
         self.joints.log(json.dumps({"feedback": named(self.feedback), "command": named(self.command)}), log_time=ns)
-        fb = np.nan_to_num(self.feedback)
+        if not np.all(np.isfinite(self.feedback)):
+            return  # no robot pose to draw before every arm and gripper has reported
+        fb = self.feedback
         self.joint_states.log(
             JointStates(
                 timestamp=_ts(stamp_s),
@@ -186,7 +206,10 @@ class VizBridge:
         if positions.shape[1] != len(names):
             raise ValueError(f"chunk has {positions.shape[1]} columns for {len(names)} joint names")
         ahead = [float(stamp0_s + t - now_s) for t in times_s]
-        joints = {n: positions[:, i].round(5).tolist() for i, n in enumerate(names)}
+        # JSON has no NaN: a column with a missing value is left out
+        joints = {
+            n: positions[:, i].round(5).tolist() for i, n in enumerate(names) if np.all(np.isfinite(positions[:, i]))
+        }
         self.chunk_channel.log(json.dumps({"t": ahead, "joints": joints}), log_time=self._ns(now_s))
         self._count("chunk")
 

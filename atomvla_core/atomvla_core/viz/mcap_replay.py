@@ -14,7 +14,7 @@ from atomvla_core.data.mcap_reader import BagReader
 from atomvla_core.data.recording_topics import recording_topics
 from atomvla_core.robot.spec import arm_slice, gripper_index
 
-from .foxglove_bridge import VizBridge
+from .foxglove_bridge import VizBridge, diagnostic_status_dicts
 
 SUBTASK_TOPIC = "/atomvla/subtask"
 CHUNK_TOPIC = "/atomvla/action_chunk"
@@ -46,6 +46,7 @@ def replay_mcap(
     log0 = 0.0
     next_joints: float | None = None
     sent = 0
+    dropped = bridge.dropped
     for msg in reader.iter_messages():
         if stop is not None and stop.is_set():
             break
@@ -60,46 +61,40 @@ def replay_mcap(
             wait = (t - log0) / speed - (clock() - wall0)
             if wait > 0:
                 sleep(wait)
-        ch = msg.channel
-        dec = decoders.get(ch.id)
-        if dec is None:
-            dec = decoders[ch.id] = FAST_DECODERS.get(ch.type_name) or generic_decoder(ch.type_name, ch.schema_text)
-        data: Any = dec(msg.data)
-        if role is not None and role.startswith("camera/"):
-            bridge.camera(role.split("/")[1], bytes(data.data), t, data.format or "jpeg")
-        elif role is not None and role.startswith("feedback_"):
-            bridge.joint_feedback(
-                _index(role), np.asarray(data.position, dtype=np.float64)[: 6 if "arm" in role else 1], t
-            )
-        elif role is not None and role.startswith("command_"):
-            bridge.joint_command(
-                _index(role), np.asarray(data.position, dtype=np.float64)[: 6 if "arm" in role else 1], t
-            )
-        elif role == "instruction":
-            bridge.instruction(str(data), t)
-        elif topic == SUBTASK_TOPIC:
-            bridge.subtask(str(data), t)
-        elif topic == CHUNK_TOPIC:
-            names = list(data.joint_names)
-            pts = data.points
-            pos = np.array([p.positions for p in pts], dtype=float)
-            times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in pts]
-            stamp0 = data.header.stamp.sec + data.header.stamp.nanosec * 1e-9
-            if names and pos.size:
-                bridge.chunk(pos, stamp0, times, t, names)
-        elif topic == DIAGNOSTICS_TOPIC:
-            bridge.diagnostics(
-                [
-                    {
-                        "name": s.name,
-                        "level": int(s.level[0] if isinstance(s.level, (bytes, bytearray)) else s.level),
-                        "message": s.message,
-                        "values": {kv.key: kv.value for kv in s.values},
-                    }
-                    for s in data.status
-                ],
-                t,
-            )
+        try:
+            ch = msg.channel
+            dec = decoders.get(ch.id)
+            if dec is None:
+                dec = decoders[ch.id] = FAST_DECODERS.get(ch.type_name) or generic_decoder(ch.type_name, ch.schema_text)
+            data: Any = dec(msg.data)
+            if role is not None and role.startswith("camera/"):
+                bridge.camera(role.split("/")[1], bytes(data.data), t, data.format or "jpeg")
+            elif role is not None and role.startswith("feedback_"):
+                bridge.joint_feedback(
+                    _index(role), np.asarray(data.position, dtype=np.float64)[: 6 if "arm" in role else 1], t
+                )
+            elif role is not None and role.startswith("command_"):
+                bridge.joint_command(
+                    _index(role), np.asarray(data.position, dtype=np.float64)[: 6 if "arm" in role else 1], t
+                )
+            elif role == "instruction":
+                bridge.instruction(str(data), t)
+            elif topic == SUBTASK_TOPIC:
+                bridge.subtask(str(data), t)
+            elif topic == CHUNK_TOPIC:
+                names = list(data.joint_names)
+                pts = data.points
+                pos = np.array([p.positions for p in pts], dtype=float)
+                times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in pts]
+                stamp0 = data.header.stamp.sec + data.header.stamp.nanosec * 1e-9
+                if names and pos.size:
+                    bridge.chunk(pos, stamp0, times, t, names)
+            elif topic == DIAGNOSTICS_TOPIC:
+                bridge.diagnostics(diagnostic_status_dicts(data.status), t)
+        except Exception as e:  # one undecodable message never ends the replay: count it
+            key = f"{topic}: {type(e).__name__}"
+            dropped[key] = dropped.get(key, 0) + 1
+            continue
         sent += 1
         if next_joints is None or t >= next_joints:
             bridge.publish_joints(t)

@@ -17,6 +17,8 @@ reward compares.
 from __future__ import annotations
 
 import hashlib
+import os
+import tempfile
 import json
 from pathlib import Path
 
@@ -169,6 +171,19 @@ def episode_key(episode: Episode, cameras: tuple[str, ...]) -> str:
     return h.hexdigest()
 
 
+def _raise_open_file_limit() -> None:
+    """Soft RLIMIT_NOFILE up to the hard one (a mapped cache entry keeps its file open; 1024 is
+    the usual soft default, fewer than a dataset's episodes)."""
+    try:
+        import resource
+
+        soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+        if hard == resource.RLIM_INFINITY or hard > soft:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (hard if hard != resource.RLIM_INFINITY else 1 << 20, hard))
+    except (ImportError, ValueError, OSError):
+        pass
+
+
 class LatentCache:
     """Per-episode-frame encodings: in memory, plus an optional directory of memory-mapped .npy files
     `<encoder fingerprint>/<episode content hash>.npy` holding the latents (T, tokens, D) float16.
@@ -184,6 +199,8 @@ class LatentCache:
         self._mem: dict[str, torch.Tensor] = {}
         self.hits = 0
         self.misses = 0
+        if self.cache_dir is not None:
+            _raise_open_file_limit()  # every mapped entry holds a file descriptor
 
     def _path(self, key: str) -> Path | None:
         if self.cache_dir is None:
@@ -207,8 +224,8 @@ class LatentCache:
         if path is not None and path.is_file():
             try:
                 z = self._map(path)
-            except (ValueError, OSError, EOFError):
-                z = None  # damaged or foreign: encode again below
+            except (ValueError, EOFError):
+                z = None  # damaged or foreign: encode again below (an OSError, e.g. too many open files, is raised)
             if z is not None and z.shape[0] == len(episode):
                 self.hits += 1
                 self._mem[key] = z
@@ -217,9 +234,11 @@ class LatentCache:
         z = self.encoder.encode_episode(episode, progress=progress).to(LATENT_DTYPE)
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.stem + ".tmp.npy")
-            np.save(tmp, z.contiguous().numpy())
-            tmp.replace(path)
+            # a temp name of its own: several processes (DDP ranks) may write the same entry at once
+            fd, name = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp.npy")
+            with os.fdopen(fd, "wb") as f:
+                np.save(f, z.contiguous().numpy())
+            os.replace(name, path)
             z = self._map(path)  # keep the file-backed view, not the in-RAM copy
         self._mem[key] = z
         return z
