@@ -10,6 +10,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import CompressedImage, Image, JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
+from atomvla_core.control.chunk import trajectory_arrays
 from atomvla_core.robot import JOINT_NAMES
 
 
@@ -46,18 +47,9 @@ def chunk_to_msg(chunk: np.ndarray, stamp_sec: float, dt: float) -> JointTraject
 
 
 def msg_to_chunk(msg: JointTrajectory) -> tuple[np.ndarray, float, np.ndarray, list[str]]:
-    """JointTrajectory -> (positions N x J, header stamp s, times_from_start N, joint names).
-
-    No validation here: the safety envelope in atomvla_core decides what is acceptable.
-    """
-    names = list(msg.joint_names)
-    rows = [list(p.positions) for p in msg.points]
-    width = max((len(r) for r in rows), default=len(names))
-    pos = np.full((len(rows), width), np.nan)
-    for i, r in enumerate(rows):
-        pos[i, : len(r)] = r
-    tfs = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
-    return pos, stamp_to_sec(msg.header.stamp), tfs, names
+    """JointTrajectory -> (positions N x J, header stamp s, times_from_start N, joint names):
+    atomvla_core.control.chunk.trajectory_arrays (the MCAP replay uses the same)."""
+    return trajectory_arrays(msg)
 
 
 def image_to_numpy(msg: Image) -> np.ndarray:

@@ -404,3 +404,21 @@ def test_jittery_cycles_advance_by_the_measured_time_and_keep_wall_time_limits()
     assert np.all(speed <= LIM.max_velocity * (1 + REL_TOL))
     ref = s.reference.sample(now)[0]
     assert np.max(np.abs(s.command - ref)) < 1e-3  # no lag builds up from slow or irregular cycles
+
+
+def test_trajectory_arrays_reads_any_joint_trajectory_and_pads_ragged_rows():
+    from types import SimpleNamespace as NS
+
+    from atomvla_core.control.chunk import trajectory_arrays
+
+    def point(pos, t):
+        return NS(positions=pos, time_from_start=NS(sec=int(t), nanosec=int(round((t - int(t)) * 1e9))))
+
+    msg = NS(
+        joint_names=["a", "b"],
+        header=NS(stamp=NS(sec=12, nanosec=500_000_000)),
+        points=[point([1.0, 2.0], 0.0), point([3.0], 0.1)],  # the second row is short
+    )
+    pos, stamp, tfs, names = trajectory_arrays(msg)
+    assert stamp == 12.5 and names == ["a", "b"] and tfs.tolist() == [0.0, 0.1]
+    assert pos[0].tolist() == [1.0, 2.0] and pos[1, 0] == 3.0 and np.isnan(pos[1, 1])

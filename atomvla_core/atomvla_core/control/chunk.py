@@ -3,10 +3,26 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from atomvla_core.robot import JOINT_NAMES
+
+
+def trajectory_arrays(msg: Any) -> tuple[np.ndarray, float, np.ndarray, list[str]]:
+    """A trajectory_msgs/JointTrajectory (rclpy's, or one decoded from an MCAP) -> (positions N x J,
+    header stamp s, times_from_start N, joint names). Ragged rows are padded with NaN; nothing is
+    validated here (SafetyEnvelope decides what is acceptable)."""
+    names = list(msg.joint_names)
+    rows = [list(p.positions) for p in msg.points]
+    width = max((len(r) for r in rows), default=len(names))
+    pos = np.full((len(rows), width), np.nan)
+    for i, r in enumerate(rows):
+        pos[i, : len(r)] = r
+    tfs = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points], dtype=float)
+    stamp = float(msg.header.stamp.sec) + float(msg.header.stamp.nanosec) * 1e-9
+    return pos, stamp, tfs, names
 
 
 @dataclass(frozen=True)
@@ -35,7 +51,7 @@ class ActionChunk:
     def from_arrays(
         cls, positions: np.ndarray, stamp: float, times_from_start: np.ndarray, joint_names: list[str] | tuple[str, ...]
     ) -> ActionChunk:
-        """From atomvla_ros.conversions.msg_to_chunk's output."""
+        """From trajectory_arrays' output."""
         return cls(
             np.asarray(positions, dtype=float),
             float(stamp),

@@ -11,6 +11,7 @@ import numpy as np
 
 from atomvla_core.data.cdr import FAST_DECODERS, generic_decoder
 from atomvla_core.data.mcap_reader import BagReader
+from atomvla_core.control.chunk import trajectory_arrays
 from atomvla_core.data.recording_topics import recording_topics
 from atomvla_core.robot.spec import arm_slice, gripper_index
 
@@ -82,11 +83,7 @@ def replay_mcap(
             elif topic == SUBTASK_TOPIC:
                 bridge.subtask(str(data), t)
             elif topic == CHUNK_TOPIC:
-                names = list(data.joint_names)
-                pts = data.points
-                pos = np.array([p.positions for p in pts], dtype=float)
-                times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in pts]
-                stamp0 = data.header.stamp.sec + data.header.stamp.nanosec * 1e-9
+                pos, stamp0, times, names = trajectory_arrays(data)
                 if names and pos.size:
                     bridge.chunk(pos, stamp0, times, t, names)
             elif topic == DIAGNOSTICS_TOPIC:
