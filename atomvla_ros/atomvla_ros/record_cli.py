@@ -203,6 +203,39 @@ def _spawn_recorder(
     return proc, log
 
 
+def attach_or_start_recorder(
+    client: RecorderClient,
+    console,
+    out: Path,
+    instruction: str,
+    notes: str = "",
+    operator: str = "",
+    attach_wait_s: float = 3.0,
+    start: bool = True,
+) -> subprocess.Popen | None:
+    """Attach to the running recorder of client.target (setting its instruction/notes), or start one
+    writing to `out` (returns its process; None when attached). Used by `atomvla record` and
+    `atomvla teleop --record`. Discovery on loopback takes well under a second: attach_wait_s
+    before starting a second recorder under the same name."""
+    if client.available(attach_wait_s):
+        console.print(f"attached to the running /{client.target} (episodes go to its out_dir, not necessarily {out})")
+        if not client.set_metadata(instruction, notes, operator):
+            console.print("[yellow]could not set the recorder's instruction/notes parameters; it uses its own[/]")
+        return None
+    if not start:
+        raise RuntimeError(
+            f"no recorder node /{client.target} is running (its {'/' + client.target}/start service is absent)"
+        )
+    proc, log = _spawn_recorder(out, instruction, notes, operator, client.target)
+    deadline = time.monotonic() + 20.0
+    while not client.available(0.5):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
+            raise RuntimeError(f"the recorder did not come up (see {log}):\n{tail}")
+    console.print(f"started /{client.target} (log: {log}); episodes go to {out}")
+    return proc
+
+
 def record_command(
     out: Path,
     instruction: str,
@@ -236,24 +269,16 @@ def record_command(
     try:
         # Discovery on loopback takes well under a second; wait longer before starting a second
         # recorder under the same name, and longer still when told to attach.
-        if client.available(10.0 if attach_only else 3.0):
-            console.print(
-                f"attached to the running /{client.target} (episodes go to its out_dir, not necessarily {out})"
-            )
-            if not client.set_metadata(instruction, notes, operator):
-                console.print("[yellow]could not set the recorder's instruction/notes parameters; it uses its own[/]")
-        elif attach_only:
-            raise RuntimeError(
-                f"no recorder node /{client.target} is running (its {'/' + client.target}/start service is absent)"
-            )
-        else:
-            proc, log = _spawn_recorder(out, instruction, notes, operator, client.target)
-            deadline = time.monotonic() + 20.0
-            while not client.available(0.5):
-                if proc.poll() is not None or time.monotonic() > deadline:
-                    tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
-                    raise RuntimeError(f"the recorder did not come up (see {log}):\n{tail}")
-            console.print(f"started /{client.target} (log: {log}); episodes go to {out}")
+        proc = attach_or_start_recorder(
+            client,
+            console,
+            out,
+            instruction,
+            notes,
+            operator,
+            attach_wait_s=10.0 if attach_only else 3.0,
+            start=not attach_only,
+        )
         time.sleep(0.5)  # let the reply channels of the services match before the first call
         if publish_instruction:
             client.instruction_pub.publish(String(data=instruction))

@@ -181,7 +181,7 @@ def teleop_command(
     from rich.console import Console
     from rich.live import Live
 
-    from .record_cli import RecorderClient, _keys, _spawn_recorder, _status_line
+    from .record_cli import RecorderClient, _keys, _status_line, attach_or_start_recorder
 
     if device not in DEVICES:
         raise ValueError(f"--device {device!r}: one of {', '.join(DEVICES)}")
@@ -240,16 +240,8 @@ def teleop_command(
             )
         node.armed = True
         if client is not None:
-            if not client.available(3.0):
-                assert record is not None
-                recorder, rlog = _spawn_recorder(record, instruction, "", "", client.target)
-                deadline = time.monotonic() + 20.0
-                while not client.available(0.5):
-                    if recorder.poll() is not None or time.monotonic() > deadline:
-                        raise RuntimeError(f"the recorder did not come up (see {rlog})")
-                console.print(f"started /{client.target}; episodes go to {record}")
-            elif not client.set_metadata(instruction, "", ""):
-                console.print("[yellow]could not set the running recorder's instruction[/]")
+            assert record is not None
+            recorder = attach_or_start_recorder(client, console, record, instruction)
             time.sleep(0.5)
             from std_msgs.msg import String
 
