@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pinocchio as pin
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from atomvla_core.robot import load_joint_limits
@@ -180,6 +180,9 @@ keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h", "p"])
     presses=st.lists(st.tuples(keys, st.integers(1, 40)), min_size=2, max_size=25),
     fast=st.booleans(),
 )
+# CI found this one: home interrupted by a jog while the joint-space move bowed 0.6 mm above the
+# box; the jog goal then started outside it
+@example(first=("u", 14), presses=[("K", 6), ("h", 3), ("I", 1)], fast=True)
 def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fast):
     presses = [first, *presses]  # at least one held jog key: every example moves an arm
     jog = CartesianJogger(home_position())

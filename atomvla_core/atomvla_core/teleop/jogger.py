@@ -202,10 +202,7 @@ class CartesianJogger:
         """Apply one key's meaning (keymap.decode_key); recording events are not the jogger's."""
         now = time.monotonic() if now is None else now
         if isinstance(action, Jog):
-            if self._homing[self.active]:
-                self._homing[self.active] = False
-                self.goal[self.active] = self._hand(self.q, self.active)
-                self.q_goal[arm_slice(self.active)] = self.q[arm_slice(self.active)]
+            self._take_over_from_joint_move()
             # a press of the opposite direction cancels the current one at once
             self._jog[action.axis] = action.sign
             self._jog_until[action.axis] = now + self.cfg.key_hold_s
@@ -251,12 +248,24 @@ class CartesianJogger:
         key_hold_s) unless renewed; all zeros stops at once."""
         now = time.monotonic() if now is None else now
         v = np.clip(np.nan_to_num(np.asarray(twist, dtype=float).reshape(6)), -1.0, 1.0)
-        if np.any(v) and self._homing[self.active]:
-            self._homing[self.active] = False
-            self.goal[self.active] = self._hand(self.q, self.active)
-            self.q_goal[arm_slice(self.active)] = self.q[arm_slice(self.active)]
+        if np.any(v):
+            self._take_over_from_joint_move()
         self._jog[:] = v
         self._jog_until[:] = now + (self.cfg.key_hold_s if hold_s is None else hold_s)
+
+    def _take_over_from_joint_move(self) -> None:
+        """A jog interrupts a home / ready move: the active arm stops where the command is and the
+        Cartesian goal starts from its hand, clipped into the workspace box (a joint-space move
+        may bow out of the box; the goal never starts outside it, so the jog pulls the hand back)."""
+        side = self.active
+        if not self._homing[side]:
+            return
+        self._homing[side] = False
+        sl = arm_slice(side)
+        self.q_goal[sl] = self.q[sl]
+        goal = self._hand(self.q, side)
+        goal[:3, 3] = np.clip(goal[:3, 3], self.cfg.workspace_min, self.cfg.workspace_max)
+        self.goal[side] = goal
 
     def _stop_jog(self) -> None:
         self._jog[:] = 0.0
