@@ -740,6 +740,11 @@ def train_sft_cmd(
         help="Weight of the auxiliary object-position loss: a training-only readout of where the bowl and the cube "
         "are on the table, from the head's context (sim demos only: targets from their layouts; 0: off).",
     ),
+    object_conditioning: bool = typer.Option(
+        False,
+        help="Feed the object probe's readout (where it sees the bowl and the cube) into the head's conditioning, "
+        "at training and at inference (needs --object-loss > 0; with --init the new input starts at zero).",
+    ),
     init: Optional[Path] = typer.Option(
         None, help="Warm start from this checkpoint's weights (a new run; new zero-initialised parameters allowed)."
     ),
@@ -773,6 +778,7 @@ def train_sft_cmd(
             chunk_size=chunk_size,
             context_positions=context_positions,
             object_probe=object_loss > 0,
+            object_conditioning=object_conditioning,
             action_mode=action_mode,
             resume=resume,
             overwrite=overwrite,

@@ -12,6 +12,7 @@ import torch
 from atomvla_core.model.checkpoint import load_policy
 from atomvla_core.model.config import PolicyConfig, get_policy_config
 from atomvla_core.model.object_probe import ObjectProbe
+from atomvla_core.model.policy import AtomVLAPolicy
 from atomvla_core.sim.tasks import make_layout
 from atomvla_core.train.metrics import read_metrics
 from atomvla_core.train.object_targets import episode_object_targets, target_statistics
@@ -144,3 +145,57 @@ def test_misconfigured_object_loss_is_refused(tmp_path):
         train_sft(get_policy_config("tiny").replace(object_probe=True), episodes, tmp_path / "b", _quick(1))
     with pytest.raises(ValueError, match="object_loss_weight"):
         SFTConfig(steps=1, object_loss_weight=-1.0)
+
+
+# ---- the head conditioned on the probe's readout (head.object_inputs, train sft --object-conditioning)
+def _conditioned():
+    return get_policy_config("tiny").replace(object_probe=True, **{"head.object_inputs": 4})
+
+
+def test_object_inputs_need_the_probe():
+    with pytest.raises(ValueError, match="needs object_probe"):
+        get_policy_config("tiny").replace(**{"head.object_inputs": 4})
+    assert PolicyConfig.from_dict(_conditioned().to_dict()).head.object_inputs == 4
+
+
+def test_warm_start_into_a_conditioned_head_computes_the_same_chunks_then_learns_to_use_it(tmp_path):
+    episodes = _sim_episodes(2)
+    probe_cfg = get_policy_config("tiny").replace(object_probe=True)
+    train_sft(probe_cfg, episodes, tmp_path / "old", _quick(2, object_loss_weight=0.5))
+    init = _quick(1, object_loss_weight=0.5, init_from=str(tmp_path / "old"))
+    train_sft(_conditioned(), episodes, tmp_path / "same", dataclasses.replace(init, lr=1e-9))
+    old, same = load_policy(tmp_path / "old"), load_policy(tmp_path / "same")
+    assert same.head.object_in is not None and old.head.object_in is None
+    ep = episodes[0]
+    obs = [{c: ep.images[c][t] for c in ep.images} for t in (0, 5)]
+    a = old.predict_chunks(obs, ep.state[[0, 5]], [ep.instruction] * 2, seed=0)
+    b = same.predict_chunks(obs, ep.state[[0, 5]], [ep.instruction] * 2, seed=0)
+    np.testing.assert_allclose(b, a, atol=1e-4)  # the new input starts at zero
+    # trained on, the chunk depends on the estimate: move it and the velocity field changes
+    train_sft(_conditioned(), episodes, tmp_path / "new", dataclasses.replace(init, steps=6))
+    new = load_policy(tmp_path / "new")
+    assert float(new.head.object_in.weight.abs().sum()) > 0
+    with torch.no_grad():
+        ctx = new.encode_observations(obs, ep.state[[0, 5]], [ep.instruction] * 2, ["", ""])
+        assert ctx.objects is not None and ctx.objects.shape == (2, 4)
+        x, tau = torch.randn(2, 10, 14), torch.full((2,), 0.5)
+        v = new.velocity_fn(ctx)(x, tau)
+        ctx.objects = ctx.objects + 1.0
+        assert (new.velocity_fn(ctx)(x, tau) - v).abs().max() > 1e-6
+
+
+def test_the_flow_loss_does_not_train_the_probe_through_the_estimate():
+    """Detached: only the probe's own loss moves it (else the flow loss could turn the readout into
+    something other than where the objects are)."""
+    torch.manual_seed(0)
+    policy = AtomVLAPolicy.build(_conditioned())
+    for m in policy.head.modules():  # the zero-initialised layers as after training
+        if isinstance(m, torch.nn.Linear) and not m.weight.any():
+            torch.nn.init.normal_(m.weight, std=0.1)
+    ep = _sim_episodes(1)[0]
+    inputs = policy.prepare_inputs([{c: ep.images[c][0] for c in ep.images}], [ep.instruction], [""])
+    state = torch.zeros(1, 14)
+    loss = policy(inputs, state, torch.randn(1, 10, 14), torch.randn(1, 1, 10, 14), torch.rand(1, 1))
+    loss.backward()
+    assert policy.head.object_in.weight.grad is not None and policy.head.object_in.weight.grad.abs().sum() > 0
+    assert all(p.grad is None or not p.grad.any() for p in policy.object_probe.parameters())

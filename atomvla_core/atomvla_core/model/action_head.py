@@ -28,6 +28,17 @@ def timestep_features(tau: torch.Tensor, dim: int, max_period: float = 10_000.0)
     return emb
 
 
+OBJECT_FREQUENCIES = (0.25, 0.5, 1.0, 2.0)  # cycles per standard deviation of the training positions (the probe errs by ~0.1-0.2 of one)
+OBJECT_FEATURES = 1 + 2 * len(OBJECT_FREQUENCIES)  # per input: itself, then sin and cos at each frequency
+
+
+def object_features(p: torch.Tensor) -> torch.Tensor:
+    """(B, D) standardised positions -> (B, D * OBJECT_FEATURES) [p, sin 2 pi f p, cos 2 pi f p]."""
+    f = torch.tensor(OBJECT_FREQUENCIES, dtype=torch.float32, device=p.device)
+    angle = 2 * math.pi * p.float()[..., None] * f
+    return torch.cat([p.float()[..., None], torch.sin(angle), torch.cos(angle)], dim=-1).flatten(-2)
+
+
 def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     return x * (1 + scale[:, None]) + shift[:, None]
 
@@ -83,6 +94,13 @@ class DiTActionHead(nn.Module):
         nn.init.normal_(self.position, std=0.02)
         self.time_mlp = nn.Sequential(nn.Linear(config.time_embed_dim, w), nn.SiLU(), nn.Linear(w, w))
         self.state_mlp = nn.Sequential(nn.Linear(config.state_dim, w), nn.SiLU(), nn.Linear(w, w))
+        # object-position estimate -> c: fixed Fourier features (so one layer can draw sharp maps
+        # from a position) into a zero-initialised linear layer, so a head warm-started from one
+        # without it computes the same function
+        self.object_in = nn.Linear(config.object_inputs * OBJECT_FEATURES, w) if config.object_inputs else None
+        if self.object_in is not None:
+            nn.init.zeros_(self.object_in.weight)
+            nn.init.zeros_(self.object_in.bias)
         self.context_norm = nn.LayerNorm(context_dim)
         self.context_proj = nn.Linear(context_dim, w)
         # zero-initialised: a head warm-started from one without them computes the same function
@@ -112,6 +130,7 @@ class DiTActionHead(nn.Module):
         state: torch.Tensor,  # (B, state_dim) normalised s_t
         context: torch.Tensor,  # (B, L, width) projected H_t (project_context)
         context_mask: torch.Tensor,  # (B, L) bool
+        objects: torch.Tensor | None = None,  # (B, object_inputs) standardised positions, if built with them
     ) -> torch.Tensor:
         N = x.shape[1]
         if N != self.config.chunk_size:
@@ -120,6 +139,11 @@ class DiTActionHead(nn.Module):
         c = self.time_mlp(timestep_features(tau, self.config.time_embed_dim).to(dtype)) + self.state_mlp(
             state.to(dtype)
         )
+        if self.object_in is not None:
+            if objects is None or objects.shape[-1] != self.config.object_inputs:
+                got = None if objects is None else tuple(objects.shape)
+                raise ValueError(f"this head is conditioned on {self.config.object_inputs} object inputs, got {got}")
+            c = c + self.object_in(object_features(objects).to(dtype))
         h = self.action_in(x.to(dtype)) + self.position
         context = context.to(dtype)
         for block in self.blocks:

@@ -90,8 +90,14 @@ class ActionHeadConfig:
     # *where* a token is, which the backbone's features carry only weakly in a small model trained
     # from scratch (M-RoPE shapes attention scores, not the values the head reads).
     context_positions: int = 0
+    # Dimensions of an object-position estimate added to the head's conditioning c (next to tau and
+    # s_t; 0: none). The policy feeds its object probe's readout (model/object_probe.py), so
+    # where the bowl is reaches every block's modulation directly instead of through attention.
+    object_inputs: int = 0
 
     def __post_init__(self) -> None:
+        if self.object_inputs < 0:
+            raise ValueError(f"object_inputs must be >= 0, got {self.object_inputs}")
         if self.width % self.num_heads:
             raise ValueError(f"width {self.width} must be divisible by num_heads {self.num_heads}")
         if self.chunk_size < 1 or self.action_dim < 1 or self.depth < 1:
@@ -129,14 +135,17 @@ class PolicyConfig:
     head: ActionHeadConfig = ActionHeadConfig()
     flow: FlowConfig = FlowConfig()
     normalization: NormalizationKind = "mean_std"
-    # A training-only readout of the task objects' table positions from the head's context
-    # (model/object_probe.py), trained by SFT's --object-loss; inference never runs it.
+    # A readout of the task objects' table positions from the head's context
+    # (model/object_probe.py), trained by SFT's --object-loss; inference runs it only when the head
+    # is conditioned on it (head.object_inputs).
     object_probe: bool = False
     # What the head's chunk means: "absolute" joint targets, or "delta" (arm targets relative to
     # the state s_t the chunk was computed from; model/action_space.py).
     action_mode: str = "absolute"
 
     def __post_init__(self) -> None:
+        if self.head.object_inputs and not self.object_probe:
+            raise ValueError("head.object_inputs needs object_probe: the head is fed the probe's readout")
         if self.action_mode not in ("absolute", "delta"):
             raise ValueError(f"action_mode must be absolute or delta, got {self.action_mode!r}")
 

@@ -36,16 +36,20 @@ class PolicyContext:
     features: torch.Tensor  # (B, L, D_vlm) H_t
     mask: torch.Tensor  # (B, L) bool
     state: torch.Tensor  # (B, 14) normalised s_t
+    # (B, OBJECT_DIMS) the object probe's standardised readout, when the head is conditioned on it
+    objects: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return self.features.shape[0]
 
     def repeat(self, k: int) -> "PolicyContext":
         """Each observation k times in a row (K candidate chunks per state)."""
-        return PolicyContext(*(t.repeat_interleave(k, dim=0) for t in (self.features, self.mask, self.state)))
+        rep = lambda t: None if t is None else t.repeat_interleave(k, dim=0)  # noqa: E731
+        return PolicyContext(rep(self.features), rep(self.mask), rep(self.state), rep(self.objects))
 
     def detach(self) -> "PolicyContext":
-        return PolicyContext(self.features.detach(), self.mask, self.state.detach())
+        objects = None if self.objects is None else self.objects.detach()
+        return PolicyContext(self.features.detach(), self.mask, self.state.detach(), objects)
 
 
 class AtomVLAPolicy(nn.Module):
@@ -121,7 +125,23 @@ class AtomVLAPolicy(nn.Module):
 
     def encode(self, inputs: Mapping[str, torch.Tensor], state_normalized: torch.Tensor) -> PolicyContext:
         out = self.backbone({k: inputs[k] for k in MODEL_INPUT_KEYS})
-        return PolicyContext(out.features, out.mask, state_normalized.to(self.device))
+        return PolicyContext(
+            out.features, out.mask, state_normalized.to(self.device), self.object_estimates(out.features, out.mask)
+        )
+
+    def object_estimates(
+        self, features: torch.Tensor, mask: torch.Tensor, projected: torch.Tensor | None = None
+    ) -> torch.Tensor | None:
+        """The probe's standardised readout (B, OBJECT_DIMS) the head is conditioned on, or None when
+        it is not (head.object_inputs == 0). Detached: only the probe's own loss trains the probe, so
+        the flow loss cannot bend the estimate into something other than where the objects are.
+        `projected`: the head's projected context of `features`, if already computed."""
+        if not self.config.head.object_inputs:
+            return None
+        assert self.object_probe is not None  # PolicyConfig checks it
+        if projected is None:
+            projected = self.head.project_context(features.to(self.head.context_proj.weight.dtype))
+        return self.object_probe(projected, mask).detach().float()
 
     def encode_observations(
         self,
@@ -143,7 +163,7 @@ class AtomVLAPolicy(nn.Module):
         projected = self.head.project_context(ctx.features.to(self.head.context_proj.weight.dtype))
 
         def velocity(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-            return self.head(x, tau, ctx.state, projected, ctx.mask)
+            return self.head(x, tau, ctx.state, projected, ctx.mask, ctx.objects)
 
         return velocity
 
@@ -161,8 +181,10 @@ class AtomVLAPolicy(nn.Module):
         ((B, 4) table positions in metres, (B, 4) validity; needs config.object_probe) it returns
         (flow loss, object-probe loss)."""
         B, R = tau.shape
-        ctx = self.encode(inputs, state_normalized)
-        context = self.head.project_context(ctx.features)
+        out = self.backbone({k: inputs[k] for k in MODEL_INPUT_KEYS})
+        context = self.head.project_context(out.features)
+        estimates = self.object_estimates(out.features, out.mask, context)
+        ctx = PolicyContext(out.features, out.mask, state_normalized.to(self.device), estimates)
         object_loss = None
         if objects is not None:
             if self.object_probe is None:
@@ -174,7 +196,8 @@ class AtomVLAPolicy(nn.Module):
         a = actions_normalized.to(self.device).repeat_interleave(R, dim=0)
         eps = noise.to(self.device).reshape(B * R, *noise.shape[2:])
         t = tau.to(self.device).reshape(B * R)
-        v = self.head(interpolate(a, eps, t), t, state, projected, mask)
+        est = None if estimates is None else estimates.repeat_interleave(R, dim=0)
+        v = self.head(interpolate(a, eps, t), t, state, projected, mask, est)
         flow = flow_matching_loss(v, a, eps)
         return flow if object_loss is None else (flow, object_loss)
 

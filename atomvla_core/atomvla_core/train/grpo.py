@@ -112,6 +112,7 @@ class StateBank:
         self._features: list[torch.Tensor] = []
         self._masks: list[torch.Tensor] = []
         self._states: list[torch.Tensor] = []
+        self._objects: list[torch.Tensor] = []  # the probe's readout, for object-conditioned heads
         self._robot_states: list[torch.Tensor] = []  # s_t in robot units (delta-action policies)
 
     def __len__(self) -> int:
@@ -134,6 +135,8 @@ class StateBank:
                 self._features.append(ctx.features[i].cpu())
                 self._masks.append(ctx.mask[i].cpu())
                 self._states.append(ctx.state[i].cpu())
+                if ctx.objects is not None:
+                    self._objects.append(ctx.objects[i].cpu())
                 self._robot_states.append(torch.as_tensor(ep.state[t], dtype=torch.float64))
 
     def states(self, idx: Sequence[int]) -> torch.Tensor:
@@ -151,7 +154,8 @@ class StateBank:
             feats[j, :n] = self._features[i]
             mask[j, :n] = self._masks[i]
         state = torch.stack([self._states[i] for i in idx])
-        return PolicyContext(feats.to(device), mask.to(device), state.to(device))
+        objects = torch.stack([self._objects[i] for i in idx]).to(device) if self._objects else None
+        return PolicyContext(feats.to(device), mask.to(device), state.to(device), objects)
 
 
 class WorldModelRewardFn:
@@ -180,7 +184,8 @@ def all_step_means(head: nn.Module, ctx: PolicyContext, chain: torch.Tensor, noi
     rep = lambda t: t.repeat_interleave(K, dim=0)  # noqa: E731 - row b*K + k = state b, step k
     taus = time_grid(K, device=chain.device)[:-1]
     x = chain[:, :-1].reshape(B * K, *chain.shape[2:])
-    v = head(x, taus.repeat(B), rep(ctx.state), rep(projected), rep(ctx.mask)).float()
+    objects = None if ctx.objects is None else rep(ctx.objects)
+    v = head(x, taus.repeat(B), rep(ctx.state), rep(projected), rep(ctx.mask), objects).float()
     mu = sde_mean(x, v, taus.repeat(B).view(-1, *([1] * (x.ndim - 1))), 1.0 / K, noise_level)
     return mu.view(B, K, *chain.shape[2:])
 
@@ -202,8 +207,9 @@ class GRPOObjective(nn.Module):
         state: torch.Tensor,
         chain: torch.Tensor,
         advantages: torch.Tensor,
+        objects: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, ...]:
-        ctx = PolicyContext(features, mask, state)
+        ctx = PolicyContext(features, mask, state, objects)
         means = all_step_means(self.head, ctx, chain, self.noise_level)
         with torch.no_grad():
             ref_means = all_step_means(self.ref_head, ctx, chain, self.noise_level)
@@ -367,7 +373,7 @@ def train_grpo(
         rewards = terms["reward"].to(device).float()
         adv = group_advantages(rewards, cfg.adv_eps)
         policy.head.train()
-        loss, pg, kl, logp = model(ctx.features, ctx.mask, ctx.state, res.chain, adv.reshape(-1))
+        loss, pg, kl, logp = model(ctx.features, ctx.mask, ctx.state, res.chain, adv.reshape(-1), ctx.objects)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip if cfg.grad_clip > 0 else math.inf)

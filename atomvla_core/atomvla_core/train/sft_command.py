@@ -35,6 +35,7 @@ def sft_command(
     chunk_size: int | None = None,
     context_positions: int | None = None,
     object_probe: bool = False,
+    object_conditioning: bool = False,
     action_mode: str | None = None,
     resume: bool = False,
     overwrite: bool = False,
@@ -60,6 +61,12 @@ def sft_command(
         changes["action_mode"] = action_mode
     if object_probe and not resume:  # a resumed run keeps its saved probe
         changes["object_probe"] = True
+    if object_conditioning and not resume:  # likewise its head
+        if not object_probe:
+            raise ValueError("--object-conditioning feeds the object probe to the head: give --object-loss W > 0 too")
+        from atomvla_core.model.object_probe import OBJECT_DIMS
+
+        changes["head.object_inputs"] = OBJECT_DIMS
     if changes:
         policy_config = policy_config.replace(**changes)
     if resume and changes:
