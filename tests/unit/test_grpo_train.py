@@ -30,11 +30,14 @@ def _one_thread():
     torch.set_num_threads(n)
 
 
-def _policy(episodes, seed: int = 0) -> AtomVLAPolicy:
+def _policy(episodes, seed: int = 0, object_conditioned: bool = False) -> AtomVLAPolicy:
     torch.manual_seed(seed)
     st = np.concatenate([e.state for e in episodes])
     ac = np.concatenate([e.action for e in episodes])
-    return AtomVLAPolicy.build(get_policy_config("tiny"), normalizer=Normalizer.fit(st, ac))
+    cfg = get_policy_config("tiny")
+    if object_conditioned:  # the head also reads the object probe's estimate (train sft --object-conditioning)
+        cfg = cfg.replace(object_probe=True, **{"head.object_inputs": 4})
+    return AtomVLAPolicy.build(cfg, normalizer=Normalizer.fit(st, ac))
 
 
 @pytest.fixture(scope="module")
@@ -132,12 +135,13 @@ def test_grpo_raises_a_known_reward():
     assert last > first + 0.1, (first, last)
 
 
-def test_batched_step_means_equal_the_sequential_ones():
-    from atomvla_core.train.grpo import all_step_means
+@pytest.mark.parametrize("object_conditioned", [False, True])
+def test_batched_step_means_equal_the_sequential_ones(object_conditioned):
+    from atomvla_core.train.grpo import StateBank, all_step_means
     from atomvla_core.train.grpo_sde import chain_step_means
 
     eps = synthetic_episodes(1, seed=0, frames=4, n_subtasks=2)
-    policy = _policy(eps)
+    policy = _policy(eps, object_conditioned=object_conditioned)
     torch.manual_seed(3)
     for p in policy.head.parameters():  # leave the zero init: a head whose output depends on everything
         torch.nn.init.normal_(p, std=0.05)
@@ -154,5 +158,21 @@ def test_batched_step_means_equal_the_sequential_ones():
         ).chain
         seq = chain_step_means(policy.velocity_fn(ctx), chain, 0.7)
         bat = all_step_means(policy.head, ctx, chain, 0.7)
+        # the state bank caches what the head conditions on, the object estimate included
+        bank = StateBank()
+        bank.add_episode(policy, 0, ep, stride=3)
+        cached = bank.context([0, 1], "cpu")
+        fresh = policy.encode_observations(
+            [{c: ep.images[c][t] for c in ep.images} for t in (0, 3)],
+            ep.state[[0, 3]],
+            [ep.instruction] * 2,
+            [ep.subtask_at(t) for t in (0, 3)],
+        )
+        assert (cached.objects is not None) == object_conditioned
+        if object_conditioned:
+            torch.testing.assert_close(cached.objects, fresh.objects)
+        from_bank = all_step_means(policy.head, cached, chain, 0.7)
+        seq_fresh = chain_step_means(policy.velocity_fn(fresh), chain, 0.7)
     assert float(seq.abs().mean()) > 0.1
     assert torch.allclose(bat, seq, atol=1e-5)
+    assert torch.allclose(from_bank, seq_fresh, atol=1e-5)

@@ -1,4 +1,4 @@
-"""A training-only readout of where the task's objects are, from the action head's context.
+"""A readout of where the task's objects are, from the action head's context.
 
 Why: the policy learned to find the cube (it grasps it) but placed it near where it picked it up,
 whatever the bowl's position: the flow loss alone did not make it read the bowl from the image.
@@ -6,6 +6,9 @@ An auxiliary loss that asks a small readout to say where the bowl (and, before t
 cube) is on the table, from the same projected context tokens the DiT cross-attends to, makes
 those tokens carry the objects' positions. Inference never runs it; its targets come from the sim
 layouts the demos were recorded on (train/object_targets.py), so it applies to sim demos only.
+With head.object_inputs (train sft --object-conditioning) the probe also runs at inference and its
+detached readout joins the head's conditioning (model/action_head.py): the context carries where
+the bowl is, but the head did not place the cube there from cross-attention alone.
 
 Each object has a learned query that attends over the context (the head's context position
 embeddings are part of it, so the attention weights can say where an object's tokens are), and a
