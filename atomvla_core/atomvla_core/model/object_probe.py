@@ -4,7 +4,7 @@ Why: the policy learned to find the cube (it grasps it) but placed it near where
 whatever the bowl's position: the flow loss alone did not make it read the bowl from the image.
 An auxiliary loss that asks a small readout to say where the bowl (and, before the grasp, the
 cube) is on the table, from the same projected context tokens the DiT cross-attends to, makes
-those tokens carry the objects' positions. Inference never runs it; its targets come from the sim
+those tokens carry the objects' positions. Its targets come from the sim
 layouts the demos were recorded on (train/object_targets.py), so it applies to sim demos only.
 With head.object_inputs (train sft --object-conditioning) the probe also runs at inference and its
 detached readout joins the head's conditioning (model/action_head.py): the context carries where
