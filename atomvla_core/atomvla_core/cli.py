@@ -472,6 +472,12 @@ def sim_collect(
         True, "--only-success/--keep-failures", help="Keep only episodes the sim's success check passes."
     ),
     overwrite: bool = typer.Option(False, help="Replace episodes that already exist in --out."),
+    grasp_jitter_m: float = typer.Option(
+        0.0, min=0.0, max=0.03, help="Aim the grasp up to this far off the cube's centre (m, table plane, seeded)."
+    ),
+    grasp_jitter_deg: float = typer.Option(
+        0.0, min=0.0, max=45.0, help="... and turned up to this far off its yaw (deg): off-centre and edge grasps."
+    ),
 ) -> None:
     """Scripted pick-and-place demos: one MCAP per episode on the vendor topics (like a teleop
     recording) and the expert's ground-truth subtasks in a sidecar."""
@@ -489,6 +495,8 @@ def sim_collect(
             settle_s=settle_s,
             only_success=only_success,
             overwrite=overwrite,
+            grasp_jitter_m=grasp_jitter_m,
+            grasp_jitter_deg=grasp_jitter_deg,
         )
         code = collect_command(task, episodes, out, seed, cfg)
     except ValueError as e:

@@ -21,9 +21,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from atomvla_core.robot import SIDES
+from atomvla_core.robot import SIDES, arm_slice
 from atomvla_core.subtasks.plan import PlanError, SubtaskPlan, make_plan
-from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker
+from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker, hand_heights
 
 from . import topics
 from .conversions import diagnostic_status
@@ -44,6 +44,7 @@ class SubtaskMonitorNode(Node):
             gripper_open_above=float(p["gripper_open_above"]),
             grasp_hold_s=float(p["grasp_hold_s"]),
             pick_lift_s=float(p["pick_lift_s"]),
+            pick_lift_m=float(p["pick_lift_m"]),
             release_hold_s=float(p["release_hold_s"]),
             joint_move_speed=float(p["joint_move_speed"]),
             joint_settle_speed=float(p["joint_settle_speed"]),
@@ -64,6 +65,10 @@ class SubtaskMonitorNode(Node):
         self.published = ""
         self.grippers = [np.nan, np.nan]
         self.joint_vel = np.full(12, np.nan)
+        self.joint_pos = np.full(14, np.nan)  # policy order; grippers unused (FK of the arms)
+        from atomvla_core.robot.kinematics import R1LiteKinematics
+
+        self.kinematics = R1LiteKinematics()  # the hands' heights for the lift rule
         self.counts: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
@@ -117,6 +122,11 @@ class SubtaskMonitorNode(Node):
         self.get_logger().info(f"plan ({plan.source}): {list(plan.steps)}")
 
     def _on_arm(self, i: int, msg: JointState) -> None:
+        sl = arm_slice(SIDES[i])
+        if len(msg.position) >= 6 and np.all(np.isfinite(msg.position[:6])):
+            self.joint_pos[sl] = msg.position[:6]
+        else:
+            self.counts["bad_arm_position"] += 1
         if len(msg.velocity) >= 6 and np.all(np.isfinite(msg.velocity[:6])):
             self.joint_vel[6 * i : 6 * i + 6] = msg.velocity[:6]
         else:
@@ -134,8 +144,16 @@ class SubtaskMonitorNode(Node):
             if self.tracker is None:
                 return
             vel = self.joint_vel if np.all(np.isfinite(self.joint_vel)) else None
+            q = np.nan_to_num(self.joint_pos, nan=0.0)  # grippers do not move the grasp frames
+            arms = [self.joint_pos[arm_slice(s)] for s in SIDES]
+            heights = [
+                h if np.all(np.isfinite(a)) else np.nan
+                for h, a in zip(hand_heights(self.kinematics, q), arms, strict=True)
+            ]
             try:
-                st = self.tracker.update(self._now(), grippers=tuple(self.grippers), joint_velocities=vel)
+                st = self.tracker.update(
+                    self._now(), grippers=tuple(self.grippers), joint_velocities=vel, hand_heights=heights
+                )
             except ValueError as e:
                 self.counts["bad_signals"] += 1
                 self.get_logger().warn(f"progress update refused: {e}", throttle_duration_sec=5.0)

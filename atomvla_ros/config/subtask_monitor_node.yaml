@@ -13,8 +13,11 @@ subtask_monitor_node:
     gripper_closed_below: 85.0
     gripper_open_above: 92.0
     grasp_hold_s: 0.5
-    # "Pick up" ends this long after the grasp is detected (the lift; the demos' labels end it at
-    # the top of the lift). 0: at the grasp.
+    # "Pick up" ends once the hand holding the object has risen this far above where it was at the
+    # grasp (the hands' heights by FK of the arm feedback; the expert lifts 15 cm and its labels
+    # end "Pick up" at the top) ...
+    pick_lift_m: 0.10
+    # ... or, while no arm positions have arrived, this long after the grasp is detected. 0: at the grasp.
     pick_lift_s: 2.0
     release_hold_s: 0.3
     joint_move_speed: 0.2

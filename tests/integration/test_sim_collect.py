@@ -200,3 +200,26 @@ def test_a_planning_failure_is_reported_and_recorded_as_a_short_hold(tmp_path, m
     assert len(ep) == 15 and ep.success is False
     assert np.abs(ep.action - ep.action[0]).max() == 0.0  # the robot holds still
     assert "planning failed" in BagReader(r.path).metadata("atomvla")["operator_notes"]
+
+
+def test_jittered_grasps_catch_the_cube_off_square_and_still_succeed(tmp_path) -> None:
+    """--grasp-jitter-*: the expert aims off the cube (seed 11: 45.9 measured at the top of the lift
+    against 39.4 for the square grasp, probed with 1.2 cm / 30 deg) and still lifts and places it;
+    the episode is named apart from the square one and says what was applied."""
+    runs = {}
+    for jitter in (False, True):
+        cfg = CollectConfig(
+            image_size=SIZE, grasp_jitter_m=0.012 if jitter else 0.0, grasp_jitter_deg=30.0 if jitter else 0.0
+        )
+        (r,) = collect_demos("cube_to_bowl", 1, tmp_path, seed=11, config=cfg, progress=False).results
+        assert r.kept and r.outcome == "success", r.reason
+        ep = extract_episode(r.path)
+        g = gripper_index(r.arm)
+        runs[jitter] = (r, float(ep.state[r.subtasks[0].end_frame, g]))
+    (square, g_square), (jittered, g_jittered) = runs[False], runs[True]
+    assert square.name == "cube_to_bowl_seed0011" and jittered.name == "cube_to_bowl_seed0011_jitter"
+    assert g_square < 40.5 and g_jittered > g_square + 3.0, (g_square, g_jittered)
+    meta = BagReader(jittered.path).metadata("atomvla")
+    applied = json.loads(meta["expert_grasp_jitter"])
+    assert 0 < np.hypot(applied["dx_m"], applied["dy_m"]) <= 0.012 and abs(applied["dyaw_rad"]) <= np.radians(30)
+    assert "expert_grasp_jitter" not in BagReader(square.path).metadata("atomvla")

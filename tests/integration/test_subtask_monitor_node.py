@@ -28,11 +28,14 @@ def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, star
     assert spin_until(ros_node, lambda: bool(got), 20), "no subtask published"
     assert got[-1] == "Pick up the red cube"
 
-    def feed(g_left: float, moving: bool, seconds: float) -> None:
+    # shoulder pitch (joint 2) 1.5 rad puts the hands 11.9 cm lower than 0 rad (the lift rule: 10 cm)
+    low, high = [0.0, 1.5, 0.0, 0.0, 0.0, 0.0], [0.0] * 6
+
+    def feed(g_left: float, moving: bool, seconds: float, arm_q: list[float] = high) -> None:
         def once() -> bool:
             t = ros_node.get_clock().now().nanoseconds * 1e-9
             for s in topics.SIDES:
-                m = joint_state([0.0] * 6, t)
+                m = joint_state(arm_q, t)
                 m.velocity = [0.5 if moving else 0.0] * 6
                 arm[s].publish(m)
                 grip[s].publish(joint_state([g_left if s == "left" else 100.0], t))
@@ -40,8 +43,10 @@ def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, star
 
         spin_until(ros_node, once, seconds)
 
-    feed(100.0, True, 0.5)
-    feed(30.0, True, 1.5)  # closed on an object, held while lifting (grasp_hold_s + pick_lift_s)
+    feed(100.0, True, 0.5, low)
+    feed(30.0, False, 1.5, low)  # closed on an object and held, far past pick_lift_s, not lifted
+    assert got[-1] == "Pick up the red cube", got
+    feed(30.0, True, 1.0, high)  # lifted: the hand is 11.9 cm higher
     assert got[-1] == "Place the red cube into the bowl", got
     feed(30.0, True, 0.5)  # transport
     feed(100.0, False, 0.8)  # release

@@ -7,6 +7,8 @@ import io
 import mujoco
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from atomvla_core.data import cdr
 from atomvla_core.data.mcap_reader import BagReader
@@ -29,6 +31,7 @@ from atomvla_core.sim.collect import (
     _steps_at,
     collect_demos,
     episode_name,
+    grasp_aim,
     ground_truth_subtasks,
     parse_image_size,
 )
@@ -84,6 +87,8 @@ def test_parse_image_size_rejects_malformed_sizes(text: str) -> None:
         ({"cameras": ("wrist_left",)}, "head camera"),
         ({"jpeg_quality": 0}, "jpeg_quality"),
         ({"settle_s": -1.0}, "settle_s"),
+        ({"grasp_jitter_m": 0.05}, "grasp_jitter_m"),
+        ({"grasp_jitter_deg": 60.0}, "grasp_jitter_deg"),
     ],
 )
 def test_collect_config_rejects_bad_values(kwargs: dict, match: str) -> None:
@@ -197,3 +202,27 @@ def test_ground_truth_names_follow_a_paraphrased_instruction_and_cover_the_episo
     # An instruction that is no pick-and-place: the layout names are kept and the problem is reported.
     subs, problems = ground_truth_subtasks(plan, 196, "tidy up the table")
     assert subs[0].instruction == "Pick up the red cube" and problems and "red cube" in problems[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 10**6),
+    jitter_m=st.floats(0.0, 0.03),
+    jitter_deg=st.floats(0.0, 45.0),
+    yaw=st.floats(-np.pi, np.pi),
+)
+def test_grasp_aim_stays_within_its_bounds_and_depends_only_on_the_seed(seed, jitter_m, jitter_deg, yaw) -> None:
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    pose = np.eye(4)
+    pose[:3, :3] = [[c, -s_, 0], [s_, c, 0], [0, 0, 1]]
+    pose[:3, 3] = (0.5, 0.1, 0.74)
+    aim, (dx, dy, dyaw) = grasp_aim(pose, seed, jitter_m, jitter_deg)
+    again, applied = grasp_aim(pose, seed, jitter_m, jitter_deg)
+    np.testing.assert_array_equal(aim, again)
+    assert np.hypot(dx, dy) <= jitter_m + 1e-12 and abs(dyaw) <= np.radians(jitter_deg) + 1e-12
+    np.testing.assert_allclose(aim[:3, 3], pose[:3, 3] + (dx, dy, 0.0), atol=1e-12)  # height unchanged
+    np.testing.assert_allclose(aim[:3, :3] @ aim[:3, :3].T, np.eye(3), atol=1e-12)  # still a rotation
+    turned = np.arctan2(aim[1, 0], aim[0, 0]) - yaw
+    assert abs((turned - dyaw + np.pi) % (2 * np.pi) - np.pi) < 1e-9  # about the vertical, by dyaw
+    if jitter_m == 0 and jitter_deg == 0:
+        np.testing.assert_array_equal(aim, pose)

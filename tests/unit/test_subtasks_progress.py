@@ -252,3 +252,57 @@ def test_config_checks() -> None:
         ProgressConfig(gripper_closed_below=95, gripper_open_above=90)
     with pytest.raises(ValueError, match="on_timeout"):
         ProgressConfig(on_timeout="explode")  # type: ignore[arg-type]
+
+
+def test_with_hand_heights_pick_waits_for_the_hand_to_rise_not_for_the_clock() -> None:
+    """The lift rule (pick_lift_m): a policy that grasps and then waits must not be handed
+    "Place ..." with the cube still on the table, however long it waits."""
+    cfg = ProgressConfig(subtask_timeout_s=None)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    t, z = 0.0, 0.80
+
+    def run(seconds: float, g: float, dz_per_s: float = 0.0):
+        nonlocal t, z
+        st = None
+        for _ in range(int(round(seconds / DT))):
+            t += DT
+            z += dz_per_s * DT
+            st = tr.update(t, grippers=(100.0, g), joint_velocities=_vel(0.0), hand_heights=(1.0, z))
+        return st
+
+    run(1.0, 100.0, -0.05)  # approach: the hand goes down
+    st = run(cfg.grasp_hold_s + cfg.pick_lift_s + 5.0, 54.0)  # grasped (an edge grasp), not lifted
+    assert st.index == 0 and tr._grasp["right"].grasp(t)[0] == "object"
+    st = run(0.9 * cfg.pick_lift_m / 0.1, 54.0, 0.1)  # 90 % of the lift: still picking
+    assert st.index == 0
+    st = run(0.2, 54.0, 0.1)
+    assert st.index == 1 and "lifted 10 cm" in st.last_advance_reason, st.last_advance_reason
+    # a drop resets the reference: the next grasp must lift from where it happens
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    t, z = 0.0, 0.80
+    run(1.0, 100.0)
+    run(cfg.grasp_hold_s + 0.2, 45.0, 0.08)  # in hand and rising ...
+    run(1.0, 100.0, -0.05)  # ... dropped, and back down to 0.8 + 0.056 - 0.05
+    st = run(cfg.grasp_hold_s + 0.1, 45.0)  # grasped again, at the new height
+    assert st.index == 0
+    st = run(cfg.pick_lift_m / 0.1 - 0.1, 45.0, 0.1)
+    assert st.index == 0
+    st = run(0.3, 45.0, 0.1)
+    assert st.index == 1
+
+
+def test_hand_heights_are_checked_and_missing_ones_fall_back_to_the_clock() -> None:
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig())
+    with pytest.raises(ValueError, match="hand_heights"):
+        tr.update(0.1, grippers=(100.0, 100.0), hand_heights=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="pick_lift_m"):
+        ProgressConfig(pick_lift_m=-0.1)
+    # NaN for the holding hand (no arm feedback yet): the time rule decides
+    cfg = ProgressConfig(subtask_timeout_s=None)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+    t = 0.0
+    for g, secs in ((100.0, 1.0), (45.0, cfg.grasp_hold_s + cfg.pick_lift_s + 0.1)):
+        for _ in range(int(round(secs / DT))):
+            t += DT
+            st = tr.update(t, grippers=(100.0, g), hand_heights=(1.0, float("nan")))
+    assert st.index == 1 and st.last_advance_reason.endswith("(object in hand, lifted)")

@@ -233,6 +233,9 @@ class SimEvaluator:
                 f"--control-period {config.control_period_s}: must be a multiple of the sim timestep {base.timestep} s"
             )
         self.sim = SimRobot(dataclasses.replace(base, control_decimation=int(round(decimation)), render=render))
+        from atomvla_core.robot.kinematics import R1LiteKinematics
+
+        self.kinematics = R1LiteKinematics()  # the hands' heights for the subtask monitor's lift rule
         self._warm = not config.warmup
 
     def close(self) -> None:
@@ -258,7 +261,7 @@ class SimEvaluator:
         from atomvla_core.control.streamer import LATCHED_STATES
         from atomvla_core.robot import LEFT_GRIPPER, RIGHT_GRIPPER
         from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
-        from atomvla_core.subtasks.progress import SubtaskProgressTracker
+        from atomvla_core.subtasks.progress import SubtaskProgressTracker, hand_heights
 
         from .subtask_timeline import monitor_plan
 
@@ -290,6 +293,7 @@ class SimEvaluator:
         if note:
             notes.append(note)
         tracker = SubtaskProgressTracker(plan, 0.0) if plan is not None else None
+        kin = self.kinematics
         rng = np.random.default_rng([cfg.seed, seed, cfg.perturbations.index(perturbation)])
 
         pending: tuple[float, np.ndarray, float] | None = None  # (arrival time, chunk, stamp)
@@ -338,6 +342,7 @@ class SimEvaluator:
                     sim.time,
                     grippers=(float(q[LEFT_GRIPPER]), float(q[RIGHT_GRIPPER])),
                     joint_velocities=obs.joint_velocity,
+                    hand_heights=hand_heights(kin, q),
                 )
             if c % cfg.trace_every == 0:
                 tt.append(sim.time)

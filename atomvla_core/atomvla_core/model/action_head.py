@@ -28,7 +28,12 @@ def timestep_features(tau: torch.Tensor, dim: int, max_period: float = 10_000.0)
     return emb
 
 
-OBJECT_FREQUENCIES = (0.25, 0.5, 1.0, 2.0)  # cycles per standard deviation of the training positions (the probe errs by ~0.1-0.2 of one)
+OBJECT_FREQUENCIES = (
+    0.25,
+    0.5,
+    1.0,
+    2.0,
+)  # cycles per standard deviation of the training positions (the probe errs by ~0.1-0.2 of one)
 OBJECT_FEATURES = 1 + 2 * len(OBJECT_FREQUENCIES)  # per input: itself, then sin and cos at each frequency
 
 

@@ -44,8 +44,9 @@ class PolicyContext:
 
     def repeat(self, k: int) -> "PolicyContext":
         """Each observation k times in a row (K candidate chunks per state)."""
-        rep = lambda t: None if t is None else t.repeat_interleave(k, dim=0)  # noqa: E731
-        return PolicyContext(rep(self.features), rep(self.mask), rep(self.state), rep(self.objects))
+        f, m, s = (t.repeat_interleave(k, dim=0) for t in (self.features, self.mask, self.state))
+        objects = None if self.objects is None else self.objects.repeat_interleave(k, dim=0)
+        return PolicyContext(f, m, s, objects)
 
     def detach(self) -> "PolicyContext":
         objects = None if self.objects is None else self.objects.detach()

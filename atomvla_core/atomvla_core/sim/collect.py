@@ -56,8 +56,21 @@ class CollectConfig:
     planning_hold_s: float = 1.0  # what a planning failure records
     only_success: bool = True
     overwrite: bool = False
+    # Aim the grasp off the cube: the expert plans on the cube's pose shifted by up to
+    # grasp_jitter_m in the table plane and turned by up to grasp_jitter_deg about the vertical
+    # (uniform, drawn from the episode's seed), so the fingers catch it off-centre or across an
+    # edge and stop wider than on a square grasp (measured 39-41 square, up to ~56 across an edge),
+    # then lift as usual. A learned policy's grasps land like that; demos with only square grasps
+    # taught it to wait for the square reading before lifting. 0: the exact pose (the episode name
+    # is then <task>_seed<S>; jittered ones are <task>_seed<S>_jitter, so both fit one folder).
+    grasp_jitter_m: float = 0.0
+    grasp_jitter_deg: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.grasp_jitter_m <= 0.03:
+            raise ValueError(f"grasp_jitter_m={self.grasp_jitter_m}: use 0..0.03 m (a 4 cm cube)")
+        if not 0.0 <= self.grasp_jitter_deg <= 45.0:
+            raise ValueError(f"grasp_jitter_deg={self.grasp_jitter_deg}: use 0..45 deg (the grasp repeats every 90)")
         if not 1.0 <= self.rate_hz <= 100.0:
             raise ValueError(f"rate_hz={self.rate_hz}: use 1..100 Hz")
         if not self.rate_hz <= self.feedback_rate_hz <= 500.0:
@@ -164,8 +177,23 @@ def parse_image_size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def episode_name(task: str, seed: int) -> str:
-    return f"{task}_seed{seed:04d}"
+def episode_name(task: str, seed: int, jittered: bool = False) -> str:
+    return f"{task}_seed{seed:04d}" + ("_jitter" if jittered else "")
+
+
+def grasp_aim(object_pose: np.ndarray, seed: int, jitter_m: float, jitter_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 4x4 pose the expert plans its grasp on: the object's, shifted and turned by the
+    episode's seeded jitter (CollectConfig.grasp_jitter_*), and the (dx, dy, dyaw_rad) applied."""
+    aim = np.array(object_pose, dtype=float)
+    if jitter_m <= 0 and jitter_deg <= 0:
+        return aim, np.zeros(3)
+    rng = np.random.default_rng([seed, 0x6A17])  # its own stream: the layout's draws stay as they are
+    r, phi = jitter_m * math.sqrt(rng.uniform()), rng.uniform(0, 2 * math.pi)  # uniform in the disc
+    dyaw = math.radians(rng.uniform(-jitter_deg, jitter_deg))
+    c, s = math.cos(dyaw), math.sin(dyaw)
+    aim[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ aim[:3, :3]
+    aim[:2, 3] += (r * math.cos(phi), r * math.sin(phi))
+    return aim, np.array([r * math.cos(phi), r * math.sin(phi), dyaw])
 
 
 def _steps_at(rate_hz: float, timestep: float):
@@ -239,7 +267,8 @@ class DemoCollector:
 
         cfg, sim, task = self.config, self.sim, self.task
         wall0 = time.perf_counter()
-        name = episode_name(task.name, seed)
+        jittered = cfg.grasp_jitter_m > 0 or cfg.grasp_jitter_deg > 0
+        name = episode_name(task.name, seed, jittered)
         path = Path(out_dir) / f"{name}.mcap"
         obs = sim.reset(task.name, seed, cfg.perturbation, render=False)
         lay = sim.layout
@@ -248,12 +277,13 @@ class DemoCollector:
             self.kin, ExpertConfig(rate_hz=cfg.rate_hz, object_name=obj.description, target_name=tgt.description)
         )
         poses = sim.object_poses()
+        aim, jitter = grasp_aim(pose_matrix(poses[obj.name]), seed, cfg.grasp_jitter_m, cfg.grasp_jitter_deg)
         reason = ""
         try:
             plan = expert.plan(
                 obs.joint_position,
                 lay.arm,
-                pose_matrix(poses[obj.name]),
+                aim,
                 pose_matrix(poses[tgt.name]),
                 torso=sim.torso_position(),
             )
@@ -279,6 +309,11 @@ class DemoCollector:
                 "feedback_rate_hz": f"{cfg.feedback_rate_hz:g}",
                 "command_rate_hz": f"{cfg.rate_hz:g}",
                 "sim_layout": json.dumps(lay.to_dict()),
+                **(
+                    {"expert_grasp_jitter": json.dumps({"dx_m": jitter[0], "dy_m": jitter[1], "dyaw_rad": jitter[2]})}
+                    if jittered
+                    else {}
+                ),
             },
         )
         rec = VendorTopicRecorder(path, meta, cfg.cameras, cfg.jpeg_quality)
@@ -393,8 +428,9 @@ def collect_demos(
     seeds = list(range(seed, seed + episodes))
     collector = DemoCollector(task, config)  # checks the task and perturbation names first
     task = collector.task.name
+    jittered = config.grasp_jitter_m > 0 or config.grasp_jitter_deg > 0
     if not config.overwrite:
-        files = [out / f"{episode_name(task, s)}.mcap" for s in seeds]
+        files = [out / f"{episode_name(task, s, jittered)}.mcap" for s in seeds]
         clash = [p for p in files if p.exists() or sidecar_path(p).exists()]
         if clash:
             collector.close()
@@ -410,7 +446,7 @@ def collect_demos(
     try:
         for s in bar:
             if config.overwrite:  # an old file must not survive a new episode that is not kept
-                old = out / f"{episode_name(task, s)}.mcap"
+                old = out / f"{episode_name(task, s, jittered)}.mcap"
                 old.unlink(missing_ok=True)
                 sidecar_path(old).unlink(missing_ok=True)
             summary.results.append(collector.collect_episode(s, out, start_time_ns))

@@ -1,11 +1,14 @@
 """Subtask progress from robot signals, without ROS (the subtask_monitor_node feeds it).
 
-Time is injected: call update(now, grippers=..., ee_speed=... | joint_velocities=...) at any rate.
+Time is injected: call update(now, grippers=..., ee_speed=... | joint_velocities=..., hand_heights=...) at
+any rate.
 Advance rules per subtask verb:
     Pick up   : a gripper closes during the subtask, then stops (stays within grasp_still_band) for
                 grasp_hold_s at a value between empty_closed_below and gripper_closed_below: the
                 fingers are blocked by an object (GraspDetector). One that closes fully (empty)
                 does not count unless pick_requires_object is False; one still closing does not.
+                Then the lift: the holding hand rises pick_lift_m (with hand_heights), or, without
+                heights, pick_lift_s passes.
     Place     : the gripper that picked opens and stays open for release_hold_s, after the arm
                 moved during the subtask (the transport); without motion signals only the opening.
     Move arm to, Push, Open, Close : the arm moved, then settled (speed below the settle level)
@@ -47,6 +50,12 @@ class ProgressConfig:
     # with the cube still on the table, a state it had only seen just before the release, and it
     # opened the gripper. 0: done at the grasp.
     pick_lift_s: float = 2.0
+    # With the hands' heights (update(hand_heights=...), the grasp frames' z in base_link), "Pick
+    # up" is done once the hand holding the object has risen this far above where it was when the
+    # grasp was detected, however long that takes (the expert lifts 15 cm), and pick_lift_s is not
+    # used: a policy that grasped but had not lifted yet was handed "Place ..." by the timer alone,
+    # with the cube on the table, and opened the gripper where it stood (held-out seeds 1005, 1017).
+    pick_lift_m: float = 0.10
     ee_move_speed: float = 0.05  # m/s: the end effector is moving above this ...
     ee_settle_speed: float = 0.02  # ... and settled below this
     joint_move_speed: float = 0.2  # rad/s (2-norm over one arm's 6 joints), used without ee_speed
@@ -64,6 +73,8 @@ class ProgressConfig:
             )
         if self.pick_lift_s < 0:
             raise ValueError(f"pick_lift_s={self.pick_lift_s}: use >= 0 s")
+        if not self.pick_lift_m >= 0:
+            raise ValueError(f"pick_lift_m={self.pick_lift_m}: use >= 0 m")
         if not self.grasp_still_band > 0:
             raise ValueError(f"grasp_still_band={self.grasp_still_band}: use > 0 gripper units")
         if self.on_timeout not in ("advance", "flag"):
@@ -157,6 +168,7 @@ class _Signals:
     open_since: dict[str, float | None] = field(default_factory=dict)  # re-opened (after closed) since
     was_closed: dict[str, bool] = field(default_factory=dict)  # closed at some point in this subtask
     in_hand_since: dict[str, float | None] = field(default_factory=dict)  # grasp detected, still closed on it
+    grasp_height: dict[str, float | None] = field(default_factory=dict)  # hand z when the grasp was detected
     moved: bool = False
     still_since: float | None = None
 
@@ -168,9 +180,17 @@ def _verb(instruction: str) -> str:
     return ""
 
 
+def hand_heights(kinematics, q14: np.ndarray) -> tuple[float, float]:
+    """(left, right) z of the grasp frames in base_link for the 14-D joints (the lift signal)."""
+    from atomvla_core.robot.kinematics import GRASP_FRAMES
+
+    return tuple(float(kinematics.pose(GRASP_FRAMES[s], q14)[2, 3]) for s in SIDES)  # type: ignore[return-value]
+
+
 class SubtaskProgressTracker:
     def __init__(self, plan: SubtaskPlan, now: float, config: ProgressConfig = ProgressConfig()) -> None:
         self.config = config
+        self._heights: dict[str, float | None] = {s: None for s in SIDES}  # latest hand_heights (physical)
         self.set_plan(plan, now)
 
     # --- plan control -------------------------------------------------------------------------
@@ -197,9 +217,16 @@ class SubtaskProgressTracker:
         grippers: Sequence[float] | None = None,
         ee_speed: float | Sequence[float] | None = None,
         joint_velocities: np.ndarray | Sequence[float] | None = None,
+        hand_heights: Sequence[float] | None = None,
     ) -> ProgressStatus:
         """Feed the latest signals: grippers (left, right) measured 0..100; ee_speed m/s (one value
-        or per side) or joint_velocities rad/s (14-D policy order or 12-D arms only)."""
+        or per side) or joint_velocities rad/s (14-D policy order or 12-D arms only); hand_heights
+        (left, right) z of the grasp frames in m (hand_heights(); the lift rule, pick_lift_m)."""
+        if hand_heights is not None:
+            h = np.asarray(hand_heights, dtype=float)
+            if h.shape != (2,):
+                raise ValueError(f"hand_heights must be (left, right), got shape {h.shape}")
+            self._heights = {s: (float(v) if np.isfinite(v) else None) for s, v in zip(SIDES, h, strict=True)}
         if now < self._last_now:  # clock went back (sim reset): restart the timers, keep the index
             self._start(self.index, now, self._last_reason)
             for det in self._grasp.values():
@@ -320,17 +347,29 @@ class SubtaskProgressTracker:
                 since = sig.in_hand_since.get(side)
                 if kind == "object" and since is None:
                     since = sig.in_hand_since[side] = now - (held - cfg.grasp_hold_s)
+                    sig.grasp_height[side] = self._heights[side]
                 elif since is not None and not (det.closed and det.value >= cfg.empty_closed_below):
                     since = sig.in_hand_since[side] = None  # opened or closed on nothing: dropped
+                    sig.grasp_height[side] = None
                 # once detected, the object stays in hand while the gripper stays closed on it: a
                 # slow drift of the reading (an object slipping or squeezed) is no reason to wait
                 if since is not None:
-                    if now - since < cfg.pick_lift_s - 1e-9:
-                        continue  # in hand, still lifting
+                    h = self._heights[side]
+                    if h is not None:  # the lift rule: the hand must have risen
+                        if sig.grasp_height.get(side) is None:
+                            sig.grasp_height[side] = h  # heights began after the detection
+                        risen = h - float(sig.grasp_height[side])  # type: ignore[arg-type]
+                        if risen < cfg.pick_lift_m - 1e-9:
+                            continue  # in hand, not lifted (yet)
+                        lifted = f"lifted {100 * risen:.0f} cm"
+                    elif now - since < cfg.pick_lift_s - 1e-9:
+                        continue  # in hand, still lifting (by the clock)
+                    else:
+                        lifted = "lifted"
                     self._active_side = side
                     return (
                         f"{side} gripper closed and held {now - since + cfg.grasp_hold_s:.2f} s at "
-                        f"{det.value:.0f} (object in hand, lifted)"
+                        f"{det.value:.0f} (object in hand, {lifted})"
                     )
                 if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
