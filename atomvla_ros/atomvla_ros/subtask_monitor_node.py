@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 
 from atomvla_core.robot import SIDES, arm_slice
 from atomvla_core.subtasks.plan import PlanError, SubtaskPlan, make_plan
-from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker, hand_heights
+from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker, hand_positions
 
 from . import topics
 from .conversions import diagnostic_status
@@ -45,6 +45,8 @@ class SubtaskMonitorNode(Node):
             grasp_hold_s=float(p["grasp_hold_s"]),
             pick_lift_s=float(p["pick_lift_s"]),
             pick_lift_m=float(p["pick_lift_m"]),
+            retry_on_drop=bool(p["retry_on_drop"]),
+            place_min_travel_m=float(p["place_min_travel_m"]),
             release_hold_s=float(p["release_hold_s"]),
             joint_move_speed=float(p["joint_move_speed"]),
             joint_settle_speed=float(p["joint_settle_speed"]),
@@ -68,7 +70,7 @@ class SubtaskMonitorNode(Node):
         self.joint_pos = np.full(14, np.nan)  # policy order; grippers unused (FK of the arms)
         from atomvla_core.robot.kinematics import R1LiteKinematics
 
-        self.kinematics = R1LiteKinematics()  # the hands' heights for the lift rule
+        self.kinematics = R1LiteKinematics()  # the hands' positions for the lift and travel rules
         self.counts: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._planner = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
@@ -145,14 +147,13 @@ class SubtaskMonitorNode(Node):
                 return
             vel = self.joint_vel if np.all(np.isfinite(self.joint_vel)) else None
             q = np.nan_to_num(self.joint_pos, nan=0.0)  # grippers do not move the grasp frames
-            arms = [self.joint_pos[arm_slice(s)] for s in SIDES]
-            heights = [
-                h if np.all(np.isfinite(a)) else np.nan
-                for h, a in zip(hand_heights(self.kinematics, q), arms, strict=True)
-            ]
+            hands = hand_positions(self.kinematics, q)
+            for i, side in enumerate(SIDES):  # an arm without position feedback yet: unknown
+                if not np.all(np.isfinite(self.joint_pos[arm_slice(side)])):
+                    hands[i] = np.nan
             try:
                 st = self.tracker.update(
-                    self._now(), grippers=tuple(self.grippers), joint_velocities=vel, hand_heights=heights
+                    self._now(), grippers=tuple(self.grippers), joint_velocities=vel, hand_positions=hands
                 )
             except ValueError as e:
                 self.counts["bad_signals"] += 1

@@ -20,6 +20,10 @@ subtask_monitor_node:
     # ... or, while no arm positions have arrived, this long after the grasp is detected. 0: at the grasp.
     pick_lift_s: 2.0
     release_hold_s: 0.3
+    # A drop during "Place" (the gripper closes on nothing, or opens less than place_min_travel_m
+    # from where the object was lifted) goes back to "Pick up" so the policy picks it again.
+    retry_on_drop: true
+    place_min_travel_m: 0.05
     joint_move_speed: 0.2
     joint_settle_speed: 0.05
     settle_s: 0.5

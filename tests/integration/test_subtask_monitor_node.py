@@ -48,8 +48,18 @@ def test_subtask_advances_on_grasp_then_release_and_services_work(ros_node, star
     assert got[-1] == "Pick up the red cube", got
     feed(30.0, True, 1.0, high)  # lifted: the hand is 11.9 cm higher
     assert got[-1] == "Place the red cube into the bowl", got
-    feed(30.0, True, 0.5)  # transport
-    feed(100.0, False, 0.8)  # release
+    feed(30.0, True, 0.5, high)  # no transport: the hand stays where it lifted the cube
+    feed(100.0, False, 0.8, high)  # released there: a drop, so "Pick up" again (retry_on_drop)
+    assert got[-1] == "Pick up the red cube", got
+    feed(100.0, True, 0.5, low)
+    feed(30.0, False, 1.0, low)  # grasped again
+    feed(30.0, True, 1.0, high)  # lifted
+    assert got[-1] == "Place the red cube into the bowl", got
+    moved = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # shoulder joint 1: the hand 9.5 cm away in the table plane
+    feed(30.0, True, 0.5, moved)  # transport
+    n = len(got)
+    feed(100.0, False, 0.8, moved)  # release after the transport: the place, the plan is done
+    assert got[n - 1 :] == ["Place the red cube into the bowl"], got
     cli = ros_node.create_client(Trigger, "/subtask_monitor_node/reset")
     assert cli.wait_for_service(timeout_sec=5)
     fut = cli.call_async(Trigger.Request())

@@ -230,6 +230,7 @@ def test_manual_advance_reset_and_diagnostics() -> None:
         "timed_out": "false",
         "last_advance_reason": "operator",
         "advances": "1",
+        "retries": "0",
     }
     tr.advance(4.0)
     assert tr.status(4.0).done
@@ -254,7 +255,7 @@ def test_config_checks() -> None:
         ProgressConfig(on_timeout="explode")  # type: ignore[arg-type]
 
 
-def test_with_hand_heights_pick_waits_for_the_hand_to_rise_not_for_the_clock() -> None:
+def test_with_hand_positions_pick_waits_for_the_hand_to_rise_not_for_the_clock() -> None:
     """The lift rule (pick_lift_m): a policy that grasps and then waits must not be handed
     "Place ..." with the cube still on the table, however long it waits."""
     cfg = ProgressConfig(subtask_timeout_s=None)
@@ -267,7 +268,9 @@ def test_with_hand_heights_pick_waits_for_the_hand_to_rise_not_for_the_clock() -
         for _ in range(int(round(seconds / DT))):
             t += DT
             z += dz_per_s * DT
-            st = tr.update(t, grippers=(100.0, g), joint_velocities=_vel(0.0), hand_heights=(1.0, z))
+            st = tr.update(
+                t, grippers=(100.0, g), joint_velocities=_vel(0.0), hand_positions=((0.5, 0.2, 1.0), (0.5, -0.2, z))
+            )
         return st
 
     run(1.0, 100.0, -0.05)  # approach: the hand goes down
@@ -291,10 +294,10 @@ def test_with_hand_heights_pick_waits_for_the_hand_to_rise_not_for_the_clock() -
     assert st.index == 1
 
 
-def test_hand_heights_are_checked_and_missing_ones_fall_back_to_the_clock() -> None:
+def test_hand_positions_are_checked_and_missing_ones_fall_back_to_the_clock() -> None:
     tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig())
-    with pytest.raises(ValueError, match="hand_heights"):
-        tr.update(0.1, grippers=(100.0, 100.0), hand_heights=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="hand_positions"):
+        tr.update(0.1, grippers=(100.0, 100.0), hand_positions=(1.0, 1.0))
     with pytest.raises(ValueError, match="pick_lift_m"):
         ProgressConfig(pick_lift_m=-0.1)
     # NaN for the holding hand (no arm feedback yet): the time rule decides
@@ -304,5 +307,70 @@ def test_hand_heights_are_checked_and_missing_ones_fall_back_to_the_clock() -> N
     for g, secs in ((100.0, 1.0), (45.0, cfg.grasp_hold_s + cfg.pick_lift_s + 0.1)):
         for _ in range(int(round(secs / DT))):
             t += DT
-            st = tr.update(t, grippers=(100.0, g), hand_heights=(1.0, float("nan")))
+            st = tr.update(t, grippers=(100.0, g), hand_positions=((0.5, 0.2, 1.0), (0.5, -0.2, float("nan"))))
     assert st.index == 1 and st.last_advance_reason.endswith("(object in hand, lifted)")
+
+
+class Hands:
+    """Feeds (right gripper, right hand xyz velocity) segments with hand positions at DT."""
+
+    def __init__(self, cfg: ProgressConfig) -> None:
+        self.tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=cfg)
+        self.t, self.p = 0.0, np.array([0.5, -0.2, 0.85])
+
+    def run(self, seconds: float, g: float, v=(0.0, 0.0, 0.0)):
+        st = None
+        for _ in range(int(round(seconds / DT))):
+            self.t += DT
+            self.p = self.p + np.asarray(v) * DT
+            speed = float(np.linalg.norm(v)) * 4.0  # rad/s-ish: moving when the hand moves
+            st = self.tr.update(
+                self.t, grippers=(100.0, g), joint_velocities=_vel(speed), hand_positions=((0.5, 0.2, 1.0), self.p)
+            )
+        return st
+
+    def pick(self, g: float = 45.0):
+        self.run(1.0, 100.0, (0.0, 0.0, -0.02))  # approach
+        self.run(ProgressConfig().grasp_hold_s + 0.1, g)  # grasp
+        st = self.run(1.2, g, (0.0, 0.0, 0.1))  # lift 12 cm
+        assert st.index == 1, st
+        return st
+
+
+def test_a_release_where_the_object_was_lifted_goes_back_to_pick_up() -> None:
+    h = Hands(ProgressConfig(subtask_timeout_s=None))
+    h.pick()
+    h.run(0.5, 45.0, (0.04, 0.0, -0.1))  # 2 cm sideways, back down
+    st = h.run(0.6, 100.0)  # opened: the cube is back where it was
+    assert st.index == 0 and st.retries == 1 and h.tr.history[-1][1] == 1
+    assert "opened 2 cm from where it lifted the object (dropped)" in h.tr.history[-1][2]
+    # the retry: picked again, carried 20 cm, released: a place
+    h.pick()
+    h.run(1.0, 45.0, (0.0, 0.2, 0.0))
+    st = h.run(0.6, 100.0)
+    assert st.done and st.retries == 1 and "20 cm from the pick" in st.last_advance_reason
+
+
+def test_an_object_lost_in_transport_goes_back_to_pick_up_and_the_old_rule_stays_available() -> None:
+    h = Hands(ProgressConfig(subtask_timeout_s=None))
+    h.pick()
+    h.run(0.3, 45.0, (0.0, 0.2, 0.0))
+    st = h.run(1.0, 0.0, (0.0, 0.2, 0.0))  # it slipped out: the fingers close on nothing, still moving
+    assert st.index == 0 and st.retries == 1 and "object lost" in h.tr.history[-1][2]
+    # retry_on_drop=False: the same drop where it was lifted counts as the place (the old monitor)
+    h = Hands(ProgressConfig(subtask_timeout_s=None, retry_on_drop=False))
+    h.pick()
+    h.run(0.5, 45.0, (0.04, 0.0, -0.1))
+    st = h.run(0.6, 100.0)
+    assert st.done and st.retries == 0
+
+
+def test_without_hand_positions_a_release_is_a_place_as_before() -> None:
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None))
+    s = Script(tr)
+    s.run(1.0, 100, 0.8)
+    s.run(ProgressConfig().grasp_hold_s + ProgressConfig().pick_lift_s + 0.1, 45, 0.5)
+    assert tr.index == 1
+    s.run(0.5, 45, 0.5)
+    st = s.run(0.6, 100, 0.0)
+    assert st.done and st.retries == 0 and st.last_advance_reason.endswith("s)")

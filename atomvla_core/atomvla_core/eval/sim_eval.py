@@ -235,7 +235,7 @@ class SimEvaluator:
         self.sim = SimRobot(dataclasses.replace(base, control_decimation=int(round(decimation)), render=render))
         from atomvla_core.robot.kinematics import R1LiteKinematics
 
-        self.kinematics = R1LiteKinematics()  # the hands' heights for the subtask monitor's lift rule
+        self.kinematics = R1LiteKinematics()  # the hands' positions for the subtask monitor's lift and travel rules
         self._warm = not config.warmup
 
     def close(self) -> None:
@@ -261,7 +261,7 @@ class SimEvaluator:
         from atomvla_core.control.streamer import LATCHED_STATES
         from atomvla_core.robot import LEFT_GRIPPER, RIGHT_GRIPPER
         from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
-        from atomvla_core.subtasks.progress import SubtaskProgressTracker, hand_heights
+        from atomvla_core.subtasks.progress import SubtaskProgressTracker, hand_positions
 
         from .subtask_timeline import monitor_plan
 
@@ -342,7 +342,7 @@ class SimEvaluator:
                     sim.time,
                     grippers=(float(q[LEFT_GRIPPER]), float(q[RIGHT_GRIPPER])),
                     joint_velocities=obs.joint_velocity,
-                    hand_heights=hand_heights(kin, q),
+                    hand_positions=hand_positions(kin, q),
                 )
             if c % cfg.trace_every == 0:
                 tt.append(sim.time)

@@ -1,14 +1,14 @@
 """Subtask progress from robot signals, without ROS (the subtask_monitor_node feeds it).
 
-Time is injected: call update(now, grippers=..., ee_speed=... | joint_velocities=..., hand_heights=...) at
-any rate.
+Time is injected: call update(now, grippers=..., ee_speed=... | joint_velocities=..., hand_positions=...)
+at any rate.
 Advance rules per subtask verb:
     Pick up   : a gripper closes during the subtask, then stops (stays within grasp_still_band) for
                 grasp_hold_s at a value between empty_closed_below and gripper_closed_below: the
                 fingers are blocked by an object (GraspDetector). One that closes fully (empty)
                 does not count unless pick_requires_object is False; one still closing does not.
-                Then the lift: the holding hand rises pick_lift_m (with hand_heights), or, without
-                heights, pick_lift_s passes.
+                Then the lift: the holding hand rises pick_lift_m (with hand_positions), or, without
+                them, pick_lift_s passes.
     Place     : the gripper that picked opens and stays open for release_hold_s, after the arm
                 moved during the subtask (the transport); without motion signals only the opening.
     Move arm to, Push, Open, Close : the arm moved, then settled (speed below the settle level)
@@ -50,12 +50,20 @@ class ProgressConfig:
     # with the cube still on the table, a state it had only seen just before the release, and it
     # opened the gripper. 0: done at the grasp.
     pick_lift_s: float = 2.0
-    # With the hands' heights (update(hand_heights=...), the grasp frames' z in base_link), "Pick
+    # With the hands' positions (update(hand_positions=...), the grasp frames in base_link), "Pick
     # up" is done once the hand holding the object has risen this far above where it was when the
     # grasp was detected, however long that takes (the expert lifts 15 cm), and pick_lift_s is not
     # used: a policy that grasped but had not lifted yet was handed "Place ..." by the timer alone,
     # with the cube on the table, and opened the gripper where it stood (held-out seeds 1005, 1017).
     pick_lift_m: float = 0.10
+    # Drops during "Place ..." send the monitor back to "Pick up ..." (the plan's pick before it),
+    # so the policy picks the object again instead of hovering over it until the episode ends:
+    #  - the holding gripper closes on nothing (below empty_closed_below): the object slipped out;
+    #  - it opens with the hand (hand_positions) less than place_min_travel_m in the table plane
+    #    from where "Pick up" ended: let go where it was lifted, not placed (the sim's layouts put
+    #    the bowl >= 15 cm from the cube; seen on held-out seeds after an early "Place").
+    retry_on_drop: bool = True
+    place_min_travel_m: float = 0.05
     ee_move_speed: float = 0.05  # m/s: the end effector is moving above this ...
     ee_settle_speed: float = 0.02  # ... and settled below this
     joint_move_speed: float = 0.2  # rad/s (2-norm over one arm's 6 joints), used without ee_speed
@@ -75,6 +83,8 @@ class ProgressConfig:
             raise ValueError(f"pick_lift_s={self.pick_lift_s}: use >= 0 s")
         if not self.pick_lift_m >= 0:
             raise ValueError(f"pick_lift_m={self.pick_lift_m}: use >= 0 m")
+        if not self.place_min_travel_m >= 0:
+            raise ValueError(f"place_min_travel_m={self.place_min_travel_m}: use >= 0 m")
         if not self.grasp_still_band > 0:
             raise ValueError(f"grasp_still_band={self.grasp_still_band}: use > 0 gripper units")
         if self.on_timeout not in ("advance", "flag"):
@@ -90,7 +100,8 @@ class ProgressStatus:
     done: bool
     timed_out: bool  # the current subtask ran past its timeout (with on_timeout="flag")
     last_advance_reason: str
-    advances: int
+    advances: int  # entries of the history: advances and steps back
+    retries: int = 0  # steps back to "Pick up" after a drop (retry_on_drop)
 
     def to_diagnostics(self) -> dict[str, str]:
         """Key/values for a diagnostic_msgs/DiagnosticStatus."""
@@ -103,6 +114,7 @@ class ProgressStatus:
             "timed_out": str(self.timed_out).lower(),
             "last_advance_reason": self.last_advance_reason,
             "advances": str(self.advances),
+            "retries": str(self.retries),
         }
 
 
@@ -180,17 +192,18 @@ def _verb(instruction: str) -> str:
     return ""
 
 
-def hand_heights(kinematics, q14: np.ndarray) -> tuple[float, float]:
-    """(left, right) z of the grasp frames in base_link for the 14-D joints (the lift signal)."""
+def hand_positions(kinematics, q14: np.ndarray) -> np.ndarray:
+    """(2, 3): the (left, right) grasp frames' positions in base_link for the 14-D joints."""
     from atomvla_core.robot.kinematics import GRASP_FRAMES
 
-    return tuple(float(kinematics.pose(GRASP_FRAMES[s], q14)[2, 3]) for s in SIDES)  # type: ignore[return-value]
+    return np.array([kinematics.pose(GRASP_FRAMES[s], q14)[:3, 3] for s in SIDES])
 
 
 class SubtaskProgressTracker:
     def __init__(self, plan: SubtaskPlan, now: float, config: ProgressConfig = ProgressConfig()) -> None:
         self.config = config
-        self._heights: dict[str, float | None] = {s: None for s in SIDES}  # latest hand_heights (physical)
+        self._hands: dict[str, np.ndarray | None] = {s: None for s in SIDES}  # latest hand_positions (physical)
+        self._pick_xy: dict[str, np.ndarray | None] = {s: None for s in SIDES}  # hand where "Pick up" ended
         self.set_plan(plan, now)
 
     # --- plan control -------------------------------------------------------------------------
@@ -198,6 +211,8 @@ class SubtaskProgressTracker:
         self.plan = plan
         self.history: list[tuple[float, int, str]] = []  # (time, index advanced from, reason)
         self._active_side: str | None = None
+        self.retries = 0  # steps back to "Pick up" after a drop
+        self._held_object = False  # the last "Pick up" ended on an object in hand (the drop rules apply)
         self._grasp = {s: GraspDetector(self.config) for s in SIDES}  # survives advances: the gripper is physical
         self._start(0, now, "plan set")
         self._done = False
@@ -217,16 +232,17 @@ class SubtaskProgressTracker:
         grippers: Sequence[float] | None = None,
         ee_speed: float | Sequence[float] | None = None,
         joint_velocities: np.ndarray | Sequence[float] | None = None,
-        hand_heights: Sequence[float] | None = None,
+        hand_positions: np.ndarray | Sequence[Sequence[float]] | None = None,
     ) -> ProgressStatus:
         """Feed the latest signals: grippers (left, right) measured 0..100; ee_speed m/s (one value
-        or per side) or joint_velocities rad/s (14-D policy order or 12-D arms only); hand_heights
-        (left, right) z of the grasp frames in m (hand_heights(); the lift rule, pick_lift_m)."""
-        if hand_heights is not None:
-            h = np.asarray(hand_heights, dtype=float)
-            if h.shape != (2,):
-                raise ValueError(f"hand_heights must be (left, right), got shape {h.shape}")
-            self._heights = {s: (float(v) if np.isfinite(v) else None) for s, v in zip(SIDES, h, strict=True)}
+        or per side) or joint_velocities rad/s (14-D policy order or 12-D arms only); hand_positions
+        (2, 3) the (left, right) grasp frames in base_link, m (hand_positions(); the lift and travel
+        rules), a row with NaN where that arm's position is unknown."""
+        if hand_positions is not None:
+            h = np.asarray(hand_positions, dtype=float)
+            if h.shape != (2, 3):
+                raise ValueError(f"hand_positions must be (left, right) x (x, y, z), got shape {h.shape}")
+            self._hands = {s: (p.copy() if np.all(np.isfinite(p)) else None) for s, p in zip(SIDES, h, strict=True)}
         if now < self._last_now:  # clock went back (sim reset): restart the timers, keep the index
             self._start(self.index, now, self._last_reason)
             for det in self._grasp.values():
@@ -283,6 +299,7 @@ class SubtaskProgressTracker:
             timed_out=self._timed_out,
             last_advance_reason=self._last_reason,
             advances=len(self.history),
+            retries=self.retries,
         )
 
     @property
@@ -309,6 +326,26 @@ class SubtaskProgressTracker:
             self._timed_out = False
             return
         self._start(self.index + 1, now, reason)
+
+    def _travel(self, side: str) -> float | None:
+        """Table-plane distance of the hand from where "Pick up" ended (None: unknown)."""
+        start, hand = self._pick_xy[side], self._hands[side]
+        return None if start is None or hand is None else float(np.linalg.norm(hand[:2] - start))
+
+    def _back_to_pick(self, now: float, reason: str) -> str | None:
+        """Step back to the plan's last "Pick up" before the current subtask; returns None (no
+        advance) after doing so, or the reason unchanged when there is none to go back to."""
+        picks = [i for i in range(self.index) if _verb(self.plan.steps[i]) == PICK]
+        if not picks:
+            return reason  # nothing to retry: the old behaviour, advance
+        self.history.append((now, self.index, reason + ": back to " + repr(self.plan.steps[picks[-1]])))
+        self._start(picks[-1], now, reason)
+        self.retries += 1
+        return None
+
+    def _height(self, side: str) -> float | None:
+        p = self._hands[side]
+        return None if p is None else float(p[2])
 
     def _transport_side(self, side: str) -> bool:
         # Place starts with the object already in hand: the opening of the picking gripper counts.
@@ -347,14 +384,14 @@ class SubtaskProgressTracker:
                 since = sig.in_hand_since.get(side)
                 if kind == "object" and since is None:
                     since = sig.in_hand_since[side] = now - (held - cfg.grasp_hold_s)
-                    sig.grasp_height[side] = self._heights[side]
+                    sig.grasp_height[side] = self._height(side)
                 elif since is not None and not (det.closed and det.value >= cfg.empty_closed_below):
                     since = sig.in_hand_since[side] = None  # opened or closed on nothing: dropped
                     sig.grasp_height[side] = None
                 # once detected, the object stays in hand while the gripper stays closed on it: a
                 # slow drift of the reading (an object slipping or squeezed) is no reason to wait
                 if since is not None:
-                    h = self._heights[side]
+                    h = self._height(side)
                     if h is not None:  # the lift rule: the hand must have risen
                         if sig.grasp_height.get(side) is None:
                             sig.grasp_height[side] = h  # heights began after the detection
@@ -367,23 +404,37 @@ class SubtaskProgressTracker:
                     else:
                         lifted = "lifted"
                     self._active_side = side
+                    hand = self._hands[side]
+                    self._pick_xy[side] = None if hand is None else hand[:2].copy()
+                    self._held_object = True
                     return (
                         f"{side} gripper closed and held {now - since + cfg.grasp_hold_s:.2f} s at "
                         f"{det.value:.0f} (object in hand, {lifted})"
                     )
                 if kind == "empty" and not cfg.pick_requires_object:
                     self._active_side = side
+                    self._held_object = False  # nothing to drop
                     return f"{side} gripper fully closed for {held:.2f} s (no object detected)"
             return None
         if verb == PLACE:
             sides = [self._active_side] if self._active_side else list(SIDES)
             for side in sides:
+                det = self._grasp[side]
+                retry = cfg.retry_on_drop and self._held_object
+                if retry and self._active_side == side and det.grasp(now)[0] == "empty":
+                    return self._back_to_pick(now, f"{side} gripper closed on nothing during the place (object lost)")
                 since = sig.open_since.get(side)
                 if since is None or now - since < cfg.release_hold_s:
                     continue
                 if self._have_motion and not sig.moved:
                     continue  # opened without a transport: not a place
-                return f"{side} gripper opened after transport (open {now - since:.2f} s)"
+                travel = self._travel(side)
+                if retry and travel is not None and travel < cfg.place_min_travel_m:
+                    return self._back_to_pick(
+                        now, f"{side} gripper opened {100 * travel:.0f} cm from where it lifted the object (dropped)"
+                    )
+                moved = "" if travel is None else f", {100 * travel:.0f} cm from the pick"
+                return f"{side} gripper opened after transport (open {now - since:.2f} s{moved})"
             return None
         if verb:  # Move arm to / Push / Open / Close: motion then settling
             if sig.moved and sig.still_since is not None and now - sig.still_since >= cfg.settle_s:
