@@ -228,13 +228,15 @@ def test_subtask_timeline_annotated_vs_monitor(tmp_path, monkeypatch):
 
     smooth = synthetic.joint_trajectory
 
-    def grasping(t):  # the right gripper closes onto an object (stops at 40) and holds, as on a real pick
+    def grasping(t):  # the right gripper closes onto an object (stops at 40) and holds, then the arm lifts
         q = smooth(t)
-        q[:, 13] = np.clip(100.0 - 100.0 * (np.asarray(t) - 0.8), 40.0, 100.0)
+        t = np.asarray(t)
+        q[:, 13] = np.clip(100.0 - 100.0 * (t - 0.8), 40.0, 100.0)
+        q[:, 8] = np.clip(1.5 - 1.5 * (t - 2.5), 0.0, 1.5)  # shoulder pitch 1.5 -> 0 rad: the hand 11.9 cm up
         return q
 
     monkeypatch.setattr(synthetic, "joint_trajectory", grasping)
-    # 5 s: the monitor ends "Pick up" pick_lift_s (2 s) after the grasp it detects at ~1.9 s
+    # 5 s: the monitor ends "Pick up" once the hand has risen 10 cm after the grasp (at ~1.9 s)
     ep = write_synthetic_episode(tmp_path / "ep.mcap", duration_s=5.0, image_size=(32, 24))
     probe = evaluate_bag(ep.path, RampPolicy(), BagEvalConfig(fps=FPS, subtask_source="none"))
     T = probe.frames

@@ -15,9 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from atomvla_core.robot import LEFT_GRIPPER, RIGHT_GRIPPER
+from atomvla_core.robot.kinematics import R1LiteKinematics
 from atomvla_core.subtasks.annotate import sidecar_path
 from atomvla_core.subtasks.plan import PlanError, SubtaskPlan, make_plan
-from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker
+from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker, hand_positions
 from atomvla_core.subtasks.schema import Subtask
 
 
@@ -127,12 +128,14 @@ def monitor_timeline(
         vel[1:] = np.diff(state, axis=0) / np.diff(times_s)[:, None]
     t0 = float(times_s[0]) if T else 0.0
     tracker = SubtaskProgressTracker(plan, t0, config)
+    kin = R1LiteKinematics()  # hand positions, as the node computes them from the arm feedback
     index = np.zeros(T, dtype=np.int64)
     for k in range(T):
         st = tracker.update(
             float(times_s[k]),
             grippers=(float(state[k, LEFT_GRIPPER]), float(state[k, RIGHT_GRIPPER])),
             joint_velocities=vel[k],
+            hand_positions=hand_positions(kin, state[k]),
         )
         index[k] = st.index
     events = [{"time_s": float(t - t0), "from": int(i), "reason": r} for t, i, r in tracker.history]
