@@ -44,7 +44,7 @@ class SubtaskMonitorNode(Node):
             gripper_open_above=float(p["gripper_open_above"]),
             grasp_hold_s=float(p["grasp_hold_s"]),
             pick_lift_s=float(p["pick_lift_s"]),
-            pick_lift_m=float(p["pick_lift_m"]),
+            pick_lift_m=float(p["pick_lift_m"]) if float(p["pick_lift_m"]) >= 0 else None,
             retry_on_drop=bool(p["retry_on_drop"]),
             place_min_travel_m=float(p["place_min_travel_m"]),
             release_hold_s=float(p["release_hold_s"]),

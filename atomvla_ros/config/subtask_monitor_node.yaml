@@ -15,7 +15,7 @@ subtask_monitor_node:
     grasp_hold_s: 0.5
     # "Pick up" ends once the hand holding the object has risen this far above where it was at the
     # grasp (the hands' heights by FK of the arm feedback; the expert lifts 15 cm and its labels
-    # end "Pick up" at the top) ...
+    # end "Pick up" at the top; < 0: use only the clock below) ...
     pick_lift_m: 0.10
     # ... or, while no arm positions have arrived, this long after the grasp is detected. 0: at the grasp.
     pick_lift_s: 2.0

@@ -309,6 +309,14 @@ def test_hand_positions_are_checked_and_missing_ones_fall_back_to_the_clock() ->
             t += DT
             st = tr.update(t, grippers=(100.0, g), hand_positions=((0.5, 0.2, 1.0), (0.5, -0.2, float("nan"))))
     assert st.index == 1 and st.last_advance_reason.endswith("(object in hand, lifted)")
+    # pick_lift_m=None: the clock decides even with positions (the hand never rises here)
+    tr = SubtaskProgressTracker(PICK_PLACE, now=0.0, config=ProgressConfig(subtask_timeout_s=None, pick_lift_m=None))
+    t = 0.0
+    for g, secs in ((100.0, 1.0), (45.0, cfg.grasp_hold_s + cfg.pick_lift_s + 0.1)):
+        for _ in range(int(round(secs / DT))):
+            t += DT
+            st = tr.update(t, grippers=(100.0, g), hand_positions=((0.5, 0.2, 1.0), (0.5, -0.2, 0.8)))
+    assert st.index == 1 and st.last_advance_reason.endswith("(object in hand, lifted)")
 
 
 class Hands:

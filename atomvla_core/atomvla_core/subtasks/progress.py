@@ -55,7 +55,7 @@ class ProgressConfig:
     # grasp was detected, however long that takes (the expert lifts 15 cm), and pick_lift_s is not
     # used: a policy that grasped but had not lifted yet was handed "Place ..." by the timer alone,
     # with the cube on the table, and opened the gripper where it stood (held-out seeds 1005, 1017).
-    pick_lift_m: float = 0.10
+    pick_lift_m: float | None = 0.10  # None: the clock (pick_lift_s) even with hand positions
     # Drops during "Place ..." send the monitor back to "Pick up ..." (the plan's pick before it),
     # so the policy picks the object again instead of hovering over it until the episode ends:
     #  - the holding gripper closes on nothing (below empty_closed_below): the object slipped out;
@@ -81,7 +81,7 @@ class ProgressConfig:
             )
         if self.pick_lift_s < 0:
             raise ValueError(f"pick_lift_s={self.pick_lift_s}: use >= 0 s")
-        if not self.pick_lift_m >= 0:
+        if self.pick_lift_m is not None and not self.pick_lift_m >= 0:
             raise ValueError(f"pick_lift_m={self.pick_lift_m}: use >= 0 m")
         if not self.place_min_travel_m >= 0:
             raise ValueError(f"place_min_travel_m={self.place_min_travel_m}: use >= 0 m")
@@ -391,8 +391,8 @@ class SubtaskProgressTracker:
                 # once detected, the object stays in hand while the gripper stays closed on it: a
                 # slow drift of the reading (an object slipping or squeezed) is no reason to wait
                 if since is not None:
-                    h = self._height(side)
-                    if h is not None:  # the lift rule: the hand must have risen
+                    h = self._height(side) if cfg.pick_lift_m is not None else None
+                    if h is not None and cfg.pick_lift_m is not None:  # the lift rule: the hand must have risen
                         if sig.grasp_height.get(side) is None:
                             sig.grasp_height[side] = h  # heights began after the detection
                         risen = h - float(sig.grasp_height[side])  # type: ignore[arg-type]
