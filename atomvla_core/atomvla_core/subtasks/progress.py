@@ -391,12 +391,13 @@ class SubtaskProgressTracker:
                 # once detected, the object stays in hand while the gripper stays closed on it: a
                 # slow drift of the reading (an object slipping or squeezed) is no reason to wait
                 if since is not None:
-                    h = self._height(side) if cfg.pick_lift_m is not None else None
-                    if h is not None and cfg.pick_lift_m is not None:  # the lift rule: the hand must have risen
-                        if sig.grasp_height.get(side) is None:
-                            sig.grasp_height[side] = h  # heights began after the detection
-                        risen = h - float(sig.grasp_height[side])  # type: ignore[arg-type]
-                        if risen < cfg.pick_lift_m - 1e-9:
+                    h, lift_m = self._height(side), cfg.pick_lift_m
+                    if h is not None and lift_m is not None:  # the lift rule: the hand must have risen
+                        start = sig.grasp_height.get(side)
+                        if start is None:  # positions began after the detection
+                            start = sig.grasp_height[side] = h
+                        risen = h - start
+                        if risen < lift_m - 1e-9:
                             continue  # in hand, not lifted (yet)
                         lifted = f"lifted {100 * risen:.0f} cm"
                     elif now - since < cfg.pick_lift_s - 1e-9:
