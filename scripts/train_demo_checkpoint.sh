@@ -14,15 +14,16 @@
 # (--object-loss OBJ_WEIGHT: a training-only readout of where the bowl and the cube are, from the
 # head's context; stage 1 alone placed the cube near where it picked it up, not in the bowl), on
 # a fresh cosine schedule of OBJ_STEPS steps at OBJ_LR.
-# Stage 3 (the committed checkpoint): twice the demos. MORE_NONE more unperturbed layouts (seeds
+# Stage 3: twice the demos. MORE_NONE more unperturbed layouts (seeds
 # NONE..NONE+MORE_NONE-1) and MORE_POS more under `position` (seeds 500+POS..), all 700 exported
 # into a second dataset, then a warm start from stage 2 on it: MORE_STEPS cosine steps at MORE_LR
 # with the object loss (held-out 1000-1049: none 30/50 -> 34/50, position 28/50 -> 30/50).
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
-# ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3.
+# ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3, ~20 min collecting the
+# jittered demos, ~8 min export, ~40 min stage 5.
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
-# OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), NPROC (2),
-# WORK (runs/demo_data).
+# OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
+# (225), JITTER_POS (75), JITTER_STEPS (3000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -38,6 +39,9 @@ MORE_NONE=${MORE_NONE:-225}
 MORE_POS=${MORE_POS:-125}
 MORE_STEPS=${MORE_STEPS:-3000}
 MORE_LR=${MORE_LR:-3e-4}
+JITTER_NONE=${JITTER_NONE:-225}
+JITTER_POS=${JITTER_POS:-75}
+JITTER_STEPS=${JITTER_STEPS:-3000}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
 if [ $(( NONE + MORE_NONE )) -gt 500 ] || [ $(( POS + MORE_POS )) -gt 500 ]; then
@@ -72,7 +76,26 @@ wait
   --dataset "$WORK/dataset_all" --steps "$MORE_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint_objects" \
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_more" --overwrite
+# stage 5 (the committed checkpoint): JITTER_NONE + JITTER_POS demos of the same layouts (seeds
+# 0.. and 500..) with the grasp aimed off the cube (up to 1.5 cm and 45 deg), so the demos show
+# off-square grasps followed by the lift; stage 3's demos + these -> a third dataset; warm start
+# from stage 3, JITTER_STEPS cosine steps at MORE_LR with the object loss
+half=$(( JITTER_NONE / 2 ))
+J="--grasp-jitter-m 0.015 --grasp-jitter-deg 45"
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 $J --out "$WORK/demos_jitter" &
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( JITTER_NONE - half )) --seed "$half" $J --out "$WORK/demos_jitter"
+  if [ "$JITTER_POS" -gt 0 ]; then
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$JITTER_POS" --seed 500 --perturbation position $J --out "$WORK/demos_jitter"
+  fi; }
+wait
+rm -rf "$WORK/mix" && mkdir -p "$WORK/mix"
+for f in "$WORK"/demos/*.mcap "$WORK"/demos/*.subtasks.json "$WORK"/demos_jitter/*; do ln -s "$(realpath "$f")" "$WORK/mix/"; done
+.venv/bin/atomvla dataset export "$WORK/mix" --cameras head --out "$WORK/dataset_jitter" --overwrite
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset_jitter" --steps "$JITTER_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
+  --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint_more" \
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_jitter" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-cp -r "$WORK/checkpoint_more"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+cp -r "$WORK/checkpoint_jitter"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
 echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"
