@@ -91,9 +91,10 @@ class Person:
     def hand(self) -> np.ndarray:
         return self.kin.pose(f"{self.info['arm']}_grasp", self.q)
 
-    def go(self, xyz, yaw: float, tol: float = 0.004, timeout: float = 60.0) -> None:
+    def go(self, xyz, yaw: float, tol: float = 0.004, timeout: float = 120.0) -> None:
         """Jog the hand (pointing down) to xyz with the gripper's heading `yaw`: turn first, then
-        x/y, then z; one key per look, as a person taps and holds."""
+        x/y, then z; one key per look, as a person taps and holds. The timeout is generous: under a
+        full suite on 2 cores each key round trip slows and one approach ran out of 60 s."""
         from atomvla_core.robot.kinematics import grasp_pose
 
         goal = grasp_pose(xyz, np.pi / 2, yaw)
