@@ -146,11 +146,7 @@ class SubtaskMonitorNode(Node):
             if self.tracker is None:
                 return
             vel = self.joint_vel if np.all(np.isfinite(self.joint_vel)) else None
-            q = np.nan_to_num(self.joint_pos, nan=0.0)  # grippers do not move the grasp frames
-            hands = hand_positions(self.kinematics, q)
-            for i, side in enumerate(SIDES):  # an arm without position feedback yet: unknown
-                if not np.all(np.isfinite(self.joint_pos[arm_slice(side)])):
-                    hands[i] = np.nan
+            hands = hand_positions(self.kinematics, self.joint_pos)  # NaN rows: no feedback from that arm yet
             try:
                 st = self.tracker.update(
                     self._now(), grippers=tuple(self.grippers), joint_velocities=vel, hand_positions=hands

@@ -382,3 +382,14 @@ def test_without_hand_positions_a_release_is_a_place_as_before() -> None:
     s.run(0.5, 45, 0.5)
     st = s.run(0.6, 100, 0.0)
     assert st.done and st.retries == 0 and st.last_advance_reason.endswith("s)")
+
+
+def test_hand_positions_mark_an_arm_without_feedback_unknown() -> None:
+    from atomvla_core.robot.kinematics import R1LiteKinematics
+    from atomvla_core.subtasks.progress import hand_positions
+
+    q = np.zeros(14)
+    q[7:13] = np.nan  # the right arm has not reported yet
+    h = hand_positions(R1LiteKinematics(), q)
+    assert np.all(np.isfinite(h[0])) and np.all(np.isnan(h[1]))
+    assert h[0, 2] > 0.5  # the left hand at its FK height

@@ -193,10 +193,17 @@ def _verb(instruction: str) -> str:
 
 
 def hand_positions(kinematics, q14: np.ndarray) -> np.ndarray:
-    """(2, 3): the (left, right) grasp frames' positions in base_link for the 14-D joints."""
+    """(2, 3): the (left, right) grasp frames' positions in base_link for the 14-D joints; a row of
+    NaN for an arm whose joints are not all finite (no feedback yet)."""
     from atomvla_core.robot.kinematics import GRASP_FRAMES
 
-    return np.array([kinematics.pose(GRASP_FRAMES[s], q14)[:3, 3] for s in SIDES])
+    q = np.asarray(q14, dtype=float)
+    finite = np.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)  # grippers do not move the grasp frames
+    out = np.array([kinematics.pose(GRASP_FRAMES[s], finite)[:3, 3] for s in SIDES])
+    for i, s in enumerate(SIDES):
+        if not np.all(np.isfinite(q[arm_slice(s)])):
+            out[i] = np.nan
+    return out
 
 
 class SubtaskProgressTracker:
