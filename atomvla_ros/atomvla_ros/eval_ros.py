@@ -72,6 +72,7 @@ def run_eval_ros(
 
     from . import topics
     from .conversions import stamp_to_sec
+    from .latest_reader import LatestReader
 
     if not Path(checkpoint).is_dir():
         raise EvalInputError(f"--checkpoint {checkpoint}: directory not found")
@@ -171,8 +172,11 @@ def run_eval_ros(
 
         def on_diag(msg: DiagnosticArray) -> None:
             for s in msg.status:
-                if s.name.startswith("policy_node") and st["log"] is not None:
-                    st["policy_status"] = s.message  # why it is not inferring, when it is not
+                if s.name.startswith("policy_node"):
+                    # its latency breakdown (frame age at start, inference, camera -> chunk), last seen
+                    st["policy_diag"] = {kv.key: kv.value for kv in s.values if "latency" in kv.key or "_p" in kv.key}
+                    if st["log"] is not None:
+                        st["policy_status"] = s.message  # why it is not inferring, when it is not
                 if not s.name.startswith("streamer_node"):
                     continue
                 vals = {kv.key: kv.value for kv in s.values}
@@ -187,17 +191,27 @@ def run_eval_ros(
         node.create_subscription(PoseArray, topics.SIM_OBJECT_POSES, on_poses, topics.RELIABLE_QOS)
         node.create_subscription(JointTrajectory, topics.ACTION_CHUNK, on_chunk, topics.RELIABLE_QOS)
         node.create_subscription(CompressedImage, topics.CAMERA_TOPICS["head"], on_head, topics.VENDOR_QOS)
+        # feedback (400 Hz) and commands (100 Hz) are taken at 100 Hz, newest sample only: the
+        # observer must not take CPU from the graph it measures (atomvla_ros.latest_reader)
+        reader = LatestReader(node)
+        joint_topics = []
         for s in SIDES:
-            a, g = arm_slice(s), gripper_index(s)
-            q = topics.VENDOR_QOS
-            node.create_subscription(JointState, topics.feedback_arm(s), lambda m, a=a: on_feedback(a, m), q)
-            node.create_subscription(
-                JointState, topics.feedback_gripper(s), lambda m, g=g: on_feedback(slice(g, g + 1), m), q
-            )
-            node.create_subscription(JointState, topics.command_arm(s), lambda m, a=a: on_command(a, m), q)
-            node.create_subscription(
-                JointState, topics.command_gripper(s), lambda m, g=g: on_command(slice(g, g + 1), m), q
-            )
+            a, g = arm_slice(s), slice(gripper_index(s), gripper_index(s) + 1)
+            joint_topics += [
+                (topics.feedback_arm(s), a, on_feedback),
+                (topics.feedback_gripper(s), g, on_feedback),
+                (topics.command_arm(s), a, on_command),
+                (topics.command_gripper(s), g, on_command),
+            ]
+        for topic, _, _ in joint_topics:
+            reader.subscribe(topic, JointState, topic, topics.VENDOR_QOS)
+
+        def take_joints() -> None:
+            for topic, idx, handler in joint_topics:
+                if (m := reader.take(topic)) is not None:
+                    handler(idx, m)
+
+        node.create_timer(0.01, take_joints)
 
         cli_params = node.create_client(SetParameters, "/sim_robot_node/set_parameters")
         cli_sim = node.create_client(Trigger, "/sim/reset")
@@ -336,6 +350,7 @@ def run_eval_ros(
         "exit_codes": codes,
         "config": config_dict(cfg),
         "nodes": [s.name for s in specs],
+        "policy_node_diagnostics": st.get("policy_diag", {}),
     }
     return make_result(cfg, episodes, checkpoint, ros)
 

@@ -5,9 +5,12 @@
 
 Inference runs in one worker thread, so the executor keeps taking messages; when to start the
 next inference comes from atomvla_core.runtime.inference_scheduler (measured latency, so the new
-chunk lands before the current one runs out). Stale frames are not used. A model error is
-logged and counted, and the node keeps running: with no new chunk, the streamer's watchdog
-brings the robot to a hold.
+chunk lands before the current one runs out). A camera set arriving within `fresh_frame_lead_s`
+of that deadline starts the inference at once, so chunks come from fresh frames. Joint feedback is
+not dispatched per message: the newest sample of each feedback topic is taken when an inference
+starts (atomvla_ros.latest_reader). Stale frames are not used. A model error is logged and
+counted, and the node keeps running: with no new chunk, the streamer's watchdog brings the robot
+to a hold.
 
 Service ~/reset (std_srvs/Trigger): a new episode (`atomvla eval ros`). The chunk of an inference
 in flight is dropped, frames/state/instruction/subtask are forgotten (frames stamped before the
@@ -31,12 +34,13 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from atomvla_core.robot import SIDES, arm_slice, gripper_index
+from atomvla_core.robot import arm_slice, gripper_index
 from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
 from atomvla_core.runtime.observation import Observation, ObservationBuffer
 
 from . import topics
 from .conversions import chunk_to_msg, diagnostic_status, image_to_numpy, stamp_to_sec
+from .latest_reader import JointFeedbackReader
 from .node_main import run_node
 from .params import declare_defaults
 
@@ -80,7 +84,12 @@ class PolicyNode(Node):
         self.last_error = ""
         self.last_wait = ""
         self._last_obs_stamp: float | None = None
+        self._seen_stamp: float | None = None  # newest camera set at the previous tick
+        self.frame_lead = float(p["fresh_frame_lead_s"])
+        if self.frame_lead < 0:
+            raise ValueError(f"fresh_frame_lead_s must be >= 0 (0 = start at the deadline only), got {self.frame_lead}")
         self._chunk_age: list[float] = []
+        self._frame_age: list[float] = []
         self._episode = 0  # bumped by ~/reset: an inference started before it publishes nothing
 
         self.chunk_pub = self.create_publisher(JointTrajectory, topics.ACTION_CHUNK, topics.RELIABLE_QOS)
@@ -89,13 +98,9 @@ class PolicyNode(Node):
             self.create_subscription(
                 Image, topics.camera_image(cam), lambda m, c=cam: self._on_image(c, m), topics.RELIABLE_QOS
             )
-        for side in SIDES:
-            self.create_subscription(
-                JointState, topics.feedback_arm(side), lambda m, s=side: self._on_arm(s, m), topics.VENDOR_QOS
-            )
-            self.create_subscription(
-                JointState, topics.feedback_gripper(side), lambda m, s=side: self._on_gripper(s, m), topics.VENDOR_QOS
-            )
+        # joint state is taken when an inference is about to start (newest sample only): the
+        # vendor's 400 Hz feedback would otherwise cost this process CPU the model needs
+        self._feedback_reader = JointFeedbackReader(self)
         self.create_subscription(String, topics.INSTRUCTION, self._on_instruction, topics.LATCHED_QOS)
         self.create_subscription(String, topics.SUBTASK, self._on_subtask, topics.LATCHED_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -173,13 +178,22 @@ class PolicyNode(Node):
     def _tick(self) -> None:
         now = self._now()
         with self._lock:
-            if not self.sched.should_start(now):
+            newest = self.obs.newest_stamp
+            fresh, self._seen_stamp = newest is not None and newest != self._seen_stamp, newest
+            # a camera set that just arrived may start the inference up to one frame period before
+            # the deadline: the chunk then comes from a fresh frame rather than one up to a period old
+            if not self.sched.should_start(now, lead=self.frame_lead if fresh else 0.0):
                 return
+        # only this timer starts inferences, so the decision still holds
+        self._feedback_reader.take_feedback(self._on_arm, self._on_gripper)
+        with self._lock:
             obs = self.obs.snapshot(now, newer_than=self._last_obs_stamp)
             if isinstance(obs, str):
                 self.last_wait = obs
                 return
             self.last_wait = ""
+            self._frame_age.append(now - obs.stamp)  # camera stamp -> inference start
+            del self._frame_age[:-200]
             self._last_obs_stamp = obs.stamp
             self.sched.started(now)
             episode = self._episode
@@ -225,6 +239,8 @@ class PolicyNode(Node):
             if self._chunk_age:
                 values["obs_to_chunk_p50"] = f"{np.median(self._chunk_age) * 1e3:.1f} ms"
                 values["obs_to_chunk_p90"] = f"{np.quantile(self._chunk_age, 0.9) * 1e3:.1f} ms"
+            if self._frame_age:  # obs_to_chunk = frame age at the start + latency (inference) + transport
+                values["frame_age_at_start_p50"] = f"{np.median(self._frame_age) * 1e3:.1f} ms"
             wait, err = self.last_wait, self.last_error
         level = (
             DiagnosticStatus.ERROR
@@ -240,6 +256,7 @@ class PolicyNode(Node):
 
     def destroy_node(self) -> None:
         self._worker.shutdown(wait=True, cancel_futures=True)
+        self._feedback_reader.destroy()
         super().destroy_node()
 
 

@@ -9,8 +9,10 @@ before a chunk: the streamer starts once feedback of both arms and grippers has 
 the measured pose, and nothing is published until then.
 
 Executor: single-threaded (atomvla_ros.node_main explains why: this rclpy's MultiThreadedExecutor
-starves a 100 Hz timer under the vendor feedback rate). Callbacks are microseconds long, so the
-control timer keeps its period; the lock guards the streamer should a caller add threads.
+starves a 100 Hz timer under the vendor feedback rate). Feedback is not dispatched per message: each
+control cycle takes the newest sample of the four feedback topics (atomvla_ros.latest_reader), so
+the cycle's work is bounded whatever the vendor's rate; the lock guards the streamer should a
+caller add threads.
 
 Service ~/enable (std_srvs/SetBool), for episode resets (`atomvla eval ros`): false stops
 publishing commands at once and answers with the final status of the episode's streamer (JSON);
@@ -47,6 +49,7 @@ from atomvla_core.robot import SIDES, arm_slice, gripper_index, load_joint_limit
 
 from . import topics
 from .conversions import diagnostic_status, joint_state, msg_to_chunk, sec_to_stamp, stamp_to_sec
+from .latest_reader import JointFeedbackReader
 from .node_main import run_node
 from atomvla_core.runtime.realtime import apply_realtime, parse_cpus, scheduling_summary
 
@@ -129,13 +132,9 @@ class StreamerNode(Node):
         self._pub_arm = {s: self.create_publisher(JointState, out(topics.command_arm(s)), q) for s in SIDES}
         self._pub_grip = {s: self.create_publisher(JointState, out(topics.command_gripper(s)), q) for s in SIDES}
         self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
-        for s in SIDES:
-            self.create_subscription(
-                JointState, topics.feedback_arm(s), lambda m, s=s: self._on_arm(s, m), q, callback_group=io
-            )
-            self.create_subscription(
-                JointState, topics.feedback_gripper(s), lambda m, s=s: self._on_gripper(s, m), q, callback_group=io
-            )
+        # feedback is taken by the control cycle (newest sample only): the cycle's work does not
+        # grow with the vendor's feedback rate (atomvla_ros.latest_reader)
+        self._feedback_reader = JointFeedbackReader(self, q)
         self.create_subscription(
             JointTrajectory, topics.ACTION_CHUNK, self._on_chunk, topics.RELIABLE_QOS, callback_group=io
         )
@@ -161,7 +160,7 @@ class StreamerNode(Node):
             self._last_warn[key] = t
             self.get_logger().warning(text)
 
-    # ---- inputs (io group)
+    # ---- inputs (io group; feedback is taken at the start of each control cycle)
     def _on_arm(self, side: str, msg: JointState) -> None:
         q = np.asarray(msg.position, dtype=float)
         if q.size < 6 or not np.all(np.isfinite(q[:6])):
@@ -276,6 +275,7 @@ class StreamerNode(Node):
     def _on_cycle(self) -> None:
         t0 = time.monotonic()
         now = self._now()
+        self._feedback_reader.take_feedback(self._on_arm, self._on_gripper)
         with self._lock:
             if not self._enabled:
                 return
@@ -353,6 +353,10 @@ class StreamerNode(Node):
             )
         ]
         self._pub_diag.publish(msg)
+
+    def destroy_node(self) -> None:
+        self._feedback_reader.destroy()
+        super().destroy_node()
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -27,6 +27,7 @@ from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracke
 
 from . import topics
 from .conversions import diagnostic_status
+from .latest_reader import JointFeedbackReader
 from .node_main import run_node
 from .params import declare_defaults
 
@@ -62,6 +63,9 @@ class SubtaskMonitorNode(Node):
                 LLMClientConfig(base_url=str(p["llm_base_url"]), model=str(p["llm_model"]))
             )
         self.tracker: SubtaskProgressTracker | None = None
+        # a new plan starts its tracker at the next update: the planner may finish before a node on
+        # sim time has its first /clock (now = 0), and a tracker started at 0 would time out at once
+        self._new_plan: SubtaskPlan | None = None
         self.instruction = ""
         self.plan_error = ""
         self.published = ""
@@ -78,13 +82,8 @@ class SubtaskMonitorNode(Node):
         self.subtask_pub = self.create_publisher(String, topics.SUBTASK, topics.LATCHED_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, topics.DIAGNOSTICS_QOS)
         self.create_subscription(String, topics.INSTRUCTION, self._on_instruction, topics.LATCHED_QOS)
-        for i, side in enumerate(SIDES):
-            self.create_subscription(
-                JointState, topics.feedback_arm(side), lambda m, i=i: self._on_arm(i, m), topics.VENDOR_QOS
-            )
-            self.create_subscription(
-                JointState, topics.feedback_gripper(side), lambda m, i=i: self._on_gripper(i, m), topics.VENDOR_QOS
-            )
+        # feedback is taken at each update (newest sample only), not dispatched at the vendor's rate
+        self._feedback_reader = JointFeedbackReader(self)
         self.create_service(Trigger, "~/reset", self._srv_reset)
         self.create_service(Trigger, "~/advance", self._srv_advance)
         self.create_timer(1.0 / float(p["update_rate_hz"]), self._update)
@@ -113,18 +112,18 @@ class SubtaskMonitorNode(Node):
         except PlanError as e:
             with self._lock:
                 self.plan_error = str(e)
-                self.tracker = None
+                self.tracker = self._new_plan = None
             self.get_logger().error(f"no subtask plan: {e}")
             return
         with self._lock:
             if text != self.instruction:
                 return  # a newer instruction arrived while planning
             self.plan_error = ""
-            self.tracker = SubtaskProgressTracker(plan, self._now(), self.progress_config)
+            self._new_plan = plan
         self.get_logger().info(f"plan ({plan.source}): {list(plan.steps)}")
 
-    def _on_arm(self, i: int, msg: JointState) -> None:
-        sl = arm_slice(SIDES[i])
+    def _on_arm(self, side: str, msg: JointState) -> None:
+        i, sl = SIDES.index(side), arm_slice(side)
         if len(msg.position) >= 6 and np.all(np.isfinite(msg.position[:6])):
             self.joint_pos[sl] = msg.position[:6]
         else:
@@ -134,7 +133,8 @@ class SubtaskMonitorNode(Node):
         else:
             self.counts["arm_feedback_without_velocity"] += 1
 
-    def _on_gripper(self, i: int, msg: JointState) -> None:
+    def _on_gripper(self, side: str, msg: JointState) -> None:
+        i = SIDES.index(side)
         if len(msg.position) >= 1 and np.isfinite(msg.position[0]):
             self.grippers[i] = float(msg.position[0])
         else:
@@ -142,7 +142,13 @@ class SubtaskMonitorNode(Node):
 
     # ---- progress
     def _update(self) -> None:
+        self._feedback_reader.take_feedback(self._on_arm, self._on_gripper)
         with self._lock:
+            if self._new_plan is not None:  # this timer runs on the node's clock, so it is running
+                self.tracker, self._new_plan = (
+                    SubtaskProgressTracker(self._new_plan, self._now(), self.progress_config),
+                    None,
+                )
             if self.tracker is None:
                 return
             vel = self.joint_vel if np.all(np.isfinite(self.joint_vel)) else None
@@ -208,6 +214,7 @@ class SubtaskMonitorNode(Node):
 
     def destroy_node(self) -> None:
         self._planner.shutdown(wait=False, cancel_futures=True)
+        self._feedback_reader.destroy()
         super().destroy_node()
 
 

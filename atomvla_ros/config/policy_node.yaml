@@ -20,6 +20,14 @@ policy_node:
     margin_s: 0.05
     initial_latency_s: 0.3
     scheduler_period_s: 0.005
+    # Start on a fresh frame: when a camera set arrives within this long before the deadline, start
+    # the inference on it at once instead of waiting for the deadline and using a set up to one
+    # camera period old. One camera period (1 / 15 Hz = 0.067) catches every set; 0 = start only at
+    # the deadline. Off by default, because it did not raise success: in `eval ros` (seeds
+    # 1000-1019, rtf 0.5, 2 cores) 0.067 cut camera-to-chunk p50 from 106 to 56 ms (frame age at the
+    # start 50 -> 14 ms) yet scored 16/20 against the default's 19/20 (4 seeds lost, 1 gained:
+    # McNemar p = 0.38, not significant; all 4 timed out while placing). Open question.
+    fresh_frame_lead_s: 0.0
     # Inputs: cameras (camera_node's names), staleness limits.
     cameras: [head, wrist_left, wrist_right]
     max_frame_age_s: 0.5

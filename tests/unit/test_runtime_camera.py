@@ -115,6 +115,19 @@ def test_an_older_set_completing_late_does_not_replace_a_newer_one():
     b.add_image("wrist_left", 1.0, img)  # completes the 1.0 set after the 2.0 one
     b.set_state(np.zeros(14), now=2.0)
     assert b.snapshot(2.1).stamp == 2.0
+    assert b.newest_stamp == 2.0  # what policy_node compares to tell a new set arrived
+
+
+def test_newest_stamp_is_none_until_a_set_is_complete_and_after_clear():
+    b = ObservationBuffer(("head", "wrist_left"))
+    img = np.zeros((2, 2, 3), np.uint8)
+    assert b.newest_stamp is None
+    b.add_image("head", 1.0, img)
+    assert b.newest_stamp is None  # half a set
+    b.add_image("wrist_left", 1.0, img)
+    assert b.newest_stamp == 1.0
+    b.clear(not_before=2.0)
+    assert b.newest_stamp is None
 
 
 def test_clear_forgets_the_episode_and_ignores_frames_rendered_before_the_reset():

@@ -90,3 +90,67 @@ def test_reset_starts_a_new_timeline_but_keeps_latency_and_the_inference_in_flig
     s.finished(0.7, None)  # its chunk was dropped (previous episode)
     assert s.should_start(0.71)  # no timeline, no min-steps wait: start at once
     assert s.latency_estimate() == pytest.approx(0.2)
+
+
+def simulate_frames(
+    latencies: list[float], cfg: SchedulerConfig, frame_period: float, phase: float, lead: bool, tick: float = 0.005
+) -> tuple[InferenceScheduler, list[tuple[float, bool]]]:
+    """As simulate(), with camera frames every frame_period (first at `phase`): each inference uses
+    the newest frame (the chunk is stamped with the frame's time). lead: pass lead=frame_period
+    when a frame arrived since the previous tick (what policy_node does). Returns the scheduler and
+    (frame age at start, started before the deadline) per inference."""
+    s = InferenceScheduler(cfg)
+    now, i, done_at, obs, seen = 0.0, 0, None, None, None
+    starts: list[tuple[float, bool]] = []
+    while i < len(latencies) or s.busy:
+        newest = phase + frame_period * ((now - phase) // frame_period) if now >= phase else None
+        if s.busy and now >= done_at:
+            s.finished(now, obs)
+        fresh = newest is not None and newest != seen
+        seen = newest
+        if not s.busy and i < len(latencies) and newest is not None:
+            if s.should_start(now, lead=frame_period if (lead and fresh) else 0.0):
+                starts.append((now - newest, not s.should_start(now)))
+                s.started(now)
+                obs, done_at = newest, now + latencies[i]
+                i += 1
+        now = round(now + tick, 9)
+    return s, starts
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(0.01, 0.2), min_size=5, max_size=25),
+    st.floats(1 / 30, 1 / 10),
+    st.floats(0.0, 0.1),
+)
+def test_starting_on_a_fresh_frame_uses_it_and_never_starves(raw, period, phase):
+    # Latencies within what was seen (as above), so neither variant may starve; a chunk must now
+    # also cover the frame's age: L + frame_period + L <= (N - 1) * dt - margin.
+    lat: list[float] = []
+    for x in raw:
+        lat.append(min(x, max(lat) if lat else 0.2))
+    cfg = SchedulerConfig(horizon=10, dt=1 / 15, min_steps_between=3, margin=0.02, initial_latency=0.2)
+    tick = 0.005
+    s_lead, starts_lead = simulate_frames(lat, cfg, period, phase, lead=True, tick=tick)
+    s_plain, starts_plain = simulate_frames(lat, cfg, period, phase, lead=False, tick=tick)
+    assert s_lead.chunks == s_plain.chunks == len(lat)
+    assert s_lead.starvations == 0 and s_plain.starvations == 0
+    early = [age for age, before_deadline in starts_lead if before_deadline]
+    assert all(age <= tick + 1e-9 for age in early), "a start before the deadline must use the frame just arrived"
+    assert not any(before for _, before in starts_plain)
+
+
+def test_fresh_frame_start_cuts_the_frame_age():
+    # 15 Hz camera, 15 Hz chunk steps, 50 ms inference: at the deadline the newest frame is on
+    # average half a frame old; starting on the frame that arrives within a frame of the deadline
+    # uses it at once.
+    cfg = SchedulerConfig(horizon=10, dt=1 / 15, min_steps_between=3, margin=0.02, initial_latency=0.05)
+    lat = [0.05] * 40
+    _, plain = simulate_frames(lat, cfg, 1 / 15, 0.013, lead=False)
+    _, lead = simulate_frames(lat, cfg, 1 / 15, 0.013, lead=True)
+    mean = lambda xs: sum(a for a, _ in xs) / len(xs)  # noqa: E731
+    assert mean(plain) > 0.02
+    assert mean(lead[1:]) <= 0.005 + 1e-9  # the first start has no deadline to lead
+    with pytest.raises(ValueError, match="lead"):
+        InferenceScheduler(cfg).should_start(0.0, lead=-0.1)

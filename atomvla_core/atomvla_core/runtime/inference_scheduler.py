@@ -86,7 +86,13 @@ class InferenceScheduler:
         self._chunk_end = None
 
     # -- decisions
-    def should_start(self, now: float) -> bool:
+    def should_start(self, now: float, lead: float = 0.0) -> bool:
+        """Start an inference now? `lead` >= 0 allows starting up to that long before the deadline:
+        a caller whose camera frames arrive every T seconds passes lead=T when a new frame has just
+        arrived, so the inference runs on a fresh frame instead of waiting for the deadline and
+        using one up to T old (a chunk that lands early costs nothing)."""
+        if lead < 0:
+            raise ValueError(f"lead must be >= 0, got {lead}")
         if self.busy:
             return False
         if (
@@ -94,7 +100,7 @@ class InferenceScheduler:
             and now - self._last_start < self.config.min_steps_between * self.config.dt - 1e-9
         ):
             return False
-        return now >= self.next_start_time()
+        return now >= self.next_start_time() - lead
 
     def started(self, now: float) -> None:
         self._busy_since = now

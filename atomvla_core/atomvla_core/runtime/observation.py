@@ -66,6 +66,11 @@ class ObservationBuffer:
         while len(self._sets) > self._keep:
             self._sets.popitem(last=False)
 
+    @property
+    def newest_stamp(self) -> float | None:
+        """Stamp of the newest complete camera set (None: none yet)."""
+        return None if self._complete is None else self._complete[0]
+
     def set_state(self, state: np.ndarray, now: float) -> None:
         state = np.asarray(state, dtype=float)
         if state.shape != (ACTION_DIM,) or not np.all(np.isfinite(state)):
