@@ -183,6 +183,22 @@ keys = st.sampled_from(sorted(JOG_KEYS) + ["g", "\t", "-", "=", "h", "p"])
 # CI found this one: home interrupted by a jog while the joint-space move bowed 0.6 mm above the
 # box; the jog goal then started outside it
 @example(first=("u", 14), presses=[("K", 6), ("h", 3), ("I", 1)], fast=True)
+# and this one: home from a raised, turned hand; the joint-space path bowed 2.4 cm above the box
+# (home / ready are joint-space moves: the box bounds jogs, JogConfig.box_overshoot_m)
+@example(first=("u", 10), presses=[("J", 19), ("J", 40), ("h", 1)], fast=True)
+# and these two (a full run's random draw): a jog that took over from home while its path bowed
+# 2 cm past the box front; the wrist braking less than its limit needed because the arm's
+# acceleration budget was scaled down for a faster-changing joint (jogger._slew)
+@example(
+    first=("J", 24), presses=[("l", 18), ("o", 17), ("l", 18), ("l", 38), ("h", 9), ("h", 19), ("I", 1)], fast=True
+)
+@example(
+    first=("J", 6),
+    presses=[("U", 24), ("J", 4), ("O", 12), ("g", 39), ("l", 31), ("I", 9), ("l", 17), ("K", 11), ("o", 3), ("L", 33)]
+    + [("L", 5), ("o", 19), ("p", 2), ("l", 31), ("g", 40), ("J", 6), ("J", 14), ("p", 9), ("l", 39), ("U", 23)]
+    + [("h", 20), ("l", 31), ("U", 24), ("L", 17)],
+    fast=True,
+)
 def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fast):
     presses = [first, *presses]  # at least one held jog key: every example moves an arm
     jog = CartesianJogger(home_position())
@@ -192,14 +208,17 @@ def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fas
     amax = CFG.limit_fraction * LIM.max_acceleration
     lo, hi = np.asarray(CFG.workspace_min), np.asarray(CFG.workspace_max)
     t, qs, goals = 0.0, [jog.q.copy()], []
+    joint_move = [[False, False]]  # per step and side: on a home / ready move
     for key, repeats in presses:
         for _ in range(repeats):  # a held key: a press every 2 steps
             jog.press(decode_key(key), t)
             for _ in range(2):
+                joint_move.append([jog.in_joint_move(s) for s in ("left", "right")])
                 qs.append(jog.step(t))
                 goals.append([jog.goal[s][:3, 3].copy() for s in ("left", "right")])
                 t += DT
     for _ in range(60):
+        joint_move.append([jog.in_joint_move(s) for s in ("left", "right")])
         qs.append(jog.step(t))
         t += DT
     q = np.asarray(qs)
@@ -214,10 +233,20 @@ def test_no_key_sequence_breaks_the_limits_or_leaves_the_box(first, presses, fas
         lo_s, hi_s = np.minimum(lo, start), np.maximum(hi, start)
         # the goal: inside the box (or no further out than where the hand started) exactly
         assert np.all(goals[:, i] >= lo_s - 1e-9) and np.all(goals[:, i] <= hi_s + 1e-9)
-        # the commanded hand: within the documented overshoot of the box
-        hands = np.array([KIN.pose(f"{side}_grasp", qi)[:3, 3] for qi in q[::2]])
+        # the commanded hand, while jogging: within the documented overshoot of the box, or of
+        # where the jog took over (a home / ready move is joint space, bounded by the joint limits
+        # checked above; it may bow out of the box, and a jog that interrupts it pulls the hand back)
+        moving_jointwise = np.asarray(joint_move)[:, i]
         tol = CFG.box_overshoot_m
-        assert np.all(hands >= lo_s - tol) and np.all(hands <= hi_s + tol)
+        lo_k, hi_k = lo_s, hi_s
+        for k in range(1, len(q)):
+            if moving_jointwise[k]:
+                continue
+            if moving_jointwise[k - 1]:  # the jog took over from a joint move at q[k - 1]
+                took_over = KIN.pose(f"{side}_grasp", q[k - 1])[:3, 3]
+                lo_k, hi_k = np.minimum(lo_s, took_over), np.maximum(hi_s, took_over)
+            hand = KIN.pose(f"{side}_grasp", q[k])[:3, 3]
+            assert np.all(hand >= lo_k - tol) and np.all(hand <= hi_k + tol), (k, hand)
     # the example exercised the jogger: the arms moved
     assert np.abs(v[:, :6]).max() + np.abs(v[:, 7:13]).max() > 0.05
 

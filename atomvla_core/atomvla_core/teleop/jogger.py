@@ -60,7 +60,10 @@ class JogConfig:
     workspace_max: tuple[float, float, float] = (0.80, 0.60, 1.30)
     # The goal never leaves the box; the commanded hand, which brakes within the joint
     # acceleration limits when the goal turns, may pass it by this much (at the fastest speed
-    # scale; tests/unit/test_teleop_jogger.py checks it).
+    # scale; tests/unit/test_teleop_jogger.py checks it). The box bounds Cartesian jogs: home and
+    # ready are joint-space moves to fixed poses inside it, bounded by the joint limits, and their
+    # path may bow out of the box (measured: 2.4 cm above it, home from a raised, turned hand); a
+    # jog that interrupts one starts from the hand clipped into the box.
     box_overshoot_m: float = 0.02
     limit_fraction: float = 0.5  # of the joint velocity / acceleration limits
     position_margin: float = 0.05  # rad inside the joint position limits (the streamer's margin)
@@ -235,6 +238,10 @@ class CartesianJogger:
             self._ready.update(solve_ready_poses(self.kin, self.cfg, self.home, sides=(side,)))
         return self._ready[side]
 
+    def in_joint_move(self, side: Side) -> bool:
+        """Is `side` on a home / ready move (joint space, not bounded by the workspace box)?"""
+        return self._homing[side]
+
     def ready_poses(self) -> dict[str, np.ndarray | None]:
         return {s: self.ready_pose(s) for s in SIDES}
 
@@ -357,18 +364,21 @@ class CartesianJogger:
         # (braking_speed is the continuous-time inverse; a stop in whole steps runs up to a dt^2 / 8
         # further, so that much is kept back)
         slack = self._amax * dt * dt / 8.0
-        v_want = np.clip(
-            v_want,
-            -braking_speed(self.q - self._lo - slack, self._amax, dt),
-            braking_speed(self._hi - self.q - slack, self._amax, dt),
-        )
+        v_lo = -braking_speed(self.q - self._lo - slack, self._amax, dt)
+        v_hi = braking_speed(self._hi - self.q - slack, self._amax, dt)
+        v_want = np.clip(v_want, v_lo, v_hi)
         dv = v_want - self.v
         for side in SIDES:
             sl = arm_slice(side)
             over = np.abs(dv[sl]) / (self._amax[sl] * dt)
             if over.max() > 1.0:
                 dv[sl] /= over.max()
-        v_new = self.v + np.clip(dv, -self._amax * dt, self._amax * dt)
+        amax_dt = self._amax * dt
+        v_new = self.v + np.clip(dv, -amax_dt, amax_dt)
+        # the arm-wide scaling above shares the acceleration budget out, which can leave a joint
+        # near its position limit braking less than it must (another joint needing a larger
+        # change): that joint brakes on its own, the limit before the straight joint-space path
+        v_new = np.clip(np.clip(v_new, v_lo, v_hi), self.v - amax_dt, self.v + amax_dt)
         # within the kept-back slack of the goal and slow: land on it (|dv| <= 5/8 a dt now, and
         # <= a dt / 8 when stopping next step), so a goal on a limit (gripper 0 or 100) is reached
         land = (np.abs(d) <= slack + 1e-12) & (np.abs(self.v) <= 0.5 * self._amax * dt)
