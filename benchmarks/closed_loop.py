@@ -1,6 +1,6 @@
 """Closed-loop success in the sim on held-out layouts: oracle vs privileged vs the VLA checkpoint.
 
-    .venv/bin/python benchmarks/closed_loop.py [--episodes N] [--seed S] [--checkpoint CKPT] [--privileged DIR]
+    .venv/bin/python benchmarks/closed_loop.py [--quick] [--episodes N] [--seed S] [--checkpoint CKPT] [--privileged DIR]
 
 Every policy runs the same `eval sim` loop (InferenceScheduler -> ChunkStreamer with the safety
 envelope -> SimRobot, success check) on seeds S..S+N-1 (default 1000.., held out from training):
@@ -11,6 +11,7 @@ envelope -> SimRobot, success check) on seeds S..S+N-1 (default 1000.., held out
 The inference delay is fixed (--inference-delay, default 0.05 s) so the three see the same timing;
 the measured predict wall times are reported beside it. Prints success k/n with the Wilson 95 %
 interval, episode wall time (median) and inference latency p50/p90; ratios are against the oracle.
+--quick: a smoke run, 1 episode per policy of at most 4 sim seconds (no success expected).
 Prints, does not assert. A policy whose checkpoint recorded training on an eval seed is refused
 (as `eval sim` does); --allow-train-seeds evaluates it anyway.
 """
@@ -27,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run: 1 episode of at most 4 sim s per policy")
     ap.add_argument("--episodes", type=int, default=20)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument(
@@ -41,6 +43,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (1 is fastest for the tiny models)")
     ap.add_argument("--allow-train-seeds", action="store_true")
     a = ap.parse_args()
+    if a.quick:
+        a.episodes, a.max_duration = 1, 4.0
     os.environ.setdefault("MUJOCO_GL", "egl")
 
     import numpy as np

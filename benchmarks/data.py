@@ -1,6 +1,8 @@
 """Demonstration data: recorder throughput with real nodes, and MCAP read/extract against rosbags.
 
-    .venv/bin/python benchmarks/data.py [--record-s 15] [--width 1280 --height 720] [--camera-hz 30] [--joint-hz 500]
+    .venv/bin/python benchmarks/data.py [--quick] [--record-s 15] [--width 1280 --height 720] [--camera-hz 30] [--joint-hz 500]
+
+--quick: a smoke run of both parts: 2 s recorded at 320x180 after 1 s of settling, reads timed once.
 
 1. Recorder: `python -m atomvla_ros.recorder_node` and tests/integration/data_publisher.py (3 JPEG
    cameras, ~160 kB frames at 1280x720; arm + gripper feedback of both sides at --joint-hz;
@@ -119,7 +121,7 @@ def record(tmp: Path, args) -> Path:
         rclpy.spin_until_future_complete(node, fut, timeout_sec=60)
         return fut.result()
 
-    spin(4.0)  # publishers discovered, rates settled
+    spin(args.settle_s)  # publishers discovered, rates settled
     proc = psutil.Process(rec.pid)
     proc.cpu_percent(None)
     res = call("start")
@@ -232,6 +234,7 @@ def read_bench(path: Path, repeats: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run: 2 s recorded at 320x180, one read repeat")
     ap.add_argument("--record-s", type=float, default=15.0)
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
@@ -245,6 +248,9 @@ def main() -> None:
         help="Fast DDS XML profile for all processes ('' = Fast DDS defaults)",
     )
     args = ap.parse_args()
+    args.settle_s = 4.0
+    if args.quick:
+        args.record_s, args.width, args.height, args.repeats, args.settle_s = 2.0, 320, 180, 1, 1.0
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     if args.fastdds_profile and Path(args.fastdds_profile).is_file():
         os.environ["FASTRTPS_DEFAULT_PROFILES_FILE"] = args.fastdds_profile

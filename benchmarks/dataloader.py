@@ -3,6 +3,7 @@
 
     .venv/bin/python benchmarks/dataloader.py                          # a synthetic 3-camera dataset
     .venv/bin/python benchmarks/dataloader.py --dataset runs/demo_data/dataset --cameras head
+    .venv/bin/python benchmarks/dataloader.py --quick   # smoke run: 1 small episode, 0 and 1 workers, once
 
 Rows, each over the same random sample indices (a shuffled sampler, like SFT's):
   in RAM           every episode decoded up front (train sft without --stream): the up-front
@@ -90,6 +91,11 @@ def gpu_consumption(mfu: float) -> tuple[float, str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke run: 1 synthetic episode, 16 samples at 64x64, workers 0,1, one repeat",
+    )
     ap.add_argument("--dataset", type=Path, help="LeRobot v3 dataset (default: a synthetic one, 3 cameras)")
     ap.add_argument("--cameras", default="", help="comma-separated cameras (default: all in the dataset)")
     ap.add_argument("--size", default="224x224", help="HxW every frame is resized to (the 4B config's input)")
@@ -101,6 +107,9 @@ def main() -> None:
     ap.add_argument("--mfu", type=float, default=0.4)
     ap.add_argument("--gpu-samples-per-s", type=float, default=None)
     args = ap.parse_args()
+    if args.quick:
+        args.episodes, args.samples, args.batch, args.workers, args.repeats = 1, 16, 4, "0,1", 1
+        args.size = "64x64"
     torch.set_num_threads(1)
     from atomvla_core.data.lerobot import read_dataset
     from atomvla_core.train.datasets import load_dataset_episodes

@@ -1,6 +1,6 @@
 """Grasp detection (SubtaskProgressTracker's "Pick up" rule) against sim ground truth.
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_detection.py [--episodes 10] [--seed 0] [--failed-seed 500]
+    MUJOCO_GL=egl .venv/bin/python benchmarks/grasp_detection.py [--quick] [--episodes 10] [--seed 0] [--failed-seed 500]
 
 Runs the scripted expert (atomvla_core/sim/grasp_truth.py, driven like `atomvla sim collect`, sampled
 at the 100 Hz joint feedback) on --episodes seeds from --seed (real grasps), and on --episodes seeds
@@ -18,6 +18,7 @@ Printed:
   - per episode: detection fired vs a real grasp happened (precision, recall), and the first detection
     time minus the ground-truth grasp time (the contact run that lifted the cube);
   - the full tracker (plan Pick up -> Place) advance time for comparison.
+--quick: a smoke run with 3 episodes of each (one failed grasp of every kind).
 Seeds stay below 1000. Prints, does not assert (tests/unit/test_subtasks_progress.py asserts).
 """
 
@@ -61,10 +62,13 @@ def _tracker_advance(trace, cfg):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="smoke run: 3 expert and 3 failed-grasp episodes")
     ap.add_argument("--episodes", type=int, default=10, help="expert episodes and failed-grasp episodes (each)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--failed-seed", type=int, default=500)
     args = ap.parse_args()
+    if args.quick:
+        args.episodes = 3
     if max(args.seed, args.failed_seed) + args.episodes > 1000:
         ap.error("seeds must stay below 1000")
 

@@ -36,15 +36,15 @@ def _median_s(fn, repeats: int, warmup: int = 2) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="fewer repeats")
+    ap.add_argument("--quick", action="store_true", help="smoke run: 3 repeats, K=4, 3 GRPO steps of 2 states")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--world-model", default="tiny")
-    ap.add_argument("--candidates", type=int, default=10)
+    ap.add_argument("--candidates", type=int, default=None, help="K (default 10, --quick 4)")
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    reps = 5 if args.quick else 20
+    reps = 3 if args.quick else 20
     dev = torch.device(args.device)
     torch.manual_seed(0)
 
@@ -61,7 +61,7 @@ def main() -> None:
     )
     from atomvla_core.world_model.synthetic import synthetic_episodes
 
-    K = args.candidates
+    K = args.candidates or (4 if args.quick else 10)
     eps = synthetic_episodes(2, seed=0, frames=20)
     states = np.concatenate([e.state for e in eps])
     actions = np.concatenate([e.action for e in eps])
@@ -104,9 +104,15 @@ def main() -> None:
     # -- GRPO throughput with the tiny policy
     pcfg = get_policy_config("tiny")
     policy = AtomVLAPolicy.build(pcfg, normalizer=Normalizer.fit(states, actions)).to(dev)
-    steps = 4 if args.quick else 10
+    steps = 3 if args.quick else 10
     cfg = GRPOConfig(
-        steps=steps, states_per_step=4, num_candidates=K, lr=1e-4, state_stride=2, progress=False, device=args.device
+        steps=steps,
+        states_per_step=2 if args.quick else 4,
+        num_candidates=K,
+        lr=1e-4,
+        state_stride=2,
+        progress=False,
+        device=args.device,
     )
     t = time.perf_counter()
     res = train_grpo(policy, eps, cfg, None, world_model=wm)

@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/policy.py                       # tiny on CPU + 4B figures (meta device)
     .venv/bin/python benchmarks/policy.py --config qwen3vl-4b --device cuda --dtype bf16
                                                                 # 4B latency on a GPU, random weights
+    .venv/bin/python benchmarks/policy.py --quick               # smoke run: 3 repeats, 2 SFT steps, batch 2
 
 Prints medians:
   - SFT steps/s and samples/s (batch 8, R = 4 repeated diffusion steps) against R = 1 (baseline);
@@ -153,6 +154,7 @@ def report_4b() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="smoke run: 3 timed calls, 2 SFT steps of batch 2")
     ap.add_argument("--config", default="tiny", help="tiny | qwen3vl-4b")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--dtype", default="fp32", choices=["fp32", "bf16"])
@@ -162,6 +164,9 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=0, help="torch CPU threads (0: torch's default)")
     ap.add_argument("--no-4b-report", action="store_true")
     args = ap.parse_args()
+    if args.quick:
+        args.repeats, args.batch = 3, 2
+        args.sft_steps = min(args.sft_steps, 2)
     if args.threads:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)

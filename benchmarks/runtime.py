@@ -1,7 +1,11 @@
 """Runtime benchmark (prints, asserts nothing): camera decode+resize, end-to-end latency, control
 jitter, and chunk starvation of the async scheduler against a synchronous baseline.
 
-    .venv/bin/python benchmarks/runtime.py [--stack-seconds 25] [--no-stack]
+    .venv/bin/python benchmarks/runtime.py [--quick] [--stack-seconds 25] [--no-stack]
+
+--quick: a smoke run of every part: 5 decodes per size, 5 measured inferences, 20 s of synthetic
+clock, and the live stack for 10 s including its start-up: it starts and stops, but on a loaded
+2-core machine the policy's figures need ~25 s and print as '?'.
 
 1. decode+resize of a 1280x720 JPEG to the model size: scaled libjpeg-turbo decode (ours) vs a
    full-size decode + resize (baseline), same run.
@@ -184,6 +188,9 @@ def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10,
         )
 
 
+STACK_QUICK_S = 10.0  # --quick: wall seconds of the live stack, start-up included
+
+
 def bench_stack(seconds: float) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from atomvla_ros.launcher import SimRunConfig, run_sim
@@ -204,16 +211,25 @@ def bench_stack(seconds: float) -> None:
     print(
         f"   chunks {pol.get('chunks', '?')}, policy-side starvations {pol.get('starvations', '?')}, watchdog stops {st.get('watchdog_stops', '?')}"
     )
+    missing = [n for n, d in (("policy_node", pol), ("streamer_node", st)) if not d]
+    if missing:
+        print(
+            f"   ('?': no diagnostics from {' and '.join(missing)} within {seconds:g} s, start-up included;"
+            " give a longer --stack-seconds)"
+        )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help=f"smoke run; the live stack for {STACK_QUICK_S:g} s")
     ap.add_argument("--stack-seconds", type=float, default=25.0)
     ap.add_argument("--no-stack", action="store_true", help="skip the live ROS stack part")
     a = ap.parse_args()
     print(f"machine: {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
-    bench_decode()
-    bench_starvation(measured_latencies())
+    if a.quick:
+        a.stack_seconds = STACK_QUICK_S
+    bench_decode(5 if a.quick else 60)
+    bench_starvation(measured_latencies(5 if a.quick else 40), seconds=20.0 if a.quick else 120.0)
     if not a.no_stack:
         bench_stack(a.stack_seconds)
 

@@ -3,6 +3,7 @@ JPEG encode time, and the feedback/camera rates the ROS shim node achieves.
 
     .venv/bin/python benchmarks/sim.py [--quick] [--no-node]
 
+--quick: a smoke run (one repeat of 2 frames per figure, the node for 2 s).
 Prints medians; ratios are against a baseline measured in the same run (raw mj_step for the
 SimRobot step, shadows off for shadows on, the configured rate for the node). Does not assert.
 """
@@ -187,11 +188,13 @@ def bench_node(seconds: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repeats (smoke run)")
+    ap.add_argument("--quick", action="store_true", help="smoke run: one repeat, 2 frames, the node for 2 s")
     ap.add_argument("--no-node", action="store_true", help="skip the ROS node measurement")
-    ap.add_argument("--node-seconds", type=float, default=5.0)
+    ap.add_argument("--node-seconds", type=float, default=None, help="node measurement (default 5 s, --quick 2 s)")
     a = ap.parse_args()
-    repeats, frames = (2, 4) if a.quick else (3, 9)
+    repeats, frames = (1, 2) if a.quick else (3, 9)
+    if a.node_seconds is None:
+        a.node_seconds = 2.0 if a.quick else 5.0
     sim = SimRobot(SimConfig(render=RenderConfig(cameras={})))
     sim.reset("cube_to_bowl", seed=0, perturbation="distractor", render=False)
     print(

@@ -1,5 +1,7 @@
 """ChunkStreamer against the usual ways of executing action chunks, on the same chunks (prints, never asserts).
 
+    .venv/bin/python benchmarks/streamer.py [--quick] [--duration 20] [--seeds 3] [--seed 0] [--plot PNG]
+
 Scenario: a smooth intended motion of both arms (within ~30 % of the velocity limits) and
 gripper open/close events; the policy emits 10-step chunks at 15 Hz, computed from observations
 0.1 s old, a new one every 0.2 s. Two variants per seed: "disagreeing" chunks each carry their
@@ -7,7 +9,7 @@ own offset (0.01 rad sd) and per-step noise (0.003 rad sd), as real policies' ch
 "consistent" chunks are exact samples of the intended motion. A third, "late", has consistent
 chunks that arrive every 0.5 s with 0.15 s latency (the eval's scheduler): the lookahead runs past
 the chunk in use and the next chunk comes after its end. Control runs at 100 Hz for 20 s of
-synthetic time; every method sees the same chunks at the same cycles.
+synthetic time; every method sees the same chunks at the same cycles (--quick: one seed, 6 s).
 
   streamer   : atomvla_core.control.ChunkStreamer, default config (Ruckig, envelope, watchdog)
   zoh        : step through the newest chunk's targets at the policy rate, hold each one
@@ -175,10 +177,13 @@ def main() -> None:
     ap.add_argument(
         "--plot",
         type=Path,
-        default=Path("out/bench/streamer_tracking_vs_jerk.png"),
-        help="PNG of arm RMS error against peak arm jerk",
+        default=None,
+        help="PNG of arm RMS error against peak arm jerk (default out/bench/streamer_tracking_vs_jerk.png,"
+        " --quick: ..._quick.png)",
     )
     args = ap.parse_args()
+    if args.plot is None:
+        args.plot = Path(f"out/bench/streamer_tracking_vs_jerk{'_quick' if args.quick else ''}.png")
     seeds = [args.seed] if args.quick else list(range(args.seed, args.seed + args.seeds))
     duration = 6.0 if args.quick else args.duration
 

@@ -56,6 +56,12 @@ streamer_node:
     max_future: 0.5
     # Tracking guard: |feedback - command| above the threshold (rad, arm joints) for this many
     # consecutive cycles -> controlled stop, latched (tracking_fault). threshold <= 0 disables it.
+    # Sized from measured tracking (benchmarks/tracking_guard.py, sim, held-out seeds 1000-1009):
+    # the largest error held for 10 cycles in healthy runs was 0.020 rad (expert, 0.05 s latency),
+    # 0.025 (expert, 0.15 s) and 0.031 (demo checkpoint, 0.1 s), i.e. 0.25 leaves 8x headroom;
+    # single-cycle peaks (contacts, chunk switches) reached 0.15 rad in 50 `eval sim` episodes and
+    # 0.25 through the ROS graph, which the 10-cycle window rides out. On the robot, measure the
+    # vendor controller's lag on a recorded run before lowering it.
     tracking_error_threshold: 0.25
     tracking_error_cycles: 10
     # Feedback older than this (s) is not used by the tracking guard (reported on /diagnostics).
