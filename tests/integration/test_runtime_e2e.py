@@ -78,7 +78,14 @@ def _stack(
     sim: dict | None = None,
     monitor: dict | None = None,
     camera: dict | None = None,
+    sim_time_rtf: float | None = None,
 ):
+    """The graph; sim_time_rtf: the shim publishes /clock at that real-time factor and every node
+    runs on it (use_sim_time), as `make demo` runs the stack."""
+    clock: dict = {}
+    if sim_time_rtf is not None:
+        sim = {"publish_clock": "true", "real_time_factor": sim_time_rtf, **(sim or {})}
+        clock = {"use_sim_time": "true"}
     procs = {
         # the head at the demos' 320x180, resized by camera_node to the checkpoint's input size
         "sim_robot_node": start_node(
@@ -94,11 +101,11 @@ def _stack(
             },
         ),
         "camera_node": start_node(
-            "camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0], **(camera or {})
+            "camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0], **clock, **(camera or {})
         ),
-        "policy_node": start_node("policy_node", checkpoint=str(ckpt), **(policy or {})),
-        "subtask_monitor_node": start_node("subtask_monitor_node", **(monitor or {})),
-        "streamer_node": start_node("streamer_node"),
+        "policy_node": start_node("policy_node", checkpoint=str(ckpt), **clock, **(policy or {})),
+        "subtask_monitor_node": start_node("subtask_monitor_node", **clock, **(monitor or {})),
+        "streamer_node": start_node("streamer_node", **clock),
     }
     return procs
 
@@ -109,17 +116,11 @@ def _instruct(node) -> None:
     )
 
 
-@pytest.mark.xfail(
-    strict=False,
-    raises=AssertionError,
-    reason="known regression (issue 14 section 2): the 240-token demo checkpoint's in-graph latency on 2 shared "
-    "cores (p50 190-260 ms, p90 300-360 ms) sometimes starves the 0.67 s chunks (1-14 watchdog stops in 20 s); "
-    "passes when the machine is quiet. Errors other than a failed assertion still fail the test.",
-)
 def test_stack_streams_within_limits_without_starvation(ros_node, start_node, spin_until, demo_checkpoint):
     probe = Probe(ros_node)
-    # as `atomvla run sim` runs it: only the view the checkpoint reads is rendered and ingested
-    # (launcher.build_specs); the two unused 160x90 wrist views cost the policy ~1/3 of a core here
+    # as `make demo` runs it: every node on the shim's sim time, the world at half speed (2 cores
+    # cannot run the graph at real time: `eval ros` at rtf 1.0 scored 10/20, inference p50 150 ms);
+    # only the view the checkpoint reads is rendered and ingested (launcher.build_specs)
     procs = _stack(
         start_node,
         demo_checkpoint,
@@ -130,27 +131,30 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
         # ~250 ms p50 inside the graph on 2 shared cores (50 ms alone) and starves the 0.67 s chunks
         # when the suite has loaded the machine; this test is about the runtime keeping up
         policy={"cameras": ["head"], "num_steps": 5},
+        sim_time_rtf=0.5,
     )
     _instruct(ros_node)
     assert spin_until(ros_node, lambda: int(probe.value("policy_node", "chunks", "0") or 0) > 0, 60), (
         f"no chunk within 60 s; diagnostics: {probe.diag.get('policy_node')}"
     )
+    spin_until(ros_node, lambda: False, 2.0)  # let the start-up transient pass (first chunks, warm caches)
     for v in probe.cmds.values():
         v.clear()
-    spin_until(ros_node, lambda: False, 2.0)  # let the start-up transient pass (first chunks, warm caches)
     c0 = int(probe.value("streamer_node", "cycles", "0"))
     s0, n0 = int(probe.value("policy_node", "starvations", "0")), int(probe.value("policy_node", "chunks", "0"))
     w0 = int(probe.value("streamer_node", "watchdog_stops", "0"))
-    t0 = time.monotonic()
-    spin_until(ros_node, lambda: False, 20.0)
+    spin_until(ros_node, lambda: False, 30.0)  # ~15 s of sim time
     c1 = int(probe.value("streamer_node", "cycles", "0"))
-    window = time.monotonic() - t0
     for name, p in procs.items():
         assert p.poll() is None, f"{name} exited with {p.returncode}"
+    # the window in sim time: the span of the commands' header stamps (the streamer's clock)
+    left = probe.cmds[topics.command_arm("left")]
+    window = left[-1][1] - left[0][1]
+    assert window > 8.0, f"only {window:.1f} s of sim time in 30 s of wall time"
 
     # Command topics at the control rate: the streamer's own cycle count (each cycle publishes all four
-    # topics) against 100 Hz, with a floor of 80 Hz for a shared CI machine; the diagnostics are 1 s
-    # apart, so the window is known to +-1 s. The probe receives best-effort, depth 1: it may miss some.
+    # topics) against 100 Hz of sim time, with a floor of 80 Hz for a shared CI machine; the diagnostics
+    # are 1 s apart, so the window is known to +-1 s. The probe receives best-effort, depth 1: it may miss some.
     assert (c1 - c0) / (window + 1.0) > 80, f"streamer published {c1 - c0} cycles in {window:.1f} s"
     for topic, msgs in probe.cmds.items():
         assert len(msgs) / window > 20, f"{topic}: only {len(msgs) / window:.1f} Hz received"
@@ -173,7 +177,7 @@ def test_stack_streams_within_limits_without_starvation(ros_node, start_node, sp
         assert np.all((grip >= 0) & (grip <= 100))
     # chunks kept coming before the previous one ran out; the streamer followed them
     assert spin_until(ros_node, lambda: "starvations" in probe.diag.get("policy_node", {}), 3)
-    # Over the 20 s window the robot never ran out of chunk: the streamer's watchdog (which stops the
+    # Over the window the robot never ran out of chunk: the streamer's watchdog (which stops the
     # robot chunk_timeout after the newest chunk's last step) never fired. The policy's own, stricter
     # count (a chunk landing after the previous chunk's last step time) is bounded at 10 % of chunks:
     # on 2 shared cores with the sim rendering, latency and frame age together occasionally exceed

@@ -88,7 +88,9 @@ def test_probe_fits_object_positions_from_the_context_tokens():
     assert first > 0.5 and loss.item() < 0.05
     pos = probe.positions_m(ctx[:2], torch.ones(2, 20, dtype=torch.bool))
     np.testing.assert_allclose(pos[:, :2].detach().numpy(), targets[:2, :2].numpy(), atol=0.03)
-    assert float(probe.loss(ctx, torch.ones(16, 20, dtype=torch.bool), targets, torch.zeros_like(valid))) == 0.0
+    assert (
+        float(probe.loss(ctx, torch.ones(16, 20, dtype=torch.bool), targets, torch.zeros_like(valid)).detach()) == 0.0
+    )
 
 
 def test_sft_trains_the_probe_through_the_shared_context_and_keeps_it_in_the_checkpoint(tmp_path):
@@ -174,7 +176,7 @@ def test_warm_start_into_a_conditioned_head_computes_the_same_chunks_then_learns
     # trained on, the chunk depends on the estimate: move it and the velocity field changes
     train_sft(_conditioned(), episodes, tmp_path / "new", dataclasses.replace(init, steps=6))
     new = load_policy(tmp_path / "new")
-    assert float(new.head.object_in.weight.abs().sum()) > 0
+    assert float(new.head.object_in.weight.detach().abs().sum()) > 0
     with torch.no_grad():
         ctx = new.encode_observations(obs, ep.state[[0, 5]], [ep.instruction] * 2, ["", ""])
         assert ctx.objects is not None and ctx.objects.shape == (2, 4)
