@@ -139,12 +139,16 @@ class RunSummary:
 
     def lines(self) -> list[str]:
         out = [
-            f"run ended: {self.reason} after {self.wall_s:.1f} s",
+            # run times are wall seconds since launch; the contact sheet's are the recording's stamps
+            # (sim time when the nodes run on the shim's /clock, slower at --real-time-factor < 1)
+            f"run ended: {self.reason} after {self.wall_s:.1f} s (wall clock)",
             f"instruction: {self.instruction!r}",
             f"task success: {'YES' if self.success else 'no'}"
-            + (f" (at {self.success_time:.1f} s)" if self.success_time else ""),
+            + (f" (at {self.success_time:.1f} s wall)" if self.success_time else ""),
         ]
-        out.append("subtask sequence: " + (" -> ".join(f"{s!r} @ {t:.1f}s" for t, s in self.subtasks) or "none"))
+        out.append(
+            "subtask sequence (s wall): " + (" -> ".join(f"{s!r} @ {t:.1f}s" for t, s in self.subtasks) or "none")
+        )
         for name, vals in sorted(self.diagnostics.items()):
             keep = {
                 k: v
@@ -173,7 +177,8 @@ class RunSummary:
                 out.append(f"{name}: " + ", ".join(f"{k}={v}" for k, v in sorted(keep.items())))
         out.append(f"recorded MCAP: {self.recording or 'not recorded (use --record DIR)'}")
         for k, v in self.media.items():
-            out.append(f"{k.replace('_', ' ')}: {v}")
+            note = "  (frame times: the recording's stamps)" if k == "contact_sheet" else ""
+            out.append(f"{k.replace('_', ' ')}: {v}{note}")
         bad = {n: c for n, c in self.exit_codes.items() if c not in (0, None)}
         if bad:
             out.append(f"node exit codes: {bad}")

@@ -232,8 +232,11 @@ def test_faults_leave_the_stack_up_and_the_robot_holding(ros_node, start_node, s
     assert np.ptp(recent, axis=0).max() < 1e-9  # the command is constant: holding
 
 
-def test_atomvla_run_sim_starts_and_stops_the_stack(demo_checkpoint, tmp_path):
-    """The launcher as a user runs it: summary printed, every node shut down, an MCAP recorded."""
+def test_atomvla_run_sim_does_the_task_and_stops_the_stack(demo_checkpoint, tmp_path):
+    """The launcher as `make demo` runs it, on held-out seed 1000: the robot puts the cube in the bowl
+    (the shim's success check: at rest in the bowl >= 0.5 s, gripper open, robot not touching it),
+    summary printed, every node shut down, an MCAP recorded. Through the ROS graph at half speed the
+    checkpoint scored 19/20 on seeds 1000-1019 (README); seed 1000 succeeds there."""
     r = subprocess.run(
         [
             sys.executable,
@@ -243,8 +246,14 @@ def test_atomvla_run_sim_starts_and_stops_the_stack(demo_checkpoint, tmp_path):
             "sim",
             "--checkpoint",
             str(demo_checkpoint),
+            "--seed",
+            "1000",
+            # as make demo: sim time at half speed (2 cores cannot run the graph at real time)
+            "--real-time-factor",
+            "0.5",
+            "--policy-cameras",
             "--duration",
-            "25",  # the 240-token demo model loads and warms up slower on a loaded 2-core machine
+            "75",  # wall s; the run ends 2 s after success (~30 s here)
             "--record",
             str(tmp_path / "rec"),
             "--log-dir",
@@ -252,10 +261,11 @@ def test_atomvla_run_sim_starts_and_stops_the_stack(demo_checkpoint, tmp_path):
         ],
         capture_output=True,
         text=True,
-        timeout=180,
+        timeout=240,
     )
     out = r.stdout + r.stderr
     assert r.returncode == 0, out[-3000:]
+    assert "task success: YES" in out, out[-3000:]
     assert "=== AtomVLA sim run ===" in out and "instruction: 'put the red cube into the bowl'" in out, out[-3000:]
     assert "policy_node: inference" in out and "streamer_node" in out
     assert "node exit codes" not in out, out[-2000:]  # every node exited cleanly
