@@ -7,8 +7,10 @@ jitter, and chunk starvation of the async scheduler against a synchronous baseli
 clock, and the live stack for 10 s including its start-up: it starts and stops, but on a loaded
 2-core machine the policy's figures need ~25 s and print as '?'.
 
-1. decode+resize of a 1280x720 JPEG to the model size: scaled libjpeg-turbo decode (ours) vs a
-   full-size decode + resize (baseline), same run.
+1. decode+resize of a 1280x720 JPEG to the model size: camera_node's path (full decode + the
+   model's own resize, model/image_resize.py: the pixels training saw) against a full decode + PIL
+   bilinear (what a client would write) and libjpeg-turbo's DCT-scaled decode + resize (faster, but
+   a different filter: runtime/image_decode.py says why it is not used), same run.
 2. chunk scheduling on a synthetic clock, with inference latencies measured on the demo
    checkpoint here: the InferenceScheduler (async, started early from the measured latency)
    against what users otherwise run, on the same latency draws: LeRobot-style threshold async
@@ -44,19 +46,28 @@ def bench_decode(reps: int = 60) -> None:
     img = np.clip(img.astype(int) + rng.integers(-20, 20, img.shape), 0, 255).astype(np.uint8)
     data = simplejpeg.encode_jpeg(img, quality=85, colorspace="RGB")
     print(f"1) camera decode + resize, 1280x720 JPEG ({len(data) / 1e3:.0f} kB), median of {reps}")
+
+    def bilinear(w: int, h: int) -> None:
+        full = simplejpeg.decode_jpeg(data, colorspace="RGB")
+        np.asarray(Image.fromarray(full).resize((w, h), Image.BILINEAR))
+
+    def scaled(w: int, h: int) -> None:
+        # libjpeg-turbo decodes at the smallest M/8 scale still >= the target, then resizes
+        small = simplejpeg.decode_jpeg(data, colorspace="RGB", min_width=w, min_height=h)
+        np.asarray(Image.fromarray(small).resize((w, h), Image.BILINEAR))
+
     for w, h in ((64, 64), (224, 224), (448, 448)):
-        ours, base = [], []
+        times: dict[str, list[float]] = {"ours": [], "bilinear": [], "scaled": []}
         for _ in range(reps):
-            t0 = time.perf_counter()
-            decode_jpeg_resized(data, w, h)
-            t1 = time.perf_counter()
-            full = simplejpeg.decode_jpeg(data, colorspace="RGB")
-            np.asarray(Image.fromarray(full).resize((w, h), Image.BILINEAR))
-            t2 = time.perf_counter()
-            ours.append(t1 - t0)
-            base.append(t2 - t1)
-        o, b = np.median(ours) * 1e3, np.median(base) * 1e3
-        print(f"   -> {w}x{h}: scaled decode {o:.2f} ms, full decode + resize {b:.2f} ms, ratio {b / o:.2f}x")
+            for name, fn in (("ours", decode_jpeg_resized), ("bilinear", bilinear), ("scaled", scaled)):
+                t0 = time.perf_counter()
+                fn(data, w, h) if name == "ours" else fn(w, h)
+                times[name].append(time.perf_counter() - t0)
+        o, b, sc = (float(np.median(times[k])) * 1e3 for k in ("ours", "bilinear", "scaled"))
+        print(
+            f"   -> {w}x{h}: ours (full decode + model resize) {o:.2f} ms; full decode + bilinear {b:.2f} ms "
+            f"(ours / it {o / b:.2f}x); DCT-scaled decode + bilinear {sc:.2f} ms (ours / it {o / sc:.2f}x)"
+        )
 
 
 def measured_latencies(n: int = 40) -> np.ndarray:
