@@ -72,7 +72,7 @@ class LatestReader:
 
 class JointFeedbackReader(LatestReader):
     """The R1 Lite's four joint-feedback topics (arm and gripper of each side), newest sample only:
-    `take(on_arm, on_gripper)` calls on_arm(side, msg) / on_gripper(side, msg) for each topic that
+    `take_feedback(on_arm, on_gripper)` calls on_arm(side, msg) / on_gripper(side, msg) for each topic that
     delivered since the previous call."""
 
     def __init__(self, owner: Node, qos: QoSProfile = topics.VENDOR_QOS) -> None:
