@@ -1,5 +1,5 @@
 # The checks `make lint` and CI run, before every commit: `.venv/bin/pre-commit install` once (README).
-# Local hooks on the venv's pinned tools (requirements-dev.txt), so pre-commit, `make lint` and CI run the same
+# Local hooks on the venv's pinned tools (requirements/dev.txt), so pre-commit, `make lint` and CI run the same
 # versions with the same pyproject.toml, and nothing is fetched from outside the package registry.
 default_install_hook_types: [pre-commit]
 repos:

@@ -8,8 +8,8 @@ PACKAGE = "atomvla_ros"
 HERE = Path(__file__).parent
 # Every module named *_node.py is a node with a main(); one executable each.
 NODES = sorted(p.stem for p in (HERE / PACKAGE).glob("*_node.py"))
-# + tools that are not nodes: `ros2 run atomvla_ros preflight` checks the robot before a run
-EXECUTABLES = NODES + ["preflight"]
+# + tools that are not nodes (atomvla_ros/tools): `ros2 run atomvla_ros preflight` checks the robot before a run
+TOOLS = {"preflight": f"{PACKAGE}.tools.preflight:main"}
 
 
 def _files(sub: str) -> list[str]:
@@ -19,7 +19,7 @@ def _files(sub: str) -> list[str]:
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=[PACKAGE],
+    packages=[PACKAGE, f"{PACKAGE}.tools", f"{PACKAGE}.tools.cli"],
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -28,5 +28,9 @@ setup(
     ],
     python_requires=">=3.11",
     zip_safe=False,
-    entry_points={"console_scripts": [f"{n} = {PACKAGE}.{n}:main" for n in EXECUTABLES]},
+    entry_points={
+        "console_scripts": [f"{n} = {PACKAGE}.{n}:main" for n in NODES] + [f"{n} = {t}" for n, t in TOOLS.items()],
+        # the ROS command groups of `atomvla` (run, eval ros, bag play, record, teleop, viz): atomvla_core/cli/plugins.py
+        "atomvla.cli": ["ros = atomvla_ros.tools.cli:register"],
+    },
 )

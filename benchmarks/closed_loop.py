@@ -50,7 +50,8 @@ def main() -> None:
     import numpy as np
     import torch
 
-    from atomvla_core.eval.commands import parse_camera_size, sim_policy
+    from atomvla_core.cli.parsing import parse_size
+    from atomvla_core.eval.policies import sim_policy
     from atomvla_core.eval.errors import EvalInputError
     from atomvla_core.eval.metrics import wilson_interval
     from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
@@ -73,7 +74,9 @@ def main() -> None:
     )
     oracle_rate = None
     for kind, name, ckpt in runs:
-        cfg = SimEvalConfig(**base, camera_size=parse_camera_size(a.camera_size) if kind == "checkpoint" else None)
+        cfg = SimEvalConfig(
+            **base, camera_size=parse_size(a.camera_size, "--camera-size") if kind == "checkpoint" else None
+        )
         try:
             policy, label, warnings = sim_policy(
                 kind, ckpt, cfg, allow_train_seeds=a.allow_train_seeds, threads=a.threads

@@ -204,7 +204,7 @@ STACK_QUICK_S = 10.0  # --quick: wall seconds of the live stack, start-up includ
 
 def bench_stack(seconds: float) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    from atomvla_ros.launcher import SimRunConfig, run_sim
+    from atomvla_ros.tools.launcher import SimRunConfig, run_sim
 
     print(f"3) live stack in sim for {seconds:.0f} s (atomvla run sim, demo checkpoint)")
     with open(os.devnull, "w") as null:

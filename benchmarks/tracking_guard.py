@@ -46,7 +46,8 @@ def main() -> None:
     import torch
 
     from atomvla_core.control import SafetyConfig
-    from atomvla_core.eval.commands import parse_camera_size, sim_policy
+    from atomvla_core.cli.parsing import parse_size
+    from atomvla_core.eval.policies import sim_policy
     from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
     from atomvla_core.robot import ARM_INDICES
 
@@ -71,7 +72,7 @@ def main() -> None:
             inference_delay_s=delay,
             max_duration_s=a.max_duration,
             trace_every=1,
-            camera_size=parse_camera_size("320x180") if kind == "checkpoint" else None,
+            camera_size=parse_size("320x180", "--camera-size") if kind == "checkpoint" else None,
         )
         policy, _, _ = sim_policy(kind, ckpt, cfg, threads=1)
         res = evaluate_in_sim(policy, cfg)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # HEALTHCHECK of the AtomVLA images: exit 0 when the container's node reports OK/WARN on
-# /diagnostics, 1 when its status is missing, ERROR or STALE (atomvla_ros.healthcheck).
+# /diagnostics, 1 when its status is missing, ERROR or STALE (atomvla_ros.tools.healthcheck).
 # The node is ATOMVLA_NODE if set, else the one the entry point recorded at start.
 # A container that runs no node (atomvla bag play, torchrun, a shell) has nothing to check: 0.
 # ATOMVLA_HEALTHCHECK_TIMEOUT (s, default 10) bounds the wait for the node's first status.
@@ -16,5 +16,5 @@ if [ -z "${node}" ]; then
   exit 0
 fi
 # The entry point sets up ROS the same way as for the node itself (same domain, discovery, profile).
-exec "${here}/entrypoint.sh" python -m atomvla_ros.healthcheck "${node}" \
+exec "${here}/entrypoint.sh" python -m atomvla_ros.tools.healthcheck "${node}" \
   --timeout "${ATOMVLA_HEALTHCHECK_TIMEOUT:-10}" --settle 1

@@ -23,8 +23,9 @@ fi
 .venv/bin/python -m pip install -q --upgrade "pip>=24"
 # torch alone first: the CPU wheel on disk; a range elsewhere must not pull a CUDA build.
 .venv/bin/python -m pip install -q "torch==2.13.0"
-# requirements-dev.txt: the pinned lint/format/type-check tools (make lint, pre-commit); one resolver run
-.venv/bin/python -m pip install -q -r requirements.txt -r requirements-dev.txt
+# requirements/dev.txt: every set (runtime, sim, train, ROS from PyPI, colcon) plus the pinned test,
+# lint and type-check tools; one resolver run. requirements/README.md: which set is for what.
+.venv/bin/python -m pip install -q -r requirements/dev.txt
 # compat mode: a plain path entry per package, so the repo's top-level folders of the same names
 # (no __init__.py) never shadow the packages as namespace packages when cwd is the repo root.
 .venv/bin/python -m pip install -q --no-deps --no-build-isolation --config-settings editable_mode=compat \

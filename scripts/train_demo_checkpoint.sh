@@ -44,15 +44,18 @@ JITTER_POS=${JITTER_POS:-75}
 JITTER_STEPS=${JITTER_STEPS:-3000}
 WORK=${WORK:-runs/demo_data}
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}  # small model: one thread per process is fastest on a small CPU
-if [ $(( NONE + MORE_NONE )) -gt 500 ] || [ $(( POS + MORE_POS )) -gt 500 ]; then
-  echo "NONE+MORE_NONE and POS+MORE_POS must be <= 500 (seeds >= 1000 are held out)" >&2; exit 2
+# the training seed range (atomvla_core/seeds.py): unperturbed demos in its first half, `position` in its second
+read -r TRAIN_START TRAIN_STOP < <(.venv/bin/python -m atomvla_core.seeds train)
+POS_SEED=$(( (TRAIN_START + TRAIN_STOP) / 2 ))
+if [ $(( TRAIN_START + NONE + MORE_NONE )) -gt "$POS_SEED" ] || [ $(( POS_SEED + POS + MORE_POS )) -gt "$TRAIN_STOP" ]; then
+  echo "NONE+MORE_NONE and POS+MORE_POS must each fit in half the training seeds ($TRAIN_START..$((TRAIN_STOP - 1)))" >&2; exit 2
 fi
 half=$(( NONE / 2 ))
 # two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
-.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 --out "$WORK/demos" --overwrite &
-{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( NONE - half )) --seed "$half" --out "$WORK/demos"
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed "$TRAIN_START" --out "$WORK/demos" --overwrite &
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( NONE - half )) --seed $(( TRAIN_START + half )) --out "$WORK/demos"
   if [ "$POS" -gt 0 ]; then
-    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$POS" --seed 500 --perturbation position --out "$WORK/demos"
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$POS" --seed "$POS_SEED" --perturbation position --out "$WORK/demos"
   fi; }
 wait
 .venv/bin/atomvla dataset export "$WORK/demos" --cameras head --out "$WORK/dataset" --overwrite
@@ -65,10 +68,10 @@ wait
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_objects" --overwrite
 # stage 3: more demos (new seeds only; the first ones stay in $WORK/demos), all of them exported again
 half=$(( MORE_NONE / 2 ))
-.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed "$NONE" --out "$WORK/demos" &
-{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( MORE_NONE - half )) --seed $(( NONE + half )) --out "$WORK/demos"
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed $(( TRAIN_START + NONE )) --out "$WORK/demos" &
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( MORE_NONE - half )) --seed $(( TRAIN_START + NONE + half )) --out "$WORK/demos"
   if [ "$MORE_POS" -gt 0 ]; then
-    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$MORE_POS" --seed $(( 500 + POS )) --perturbation position --out "$WORK/demos"
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$MORE_POS" --seed $(( POS_SEED + POS )) --perturbation position --out "$WORK/demos"
   fi; }
 wait
 .venv/bin/atomvla dataset export "$WORK/demos" --cameras head --out "$WORK/dataset_all" --overwrite
@@ -82,10 +85,10 @@ wait
 # from stage 3, JITTER_STEPS cosine steps at MORE_LR with the object loss
 half=$(( JITTER_NONE / 2 ))
 J="--grasp-jitter-m 0.015 --grasp-jitter-deg 45"
-.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed 0 $J --out "$WORK/demos_jitter" &
-{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( JITTER_NONE - half )) --seed "$half" $J --out "$WORK/demos_jitter"
+.venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed "$TRAIN_START" $J --out "$WORK/demos_jitter" &
+{ .venv/bin/atomvla sim collect --task cube_to_bowl --episodes $(( JITTER_NONE - half )) --seed $(( TRAIN_START + half )) $J --out "$WORK/demos_jitter"
   if [ "$JITTER_POS" -gt 0 ]; then
-    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$JITTER_POS" --seed 500 --perturbation position $J --out "$WORK/demos_jitter"
+    .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$JITTER_POS" --seed "$POS_SEED" --perturbation position $J --out "$WORK/demos_jitter"
   fi; }
 wait
 rm -rf "$WORK/mix" && mkdir -p "$WORK/mix"

@@ -1,4 +1,4 @@
-"""Train the privileged baseline (atomvla_core/eval/privileged.py): expert data straight from the
+"""Train the privileged baseline (atomvla_core/model/privileged.py, train/privileged.py): expert data straight from the
 sim (no rendering), flow-matching training of the DiT head on ground-truth object tokens.
 
     .venv/bin/python scripts/train_privileged.py --episodes 150 --steps 3000 --out runs/priv_ckpt
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-HELD_OUT_SEED = 1000
+from atomvla_core.seeds import HELD_OUT_SEED
 
 
 def main(
@@ -37,7 +37,7 @@ def main(
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
-    from atomvla_core.eval.privileged import PrivilegedTrainConfig, generate_expert_data, train_privileged
+    from atomvla_core.train.privileged import PrivilegedTrainConfig, generate_expert_data, train_privileged
 
     last = seed + episodes - 1
     if last >= HELD_OUT_SEED:

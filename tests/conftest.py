@@ -1,13 +1,36 @@
-"""Test-wide settings: ROS stays on loopback in its own domain; MuJoCo renders headless."""
+"""Test-wide settings: ROS stays on loopback in its own domain; MuJoCo renders headless.
+
+Under pytest-xdist each worker gets a ROS domain of its own (the run's ROS_DOMAIN_ID + worker
+index), so tests in different workers never see each other's nodes. Hypothesis has a `ci` profile
+(derandomised: the same draws every run, as CI needs) and the default random one for local runs;
+scripts/run_tests.sh selects `ci` when CI=1 or ATOMVLA_HYPOTHESIS_PROFILE=ci.
+"""
 
 from __future__ import annotations
 
 import os
 import random
 
+
+def worker_domain(base: int, worker: str | None) -> int:
+    """ROS_DOMAIN_ID of an xdist worker ('gw3' -> base + 3, wrapped into 1..100)."""
+    if not worker:
+        return base
+    return (base - 1 + int(worker.removeprefix("gw"))) % 100 + 1
+
+
 # Set before anything imports rclpy / mujoco.
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(random.SystemRandom().randint(1, 100)))
+os.environ["ROS_DOMAIN_ID"] = str(
+    worker_domain(int(os.environ["ROS_DOMAIN_ID"]), os.environ.get("PYTEST_XDIST_WORKER"))
+)
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+settings.register_profile("ci", derandomize=True, print_blob=True, suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("dev", print_blob=True)
+settings.load_profile(os.environ.get("ATOMVLA_HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))

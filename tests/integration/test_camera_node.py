@@ -58,7 +58,11 @@ def test_sets_share_the_head_stamp_and_bad_frames_are_counted(ros_node, start_no
     assert len(got["head"]) - n0 >= 5
     heads = {stamp_to_sec(m.header.stamp) for m in got["head"]}
     wl = {stamp_to_sec(m.header.stamp) for m in got["wrist_left"]}
-    assert wl <= heads  # every wrist image belongs to a set stamped with a head stamp
+    wr = {stamp_to_sec(m.header.stamp) for m in got["wrist_right"]}
+    # the wrists arrive (10 good sets were sent after the first), and every wrist image belongs to
+    # a set stamped with its head stamp
+    assert len(wl) >= 5 and len(wr) >= 5, f"wrist images: left {len(wl)}, right {len(wr)}"
+    assert wl <= heads and wr <= heads
     img = image_to_numpy(got["head"][-1])
     assert img.shape == (48, 64, 3) and abs(int(img[..., 0].mean()) - 200) < 10
     keys = {kv.key: kv.value for d in diags for s in d.status if s.name.startswith("camera_node") for kv in s.values}

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from atomvla_core.eval.commands import default_checkpoint, load_checkpoint
+from atomvla_core.eval.policies import load_checkpoint
+from atomvla_core.paths import demo_checkpoint as default_checkpoint
 from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
 
 pytestmark = pytest.mark.slow

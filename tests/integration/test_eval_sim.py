@@ -148,12 +148,13 @@ def test_bad_sim_options():
 def tiny_checkpoint(tmp_path_factory) -> Path:
     import torch
 
+    from atomvla_core.model.checkpoint import save_policy
     from atomvla_core.model.config import get_policy_config
     from atomvla_core.model.policy import AtomVLAPolicy
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    AtomVLAPolicy.build(get_policy_config("tiny")).save(path)
+    save_policy(AtomVLAPolicy.build(get_policy_config("tiny")), path)
     return path
 
 

@@ -24,7 +24,7 @@ from atomvla_core.robot import SIDES, arm_slice  # noqa: E402
 from atomvla_core.runtime.preflight import PreflightConfig  # noqa: E402
 from atomvla_ros import topics  # noqa: E402
 from atomvla_ros.conversions import chunk_to_msg  # noqa: E402
-from atomvla_ros.preflight import run_preflight  # noqa: E402
+from atomvla_ros.tools.preflight import run_preflight  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

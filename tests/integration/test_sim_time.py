@@ -15,10 +15,12 @@ import rclpy  # noqa: E402 (a required package: failing to import must fail the 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from atomvla_core.sim import SimConfig  # noqa: E402
 from atomvla_ros import topics  # noqa: E402
 from atomvla_ros.conversions import stamp_to_sec  # noqa: E402
 
@@ -47,6 +49,16 @@ def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path
     node.create_subscription(
         JointState, topics.feedback_arm("left"), lambda m: fb_stamps.append(stamp_to_sec(m.header.stamp)), deep
     )
+    # the shim's own accounting, (wall at receipt, sim_time_s, physics_dropped_steps) per /diagnostics
+    paced: list[tuple[float, float, int]] = []
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            kv = {v.key: v.value for v in st.values}
+            if "sim_time_s" in kv and "physics_dropped_steps" in kv:
+                paced.append((time.time(), float(kv["sim_time_s"]), int(kv["physics_dropped_steps"])))
+
+    node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diag, topics.DIAGNOSTICS_QOS)
     reset = node.create_client(Trigger, "/sim/reset")
 
     def spin(seconds: float, until=None) -> bool:
@@ -60,7 +72,8 @@ def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path
     try:
         assert spin(30.0, lambda: len(ticks) > 5 and fb_stamps), f"no /clock or feedback; log:\n{log.read_text()}"
         ticks.clear()
-        spin(3.0)
+        paced.clear()
+        spin(3.5)
         clock = np.array([c for c, _ in ticks])
         wall = np.array([w for _, w in ticks])
         assert clock.size > 50, f"only {clock.size} clock ticks in 3 s"
@@ -69,8 +82,18 @@ def test_the_shim_drives_the_clock_and_a_sim_time_node_follows_it(tmp_path: Path
         # ticks every 10 ms of sim time (clock_rate_hz 100): multiples of 0.01 s (the probe may miss some)
         assert np.allclose(steps / 0.01, np.round(steps / 0.01), atol=1e-4)
         rate = (clock[-1] - clock[0]) / (wall[-1] - wall[0])
-        # the world runs at RTF or slower (a busy machine slows it), never faster than asked
-        assert 0.25 * RTF < rate <= 1.1 * RTF, f"sim seconds per wall second {rate:.3f}, asked {RTF}"
+        # the world never runs faster than asked ...
+        assert rate <= 1.1 * RTF, f"sim seconds per wall second {rate:.3f}, asked {RTF}"
+        # ... and any slower only by what the pacer counted: every step owed at RTF x wall time was
+        # either run or reported as dropped (physics_dropped_steps), within 10 %
+        assert len(paced) >= 3, f"{len(paced)} shim diagnostics in 3.5 s"
+        (w0, s0, d0), (w1, s1, d1) = paced[0], paced[-1]
+        owed = (s1 - s0 + (d1 - d0) * SimConfig().timestep) / (w1 - w0)
+        assert abs(owed - RTF) < 0.1 * RTF, (
+            f"ran {(s1 - s0) / (w1 - w0):.3f} + dropped {(d1 - d0) * SimConfig().timestep / (w1 - w0):.3f} "
+            f"sim s per wall s, asked {RTF}"
+        )
+        assert (s1 - s0) / (w1 - w0) > 0.25 * RTF, "the shim dropped most of its physics"
         # feedback is stamped with sim time (it lags the wall clock by now), and the node's own
         # clock (use_sim_time) reads the shim's clock, not the wall
         assert abs(fb_stamps[-1] - clock[-1]) < 0.1

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 
 import pytest
 from typer.testing import CliRunner
@@ -58,14 +57,6 @@ def test_dataset_export_command(tmp_path):
     r = runner.invoke(app, ["dataset", "export", str(src), "--out", str(tmp_path / "ds2"), "--image-size", "31x24"])
     assert r.exit_code != 0
     with pytest.raises(ValueError, match="even"):
-        from atomvla_core.data.commands import parse_size
+        from atomvla_core.cli.parsing import parse_size
 
-        parse_size("31x24")
-
-
-def test_record_without_rclpy_says_what_is_missing(monkeypatch):
-    monkeypatch.setitem(sys.modules, "atomvla_ros.record_cli", None)  # import fails as without ROS
-    from atomvla_core import cli
-
-    with pytest.raises(cli.UserError, match="needs ROS 2 Jazzy"):
-        cli.record(out=".", instruction="x", notes="", operator="", node_name="recorder_node", attach_only=False)
+        parse_size("31x24", even=True)

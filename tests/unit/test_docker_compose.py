@@ -25,7 +25,7 @@ DOCKERFILE_TEXT = {p.name: p.read_text() for p in DOCKER.glob("*.Dockerfile")}
 def compose_binary() -> Path:
     # The package's console script drops the exit code; call the binary it wraps.
     spec = importlib.util.find_spec("compose")
-    assert spec is not None and spec.submodule_search_locations, "compose-go (requirements.txt) is not installed"
+    assert spec is not None and spec.submodule_search_locations, "compose-go (requirements/dev.txt) is not installed"
     exe = Path(list(spec.submodule_search_locations)[0]) / "docker-compose"
     assert exe.is_file(), f"{exe} missing"
     return exe

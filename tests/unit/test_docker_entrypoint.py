@@ -99,7 +99,7 @@ def test_healthcheck_script_checks_the_recorded_node(tmp_path):
     (state / "node").write_text("streamer_node\n")
     env = {"ATOMVLA_STATE_DIR": str(state), "ROS_HOME": str(tmp_path / "ros")}
     cmd = final_command(run(HEALTHCHECK, env=env))
-    assert cmd == ["python", "-m", "atomvla_ros.healthcheck", "streamer_node", "--timeout", "10", "--settle", "1"]
+    assert cmd == ["python", "-m", "atomvla_ros.tools.healthcheck", "streamer_node", "--timeout", "10", "--settle", "1"]
     cmd = final_command(
         run(HEALTHCHECK, env={**env, "ATOMVLA_NODE": "camera_node", "ATOMVLA_HEALTHCHECK_TIMEOUT": "4"})
     )

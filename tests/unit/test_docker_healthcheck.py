@@ -1,4 +1,4 @@
-"""The container health check (atomvla_ros.healthcheck): verdict logic on a synthetic clock, then
+"""The container health check (atomvla_ros.tools.healthcheck): verdict logic on a synthetic clock, then
 against a fake /diagnostics publisher in real rclpy on loopback (no Docker needed)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from atomvla_ros.healthcheck import ERROR, OK, STALE, WARN, HealthVerdict, status_belongs_to
+from atomvla_ros.tools.healthcheck import ERROR, OK, STALE, WARN, HealthVerdict, status_belongs_to
 
 # ---------------------------------------------------------------- verdict logic (no ROS)
 
@@ -116,7 +116,7 @@ def fake_diagnostics():
 
 @pytest.mark.ros
 def test_healthy_node_in_process(fake_diagnostics):
-    from atomvla_ros.healthcheck import run
+    from atomvla_ros.tools.healthcheck import run
 
     fake_diagnostics.statuses = [("hc_camera_node: sync", OK, "3 cameras"), ("hc_policy_node", ERROR, "not mine")]
     healthy, line = run("hc_camera_node", timeout_s=10.0, settle_s=0.3)
@@ -126,7 +126,7 @@ def test_healthy_node_in_process(fake_diagnostics):
 
 @pytest.mark.ros
 def test_error_and_missing_node_in_process(fake_diagnostics):
-    from atomvla_ros.healthcheck import run
+    from atomvla_ros.tools.healthcheck import run
 
     fake_diagnostics.statuses = [
         ("hc_streamer_node: watchdog", WARN, "late chunk"),
@@ -148,7 +148,7 @@ def test_cli_exit_codes_against_best_effort_publisher():
         cmd = [
             sys.executable,
             "-m",
-            "atomvla_ros.healthcheck",
+            "atomvla_ros.tools.healthcheck",
             "hc_subtask_monitor_node",
             "--timeout",
             "10",
@@ -171,7 +171,7 @@ def test_cli_exit_codes_against_best_effort_publisher():
 
 def test_cli_rejects_bad_arguments():
     r = subprocess.run(
-        [sys.executable, "-m", "atomvla_ros.healthcheck", "x", "--timeout", "0"],
+        [sys.executable, "-m", "atomvla_ros.tools.healthcheck", "x", "--timeout", "0"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -183,7 +183,7 @@ def test_cli_rejects_bad_arguments():
 @pytest.mark.slow
 def test_real_camera_node_without_cameras_is_unhealthy():
     """Against the real node: camera_node with no camera input reports ERROR, the check says so."""
-    from atomvla_ros.healthcheck import run
+    from atomvla_ros.tools.healthcheck import run
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "atomvla_ros.camera_node"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True

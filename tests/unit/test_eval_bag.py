@@ -331,12 +331,13 @@ def test_bag_without_needed_topics_says_which(tmp_path):
 def tiny_checkpoint(tmp_path_factory) -> Path:
     import torch
 
+    from atomvla_core.model.checkpoint import save_policy
     from atomvla_core.model.config import get_policy_config
     from atomvla_core.model.policy import AtomVLAPolicy
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    AtomVLAPolicy.build(get_policy_config("tiny")).save(path)
+    save_policy(AtomVLAPolicy.build(get_policy_config("tiny")), path)
     return path
 
 

@@ -8,14 +8,8 @@ import pytest
 import torch
 
 from atomvla_core.eval.errors import EvalInputError
-from atomvla_core.eval.privileged import (
-    FEATURE_NAMES,
-    PrivilegedModelConfig,
-    PrivilegedPolicy,
-    PrivilegedTrainConfig,
-    generate_expert_data,
-    train_privileged,
-)
+from atomvla_core.model.privileged import FEATURE_NAMES, PrivilegedModelConfig, PrivilegedPolicy
+from atomvla_core.train.privileged import PrivilegedTrainConfig, generate_expert_data, train_privileged
 from atomvla_core.model.config import ActionHeadConfig
 
 SMALL = PrivilegedModelConfig(
@@ -54,7 +48,7 @@ def test_expert_data_has_ground_truth_features_and_chunks(data):
 
 
 def test_training_reduces_the_loss_and_the_checkpoint_round_trips(tmp_path, data):
-    from atomvla_core.eval.commands import sim_policy
+    from atomvla_core.eval.policies import sim_policy
     from atomvla_core.eval.sim_eval import SimEvalConfig
     from atomvla_core.model.checkpoint import PickleRefusedError, read_training_data
 

@@ -88,7 +88,7 @@ def test_eval_sim_cli_refuses_then_allows_with_the_flag(tmp_path, seeded_checkpo
 
 
 def test_eval_sim_policy_options_are_checked():
-    from atomvla_core.eval.commands import sim_policy
+    from atomvla_core.eval.policies import sim_policy
     from atomvla_core.eval.sim_eval import SimEvalConfig
 
     cfg = SimEvalConfig(seed=1000, episodes=2)

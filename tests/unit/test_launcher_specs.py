@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from atomvla_ros.launcher import SimRunConfig, build_specs
+from atomvla_ros.tools.launcher import SimRunConfig, build_specs
 
 CKPT = str(Path(__file__).resolve().parents[2] / "checkpoints" / "demo")  # head camera only
 
@@ -36,7 +36,7 @@ def test_shim_renders_only_the_policys_cameras_unless_recording(record, render_u
 
 @pytest.mark.parametrize("shadow", [True, False])
 def test_robot_run_starts_no_shim_and_passes_the_mode_to_the_streamer(shadow) -> None:
-    from atomvla_ros.launcher import RobotRunConfig, build_robot_specs
+    from atomvla_ros.tools.launcher import RobotRunConfig, build_robot_specs
 
     specs = {
         s.name: list(s.argv) for s in build_robot_specs(RobotRunConfig(CKPT, "put the red cube into the bowl", shadow))

@@ -33,7 +33,6 @@ from atomvla_core.sim.collect import (
     episode_name,
     grasp_aim,
     ground_truth_subtasks,
-    parse_image_size,
 )
 from atomvla_core.sim.demo_recording import CAMERA_FRAME_IDS, JPEG_FORMAT, VendorTopicRecorder
 
@@ -69,13 +68,17 @@ def test_pose_matrix_matches_mujoco_quaternion_convention() -> None:
 
 @pytest.mark.parametrize("text,expected", [("320x180", (320, 180)), ("64X36", (64, 36))])
 def test_parse_image_size(text: str, expected: tuple[int, int]) -> None:
-    assert parse_image_size(text) == expected
+    from atomvla_core.cli.parsing import parse_size
+
+    assert parse_size(text) == expected
 
 
 @pytest.mark.parametrize("text", ["320", "320x180x3", "wide", "320x"])
 def test_parse_image_size_rejects_malformed_sizes(text: str) -> None:
+    from atomvla_core.cli.parsing import parse_size
+
     with pytest.raises(ValueError, match="WIDTHxHEIGHT"):
-        parse_image_size(text)
+        parse_size(text)
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from atomvla_core.robot.spec import ACTION_DIM
-from atomvla_core.sim.collect import pose_matrix  # the expert's pose convention; privileged.py imports it from here
+from atomvla_core.sim.collect import pose_matrix  # the expert's pose convention
 
 
 class OraclePolicy:

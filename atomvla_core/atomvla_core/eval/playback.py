@@ -2,7 +2,7 @@
 
 Messages are replayed in log-time order (the time the recorder received them, as `ros2 bag play`
 does) at `rate` x the recorded speed: message m is due at (log_m - t_start) / rate seconds after
-playback starts, loop n adds n x the bag's duration / rate. The player (atomvla_ros.bag_player)
+playback starts, loop n adds n x the bag's duration / rate. The player (atomvla_ros.tools.bag_player)
 sleeps until each due time and publishes; /clock ticks carry `bag_time_at(elapsed)`.
 
 MCAP chunks may overlap in time, so messages are read window by window (`window_s` of log time,

@@ -121,6 +121,22 @@ def _clean(o: Any) -> Any:
     return o
 
 
+def prepare_report_dir(out: str | Path, overwrite: bool) -> Path:
+    """Create the report folder `out`; refuse (EvalInputError) to replace a report already there
+    unless `overwrite`, and a path that is a file."""
+    from .errors import EvalInputError
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise EvalInputError(f"--out {out} exists and is not a directory")
+    if (out / "metrics.json").exists() and not overwrite:
+        raise EvalInputError(
+            f"--out {out} already holds a report (metrics.json); pass --overwrite or choose another folder"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def write_json(path: Path, doc: dict) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")

@@ -1,6 +1,6 @@
 """`atomvla eval ros`, the ROS-free half: per-episode bookkeeping and the metrics/report.
 
-The closed loop runs over the real node graph (atomvla_ros.eval_ros starts it once and resets it
+The closed loop runs over the real node graph (atomvla_ros.tools.eval_ros starts it once and resets it
 between episodes); this module turns what an observer saw into the same records, metrics.json
 (format "atomvla-eval-sim/1", plus "runner": "ros") and index.html as `atomvla eval sim`, so
 tools read both. Episode i uses seed `seed + i` under every perturbation, as eval sim does.
@@ -34,7 +34,7 @@ class RosEvalConfig:
     seed: int = 1000
     max_duration_s: float = 30.0  # sim seconds per episode (eval sim's default)
     real_time_factor: float = 1.0
-    sim_time: bool = True  # every node on the shim's /clock (see atomvla_ros.launcher.SimRunConfig)
+    sim_time: bool = True  # every node on the shim's /clock (see atomvla_ros.tools.launcher.SimRunConfig)
     stall_timeout_s: float = 60.0  # wall seconds without sim progress -> "stalled" (a starved shim is slow, not dead)
     policy_rate_hz: float = 15.0  # policy_node's default (report only)
     control_period_s: float = 0.01  # streamer_node's default (report only)

@@ -1,14 +1,14 @@
 """`eval sim` against the checkpoint's training data: layouts a policy trained on do not measure
 generalisation, so an overlap of eval seeds with the recorded training seeds is refused unless
-the user says so (--allow-train-seeds). Project rule: seeds >= HELD_OUT_SEED are held out."""
+the user says so (--allow-train-seeds). Project rule (atomvla_core/seeds.py): seeds >= HELD_OUT_SEED are held out."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from .errors import EvalInputError
+from atomvla_core.seeds import HELD_OUT_SEED
 
-HELD_OUT_SEED = 1000  # layouts with seed >= 1000 are evaluation-only; committed checkpoints train below
+from .errors import EvalInputError
 
 
 def format_seeds(seeds: Sequence[int]) -> str:

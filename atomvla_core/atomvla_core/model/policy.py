@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -285,8 +284,3 @@ class AtomVLAPolicy(nn.Module):
             noise_scale=noise_scale,
             num_samples=num_samples,
         )[0]
-
-    def save(self, path: str | Path, **kwargs) -> Path:
-        from atomvla_core.model.checkpoint import save_policy
-
-        return save_policy(self, path, **kwargs)

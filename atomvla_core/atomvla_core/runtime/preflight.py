@@ -1,6 +1,6 @@
 """Preflight before the stack drives a real robot: is everything it depends on there and sane?
 
-`atomvla run robot` listens to the robot for a few seconds (atomvla_ros/preflight.py gathers a
+`atomvla run robot` listens to the robot for a few seconds (atomvla_ros/tools/preflight.py gathers a
 `PreflightObservation`), then `check_preflight` says, check by check, what is wrong and what to
 do about it. Nothing starts unless every check passes. The checks:
   - vendor topics present with the expected message types (joint feedback of both arms and

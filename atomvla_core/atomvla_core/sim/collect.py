@@ -168,15 +168,6 @@ class CollectSummary:
         )
 
 
-def parse_image_size(text: str) -> tuple[int, int]:
-    """'320x180' -> (320, 180)."""
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--image-size {text!r}: use WIDTHxHEIGHT, e.g. 320x180") from None
-    return w, h
-
-
 def episode_name(task: str, seed: int, jittered: bool = False) -> str:
     return f"{task}_seed{seed:04d}" + ("_jitter" if jittered else "")
 

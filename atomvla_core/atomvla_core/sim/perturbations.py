@@ -13,14 +13,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
 from .layout import ObjectSpec, Platform, TaskLayout, far_enough
 
-if TYPE_CHECKING:
-    from .tasks import Task
+
+class Task(Protocol):
+    """What a perturbation reads of a task (sim/tasks.py's Task has these; tasks import this
+    module, not the other way round)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def moved_object(self) -> str: ...
+    @property
+    def target_object(self) -> str: ...
+    @property
+    def paraphrases(self) -> tuple[str, ...]: ...
 
 
 @dataclass(frozen=True)
@@ -28,10 +39,10 @@ class Perturbation:
     name: str
     description: str
 
-    def apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         return replace(self._apply(layout, task, rng), perturbation=self.name)
 
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         return layout
 
 
@@ -46,7 +57,7 @@ class PositionShift(Perturbation):
     max_shift: float = 0.10
     gap: float = 0.04
 
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         region = layout.workspace.region(layout.arm, extended=True)
         names = [n for n in (task.moved_object, task.target_object) if n]
         for name in names:
@@ -104,7 +115,7 @@ class Distractors(Perturbation):
     count: tuple[int, int] = (2, 3)
     gap: float = 0.03
 
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         n = int(rng.integers(self.count[0], self.count[1] + 1))
         picks = rng.choice(len(DISTRACTOR_CATALOGUE), size=n, replace=False)
         ws = layout.workspace
@@ -132,7 +143,7 @@ class TargetHeight(Perturbation):
     height: tuple[float, float] = (0.05, 0.10)
     pad: float = 0.02  # platform extends this far beyond the target's footprint
 
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         target = layout.object(task.target_object)
         h = float(rng.uniform(*self.height))
         platform = Platform(
@@ -147,7 +158,7 @@ class TargetHeight(Perturbation):
 
 @dataclass(frozen=True)
 class Paraphrase(Perturbation):
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         if not task.paraphrases:
             raise ValueError(f"task {task.name!r} has no paraphrases")
         return replace(layout, instruction=str(task.paraphrases[int(rng.integers(len(task.paraphrases)))]))
@@ -157,7 +168,7 @@ class Paraphrase(Perturbation):
 class Combined(Perturbation):
     parts: tuple[str, ...] = ()
 
-    def _apply(self, layout: TaskLayout, task: "Task", rng: np.random.Generator) -> TaskLayout:
+    def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         # In `parts` order (position first, so the platform goes under the shifted target), each
         # part with the same stream its stand-alone version gets: same shift, same height, ...
         seed = layout.seed

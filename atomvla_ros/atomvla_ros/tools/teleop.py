@@ -46,8 +46,8 @@ from atomvla_core.teleop.session import TeleopSession
 from atomvla_core.teleop.spacemouse import SpaceMouseReader
 from atomvla_core.teleop.keymap import QUIT, RECORD_KEYS, Jog
 
-from . import topics
-from .conversions import joint_state
+from atomvla_ros import topics
+from atomvla_ros.conversions import joint_state
 
 DEVICES = ("keyboard", "gamepad", "spacemouse")
 
@@ -181,7 +181,7 @@ def teleop_command(
     from rich.console import Console
     from rich.live import Live
 
-    from .record_cli import RecorderClient, _keys, _status_line, attach_or_start_recorder
+    from .record import RecorderClient, _keys, _status_line, attach_or_start_recorder
 
     if device not in DEVICES:
         raise ValueError(f"--device {device!r}: one of {', '.join(DEVICES)}")
@@ -308,7 +308,7 @@ def teleop_command(
         _stop(shim)
 
 
-def main() -> None:  # python -m atomvla_ros.teleop_cli (the same as `atomvla teleop`)
+def main() -> None:  # python -m atomvla_ros.tools.teleop (the same as `atomvla teleop`)
     sys.exit(teleop_command(sim="--sim" in sys.argv))
 
 

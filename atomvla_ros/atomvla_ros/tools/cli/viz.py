@@ -4,6 +4,34 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Optional
+
+import typer
+
+from atomvla_core.cli.errors import UserError
+
+
+def viz(
+    file: Optional[Path] = typer.Argument(
+        None, help="A recorded MCAP episode to replay; none: the running stack, live."
+    ),
+    host: str = typer.Option(
+        "127.0.0.1",
+        help="Address the Foxglove WebSocket server binds (loopback by default; 0.0.0.0 opens it to the network).",
+    ),
+    port: int = typer.Option(8765, help="Port of the WebSocket server."),
+    speed: float = typer.Option(1.0, help="MCAP replay: x recorded time (0: as fast as possible)."),
+    loop: bool = typer.Option(False, help="MCAP replay: start over at the end."),
+) -> None:
+    """Foxglove live view: cameras, joint feedback vs commands, the current action chunk ahead of
+    time, the subtask, /diagnostics and the robot model (URDF), from the running stack or an MCAP.
+    In Foxglove: Open connection -> Foxglove WebSocket -> ws://HOST:PORT, then import the layout
+    docs/foxglove/atomvla_layout.json (docs/foxglove/README.md)."""
+    try:
+        code = viz_command(file, host=host, port=port, speed=speed, loop=loop)
+    except (ValueError, RuntimeError, OSError) as e:
+        raise UserError(str(e)) from None
+    raise typer.Exit(code)
 
 
 def _check_host(host: str) -> bool:
@@ -24,8 +52,8 @@ def viz_command(
     import foxglove
     from rich.console import Console
 
-    from .foxglove_bridge import VizBridge, layout_path, urdf_asset_handler
-    from .mcap_replay import replay_mcap
+    from atomvla_core.viz.foxglove_bridge import VizBridge, layout_path, urdf_asset_handler
+    from atomvla_core.viz.mcap_replay import replay_mcap
 
     console = Console()
     if file is not None and not Path(file).is_file():

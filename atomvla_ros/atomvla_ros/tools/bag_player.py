@@ -1,6 +1,6 @@
 """`atomvla bag play`: publish a recorded MCAP into the live ROS graph, like `ros2 bag play`.
 
-    python -m atomvla_ros.bag_player FILE.mcap [--rate R] [--topics T ...] [--loop] [--clock [--clock-hz HZ]]
+    python -m atomvla_ros.tools.bag_player FILE.mcap [--rate R] [--topics T ...] [--loop] [--clock [--clock-hz HZ]]
 
 Messages go out as the recorded serialized CDR (no deserialisation) at their recorded log-time
 spacing / rate, each topic with the QoS its publishers offered when it was recorded
@@ -32,7 +32,7 @@ from atomvla_core.data.qos import QosProfile as CoreQos
 from atomvla_core.eval.errors import EvalInputError
 from atomvla_core.eval.playback import PlaybackConfig, PlaybackSchedule, with_clock
 
-from . import topics
+from atomvla_ros import topics
 
 CLOCK_TOPIC = "/clock"
 CLOCK_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
@@ -248,7 +248,7 @@ def play_command(
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(prog="python -m atomvla_ros.bag_player", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m atomvla_ros.tools.bag_player", description=__doc__.split("\n\n")[0])
     ap.add_argument("file", type=Path)
     ap.add_argument("--rate", type=float, default=1.0)
     ap.add_argument("--topics", nargs="+", default=None)

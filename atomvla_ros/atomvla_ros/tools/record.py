@@ -35,7 +35,7 @@ from std_srvs.srv import Trigger
 
 from atomvla_core.runtime.supervisor import die_with_parent
 
-from . import topics
+from atomvla_ros import topics
 
 SHORT = {
     "/hdas/camera_head/left_raw/image_raw_color/compressed": "head",

@@ -1,7 +1,7 @@
 """A scripted vendor-interface client: moves both arms through demo waypoints, closes and opens
 the grippers, and reports what the robot (the MuJoCo shim or a real R1 Lite) did.
 
-    python -m atomvla_ros.scripted_motion [--rate 30] [--timeout 60]
+    python -m atomvla_ros.tools.scripted_motion [--rate 30] [--timeout 60]
 
 It speaks only the vendor topics (atomvla_ros.topics): arm targets (6 positions, header stamp set,
 names empty) and gripper targets (position=[g]) at --rate Hz, like the vendor's own clients;
@@ -31,7 +31,7 @@ from std_msgs.msg import Bool, String
 from atomvla_core.robot import ACTION_DIM, SIDES, arm_slice, gripper_index, load_joint_limits
 from atomvla_core.sim.waypoints import WaypointTrajectory, demo_waypoints
 
-from . import topics
+from atomvla_ros import topics
 
 ARM_TOL_RAD = 0.02
 GRIPPER_TOL = 3.0
@@ -202,7 +202,9 @@ def run(rate_hz: float, timeout_s: float) -> int:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv if argv is None else argv
     args_ros = rclpy.utilities.remove_ros_args(argv)
-    ap = argparse.ArgumentParser(prog="python -m atomvla_ros.scripted_motion", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m atomvla_ros.tools.scripted_motion", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("--rate", type=float, default=30.0, help="command rate [Hz] (vendor clients: 15-30)")
     ap.add_argument("--timeout", type=float, default=60.0, help="give up after this many seconds")
     a = ap.parse_args(args_ros[1:])

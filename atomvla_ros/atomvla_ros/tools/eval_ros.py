@@ -70,9 +70,9 @@ def run_eval_ros(
 
     from atomvla_core.robot import SIDES, arm_slice, gripper_index
 
-    from . import topics
-    from .conversions import stamp_to_sec
-    from .latest_reader import LatestReader
+    from atomvla_ros import topics
+    from atomvla_ros.conversions import stamp_to_sec
+    from atomvla_ros.latest_reader import LatestReader
 
     if not Path(checkpoint).is_dir():
         raise EvalInputError(f"--checkpoint {checkpoint}: directory not found")
@@ -369,12 +369,12 @@ def eval_ros_command(
     from rich.console import Console
     from rich.table import Table
 
-    from atomvla_core.eval.commands import _prepare_out
+    from atomvla_core.eval.report import prepare_report_dir
     from atomvla_core.eval.ros_eval import summary_rows, write_ros_report
 
     cfg = RosEvalConfig(**config)
     out = Path(out)
-    _prepare_out(out, overwrite)
+    prepare_report_dir(out, overwrite)
     logs = Path(log_dir) if log_dir else out / "logs"
     con = Console()
     result = run_eval_ros(cfg, str(checkpoint), device=device, log_dir=str(logs), progress=progress)

@@ -1,6 +1,6 @@
 """Container health check: is the named node reporting on /diagnostics, and is it well?
 
-Docker's HEALTHCHECK runs `python -m atomvla_ros.healthcheck <node>` (via docker/healthcheck.sh).
+Docker's HEALTHCHECK runs `python -m atomvla_ros.tools.healthcheck <node>` (via docker/healthcheck.sh).
 It listens on /diagnostics for up to --timeout seconds. Once the first status of the node
 arrives it keeps listening --settle seconds more (a node may publish its statuses in several
 arrays), then judges the latest status of each of the node's status names:
@@ -113,7 +113,7 @@ def run(node: str, timeout_s: float = 5.0, settle_s: float = 1.0) -> tuple[bool,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m atomvla_ros.healthcheck", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m atomvla_ros.tools.healthcheck", description=__doc__.split("\n")[0])
     p.add_argument("node", help="node name as it appears in its /diagnostics status names, e.g. camera_node")
     p.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the node's first status")
     p.add_argument("--settle", type=float, default=1.0, help="seconds to keep listening after the first status")

@@ -201,7 +201,7 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
     from std_msgs.msg import Bool, String
     from std_srvs.srv import Trigger
 
-    from . import topics
+    from atomvla_ros import topics
 
     if not Path(cfg.checkpoint).is_dir():
         raise FileNotFoundError(f"checkpoint directory {cfg.checkpoint!r} not found")
@@ -327,13 +327,13 @@ def build_robot_specs(cfg: RobotRunConfig) -> list[ProcessSpec]:
 
 
 def run_robot(cfg: RobotRunConfig, out=sys.stdout, until=None) -> RunSummary:
-    """Start the nodes (the preflight ran before: see atomvla_ros.preflight), publish the
+    """Start the nodes (the preflight ran before: see atomvla_ros.tools.preflight), publish the
     instruction, run until Ctrl-C / duration / `until()`, shut down, return the summary."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import String
 
-    from . import topics
+    from atomvla_ros import topics
 
     if not Path(cfg.checkpoint).is_dir():
         raise FileNotFoundError(f"checkpoint directory {cfg.checkpoint!r} not found")

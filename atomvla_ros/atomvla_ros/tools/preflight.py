@@ -1,6 +1,6 @@
 """Preflight against the live ROS graph: listen to the robot for a window, then judge.
 
-    python -m atomvla_ros.preflight [--cameras head,wrist_left,wrist_right] [--window 3] [--no-estop]
+    python -m atomvla_ros.tools.preflight [--cameras head,wrist_left,wrist_right] [--window 3] [--no-estop]
 
 Gathers what atomvla_core.runtime.preflight checks (topic types from the graph, message counts,
 header-stamp offsets, the latest joint readings, one decoded JPEG per camera, publishers on the
@@ -29,7 +29,7 @@ from atomvla_core.runtime.preflight import (
     feedback_vector,
 )
 
-from . import topics
+from atomvla_ros import topics
 
 
 def gather(cameras: list[str], config: PreflightConfig) -> PreflightObservation:

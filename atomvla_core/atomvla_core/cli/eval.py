@@ -1,0 +1,261 @@
+"""`atomvla eval bag|sim`: open-loop metrics on recorded bags and closed-loop success in MuJoCo
+(atomvla_core.eval). `eval ros` (over the ROS graph) comes from atomvla_ros."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import typer
+
+from .root import GROUPS, UserError
+
+eval_app = GROUPS["eval"]
+
+
+@eval_app.command("bag")
+def eval_bag_cmd(
+    files: list[Path] = typer.Argument(
+        ..., help="MCAP episodes (ours, rosbag2's, the rosbags library's); a rosbag2 folder stands for its .mcap files."
+    ),
+    checkpoint: Path = typer.Option(..., "--checkpoint", help="Policy checkpoint directory."),
+    out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png."),
+    fps: float = typer.Option(15.0, help="Policy rate: the bag is resampled to it; chunk step i is frame t + i."),
+    stride: int = typer.Option(1, help="Predict a chunk at every STRIDE-th frame (1: every frame)."),
+    max_frames: Optional[int] = typer.Option(None, help="Evaluate only the first frames of each bag (quick look)."),
+    subtask_source: str = typer.Option(
+        "auto",
+        help="Subtask the policy gets: auto (annotated <bag>.subtasks.json if present, else the monitor's), annotated, monitor, none.",
+    ),
+    plan_file: Optional[Path] = typer.Option(
+        None, help="Subtask plan file for the monitor replay (default: the instruction templates)."
+    ),
+    gripper_threshold: float = typer.Option(50.0, help="Gripper counts as open at or above this (0..100)."),
+    seed: int = typer.Option(0, help="Policy noise seed (frame t uses SEED + t): reruns give the same numbers."),
+    num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
+    stamp_source: str = typer.Option("header", help="header (acquisition stamps) or log_time (receive time)."),
+    max_gap: float = typer.Option(
+        0.5, help="Longest camera gap (s) bridged by repeating the last frame (e.g. a corrupt chunk)."
+    ),
+    device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
+    threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
+    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+) -> None:
+    """Open-loop replay: per-joint MAE/RMSE against horizon step, gripper agreement, chunk-boundary
+    smoothness, subtask timeline (annotated vs monitor logic), latency; HTML report with plots."""
+    from atomvla_core.eval.errors import EvalInputError
+
+    try:
+        code = _eval_bag(
+            files,
+            checkpoint,
+            out,
+            device=device,
+            threads=threads,
+            overwrite=overwrite,
+            fps=fps,
+            stride=stride,
+            max_frames=max_frames,
+            subtask_source=subtask_source,
+            plan_file=str(plan_file) if plan_file else None,
+            gripper_threshold=gripper_threshold,
+            seed=seed,
+            num_steps=num_steps,
+            stamp_source=stamp_source,
+            max_gap_s=max_gap,
+        )
+    except EvalInputError as e:
+        raise UserError(str(e)) from None
+    raise typer.Exit(code)
+
+
+@eval_app.command("sim")
+def eval_sim_cmd(
+    checkpoint: Optional[Path] = typer.Option(
+        None,
+        "--checkpoint",
+        help="Policy checkpoint directory (--policy checkpoint or privileged; default for checkpoint: the project's demo checkpoint, checkpoints/demo).",
+    ),
+    policy: str = typer.Option(
+        "checkpoint",
+        help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py).",
+    ),
+    allow_train_seeds: bool = typer.Option(
+        False, help="Evaluate even on layout seeds the checkpoint records as training data."
+    ),
+    oracle_chunk_size: int = typer.Option(10, min=1, help="--policy oracle: steps per chunk."),
+    task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
+    episodes: int = typer.Option(
+        10, help="Episodes per perturbation (seeds SEED..SEED+N-1, the same under every perturbation)."
+    ),
+    perturbation: list[str] = typer.Option(
+        ["none"],
+        "--perturbation",
+        help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several.",
+    ),
+    out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png."),
+    max_duration: float = typer.Option(30.0, help="Longest episode in sim seconds (ends earlier on success)."),
+    seed: int = typer.Option(0, help="Seed of the first episode."),
+    policy_rate: float = typer.Option(15.0, help="Policy rate (Hz): chunk step i is t_obs + i / rate."),
+    inference_delay: str = typer.Option(
+        "measured", help="'measured' (each inference's wall time passes in sim time) or a fixed delay in seconds."
+    ),
+    camera_size: Optional[str] = typer.Option(
+        "320x180",
+        help="WIDTHxHEIGHT rendered for every camera (default 320x180: what `sim collect` records the demos at and the ROS shim renders).",
+    ),
+    num_steps: Optional[int] = typer.Option(None, help="Flow-matching Euler steps (default: the checkpoint's)."),
+    samples: Optional[int] = typer.Option(
+        None,
+        "--samples",
+        help="Chunks drawn per inference and averaged (default: the checkpoint's flow.num_samples).",
+    ),
+    plan_file: Optional[Path] = typer.Option(
+        None, help="Subtask plan file for the monitor (default: the instruction templates)."
+    ),
+    device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
+    threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
+    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+) -> None:
+    """Closed loop in MuJoCo through the robot's control path (scheduler, ChunkStreamer, safety
+    envelope, subtask monitor): success rate with a Wilson 95 % interval per perturbation."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the mujoco import
+    from .parsing import parse_delay, parse_size
+
+    try:
+        code = _eval_sim(
+            checkpoint,
+            out,
+            task=task,
+            episodes=episodes,
+            perturbations=[p.strip() for e in perturbation for p in e.split(",") if p.strip()],
+            policy=policy,
+            allow_train_seeds=allow_train_seeds,
+            oracle_chunk_size=oracle_chunk_size,
+            device=device,
+            threads=threads,
+            overwrite=overwrite,
+            max_duration_s=max_duration,
+            seed=seed,
+            policy_rate_hz=policy_rate,
+            inference_delay_s=parse_delay(inference_delay),
+            camera_size=parse_size(camera_size, "--camera-size"),
+            num_steps=num_steps,
+            num_samples=samples,
+            plan_file=str(plan_file) if plan_file else None,
+        )
+    except ValueError as e:  # EvalInputError, bad option values
+        raise UserError(str(e)) from None
+    raise typer.Exit(code)
+
+
+# ---- command bodies: evaluate, write the report, print a summary ----
+def _eval_bag(
+    files: Sequence[Path],
+    checkpoint: Path,
+    out: Path,
+    *,
+    device: str = "cpu",
+    threads: int = 0,
+    overwrite: bool = False,
+    progress: bool = True,
+    **config,
+) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from atomvla_core.eval.bag_eval import BagEvalConfig, evaluate_bags, preflight, resolve_bag_paths
+    from atomvla_core.eval.errors import EvalInputError
+    from atomvla_core.eval.policies import checkpoint_cameras, load_checkpoint
+    from atomvla_core.eval.report import prepare_report_dir, write_bag_report
+
+    cfg = BagEvalConfig(**config)
+    paths = resolve_bag_paths(files)
+    bad = preflight(paths, checkpoint_cameras(checkpoint))  # fail before loading a large model
+    if len(bad) == len(paths):
+        raise EvalInputError("; ".join(r for _, r in bad))
+    prepare_report_dir(out, overwrite)
+    policy = load_checkpoint(checkpoint, device, threads)
+    result = evaluate_bags(paths, policy, cfg, progress=progress, checkpoint=str(checkpoint))
+    index = write_bag_report(result, out)
+    ov = result.overall()
+    con = Console(stderr=False)
+    t = Table(title=f"eval bag: {len(result.bags)} bag(s), {ov['chunks']} chunks")
+    for c in ("bag", "frames", "arm MAE [rad]", "gripper agree", "switch jump [rad]", "notes"):
+        t.add_column(c)
+    for b in result.bags:
+        m = b.errors.summary()
+        g = b.gripper.summary()["overall"]
+        j = b.smoothness.summary()["arm_jump_rad"]["mean"]
+        t.add_row(
+            b.path.name,
+            str(b.frames),
+            f"{m['arm_mae_rad']:.4f}",
+            f"{100 * g:.1f} %" if g is not None else "-",
+            f"{j:.4f}" if j is not None else "-",
+            "damaged: " + b.damage.summary if b.damage else str(len(b.notes) or ""),
+        )
+    for f, why in result.failures:
+        t.add_row(Path(f).name, "-", "-", "-", "-", f"[red]not evaluated: {why}[/red]")
+    con.print(t)
+    lat = ov["latency"]
+    if lat["p50_ms"] is not None:
+        con.print(f"latency p50 {lat['p50_ms']:.1f} ms, p90 {lat['p90_ms']:.1f} ms ({lat['count']} calls)")
+    con.print(f"report: {index}")
+    return 1 if result.failures else 0
+
+
+def _eval_sim(
+    checkpoint: Path | None,
+    out: Path,
+    *,
+    task: str,
+    episodes: int,
+    perturbations: Sequence[str],
+    policy: str = "checkpoint",
+    allow_train_seeds: bool = False,
+    oracle_chunk_size: int = 10,
+    device: str = "cpu",
+    threads: int = 0,
+    overwrite: bool = False,
+    progress: bool = True,
+    **config,
+) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from rich.console import Console
+
+    from atomvla_core.eval.errors import EvalInputError
+    from atomvla_core.eval.policies import sim_policy
+    from atomvla_core.eval.report import prepare_report_dir, write_sim_report
+    from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
+
+    cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
+    if cfg.num_samples is not None and policy != "checkpoint":
+        raise EvalInputError(f"--samples applies to --policy checkpoint only, not {policy}")
+    pol, label, warnings = sim_policy(
+        policy,
+        checkpoint,
+        cfg,
+        allow_train_seeds=allow_train_seeds,
+        oracle_chunk_size=oracle_chunk_size,
+        device=device,
+        threads=threads,
+    )
+    con = Console()
+    for w in warnings:
+        con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
+    prepare_report_dir(out, overwrite)
+    result = evaluate_in_sim(pol, cfg, progress=progress, checkpoint=label)
+    result.warnings.extend(warnings)
+    index = write_sim_report(result, out)
+    for r in result.per_perturbation():
+        con.print(
+            f"{r['perturbation']:>12}: {r['successes']}/{r['episodes']} = {100 * r['rate']:.1f} % "
+            f"(95 % Wilson {100 * r['ci95'][0]:.1f}-{100 * r['ci95'][1]:.1f} %)"
+        )
+    con.print(f"report: {index}")
+    return 0
