@@ -199,16 +199,31 @@ def bench_starvation(lat: np.ndarray, seconds: float = 120.0, horizon: int = 10,
         )
 
 
-STACK_QUICK_S = 10.0  # --quick: wall seconds of the live stack, start-up included
+STACK_QUICK_S = 90.0  # --quick: at most this long, start-up included; it ends once the figures are in
+QUICK_CHUNKS = 3  # --quick: the policy's diagnostics have counted this many chunks
 
 
-def bench_stack(seconds: float) -> None:
+def _figures_in(summary) -> bool:
+    pol = summary.diagnostics.get("policy_node: inference", {})
+    st = summary.diagnostics.get("streamer_node: chunk streamer", {})
+    try:
+        return bool(st) and int(pol.get("chunks", 0)) >= QUICK_CHUNKS and "obs_to_chunk_p50" in pol
+    except ValueError:
+        return False
+
+
+def bench_stack(seconds: float, quick: bool = False) -> None:
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     from atomvla_ros.tools.launcher import SimRunConfig, run_sim
 
-    print(f"3) live stack in sim for {seconds:.0f} s (atomvla run sim, demo checkpoint)")
+    what = f"until {QUICK_CHUNKS} chunks (at most {seconds:.0f} s)" if quick else f"for {seconds:.0f} s"
+    print(f"3) live stack in sim {what} (atomvla run sim, demo checkpoint)")
     with open(os.devnull, "w") as null:
-        s = run_sim(SimRunConfig(checkpoint=str(CKPT), duration=seconds, linger=1e9), out=null)
+        s = run_sim(
+            SimRunConfig(checkpoint=str(CKPT), duration=seconds, linger=1e9),
+            out=null,
+            stop_when=_figures_in if quick else None,
+        )
     pol = s.diagnostics.get("policy_node: inference", {})
     st = s.diagnostics.get("streamer_node: chunk streamer", {})
     print(
@@ -232,7 +247,7 @@ def bench_stack(seconds: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help=f"smoke run; the live stack for {STACK_QUICK_S:g} s")
+    ap.add_argument("--quick", action="store_true", help=f"smoke run; the live stack until {QUICK_CHUNKS} chunks")
     ap.add_argument("--stack-seconds", type=float, default=25.0)
     ap.add_argument("--no-stack", action="store_true", help="skip the live ROS stack part")
     a = ap.parse_args()
@@ -242,7 +257,7 @@ def main() -> None:
     bench_decode(5 if a.quick else 60)
     bench_starvation(measured_latencies(5 if a.quick else 40), seconds=20.0 if a.quick else 120.0)
     if not a.no_stack:
-        bench_stack(a.stack_seconds)
+        bench_stack(a.stack_seconds, quick=a.quick)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
-"""Every benchmarks/*.py runs its --quick smoke run to the end and prints figures (issue 14 §5).
+"""Every benchmarks/*.py runs its --quick smoke run to the end and prints its figures (issue 14 §5).
 
-The benchmarks assert nothing about their figures; this only catches a benchmark that crashes or
-hangs (an API it uses changed). Found by glob, so a new benchmark is covered without editing this
-file; one that uses ROS (imports rclpy or atomvla_ros) is also marked `ros`.
+The benchmarks assert nothing about their values (these machines are shared); this catches a
+benchmark that crashes, hangs, or stops measuring what it reports: each must print its named
+figures with numbers in them (FIGURES below: the lines a closing note quotes, its baselines and
+ratios included), and no NaN or '?' placeholder. Found by glob: a new benchmark fails here until
+its figures are listed. One that uses ROS (imports rclpy or atomvla_ros) is also marked `ros`.
 """
 
 from __future__ import annotations
@@ -20,7 +22,53 @@ REPO = Path(__file__).resolve().parents[2]
 BENCHMARKS = sorted((REPO / "benchmarks").glob("*.py"))
 TIMEOUT_S = 180
 USES_ROS = re.compile(r"\b(rclpy|atomvla_ros)\b")
-FIGURE = re.compile(r"\d+\.\d+")  # a decimal figure: every benchmark prints medians / rates / ratios
+N = r"\d+(?:\.\d+)?"  # a number
+# Per benchmark, the figure lines its --quick run must print (regex, searched line by line).
+FIGURES: dict[str, tuple[str, ...]] = {
+    "closed_loop": (
+        r"^oracle\s+\d+/\d+\s+\d+%\s+\d+-\d+ %",
+        rf"^checkpoint \(demo\)\s+\d+/\d+\s+\d+%\s+\d+-\d+ %\s+\S+\s+{N}\s+{N}\s+{N}\s+{N}$",
+    ),
+    "data": (
+        rf"recorded {N} s: \d+ messages \({N} msg/s\)",
+        rf"ratio read\s+ours/rosbags = {N}",
+        rf"ratio read\+decode\s+ours/rosbags = {N}",
+        rf"full extraction .*: {N} frames/s",
+    ),
+    "dataloader": (rf"^in RAM\s+{N}\s+{N}", rf"^stream, 0 workers\s+{N}\s+{N}"),
+    "eval": (rf"rebuild / rosbags read\+deserialize = {N}; timeline / rosbags read\+deserialize = {N}",),
+    "feedback_intake": (
+        rf"^callbacks\s+{N}\s+{N}",
+        rf"^LatestReader\s+{N}\s+{N}",
+        rf"CPU ratio LatestReader / callbacks: {N}",
+    ),
+    "grasp_detection": (rf"per frame\s*: precision {N} .*recall {N}", rf"per episode: precision {N}, recall {N}"),
+    "grpo": (
+        rf"scoring\s+batched K=\d+:\s+{N} cand/s\s+one at a time:\s+{N} cand/s\s+ratio\s+{N}x",
+        rf"^grpo\s+\d+ states x K=\d+ per step.*{N} cand/s",
+    ),
+    "policy": (
+        rf"SFT step, batch \d+: R=1 {N} steps/s",
+        rf"predict_chunk p50: K=10 {N} ms \(baseline\), K=4 {N} ms, ratio K4/K10 {N}",
+    ),
+    "runtime": (
+        rf"-> 64x64: ours \(full decode \+ model resize\) {N} ms; full decode \+ bilinear {N} ms \(ours / it {N}x\)",
+        rf"-> ours vs LeRobot-style threshold: starvations \d+ vs \d+, observation age p50 ratio {N}x",
+        rf"camera stamp -> chunk published: p50 {N} ms, p90 {N} ms",
+        rf"control loop with the policy running: period mean {N} ms, p99 {N} ms",
+    ),
+    "sim": (
+        r"physics\s+raw mj_step\s+\d+ steps/s",
+        rf"^\s+224x224\s+head\s+{N}\s+{N}\s+{N}",
+        rf"feedback_arm_left received\s+{N} Hz\s+node\s+{N} Hz",
+    ),
+    "streamer": (
+        rf"streamer / baseline:\s+zoh: arm RMS {N}x.*linear: arm RMS {N}x",
+        rf"^consistent\s+streamer/linear arm RMS {N}x; streamer violations \d+",
+    ),
+    "tracking_guard": (rf"largest sustained error over all runs {N} rad; threshold {N} rad = {N}x",),
+}
+PLACEHOLDER = re.compile(r"\bnan\b|(?<=\s)\?(?=[\s,)]|$)", re.IGNORECASE | re.MULTILINE)
 
 
 def _param(path: Path):
@@ -37,8 +85,9 @@ def _kill_session(pgid: int) -> None:
         pass
 
 
-def test_benchmarks_found() -> None:
+def test_benchmarks_found_and_each_lists_its_figures() -> None:
     assert BENCHMARKS, "no benchmarks/*.py"
+    assert {p.stem for p in BENCHMARKS} == set(FIGURES), "list each benchmark's figure lines in FIGURES"
 
 
 @pytest.mark.parametrize("path", [_param(p) for p in BENCHMARKS])
@@ -70,4 +119,7 @@ def test_benchmark_quick(path: Path) -> None:
     tail = out[-4000:]
     assert not timed_out, f"{path.name} --quick ran past {TIMEOUT_S} s; output tail:\n{tail}"
     assert proc.returncode == 0, f"{path.name} --quick exited {proc.returncode}; output tail:\n{tail}"
-    assert FIGURE.search(out), f"{path.name} --quick printed no figures; output tail:\n{tail}"
+    missing = [rx for rx in FIGURES[path.stem] if not re.search(rx, out, flags=re.MULTILINE)]
+    assert not missing, f"{path.name} --quick did not print these figures: {missing}; output tail:\n{tail}"
+    bad = PLACEHOLDER.findall(out)
+    assert not bad, f"{path.name} --quick printed placeholders {bad} instead of figures; output tail:\n{tail}"

@@ -47,6 +47,31 @@ def test_expert_data_has_ground_truth_features_and_chunks(data):
     assert data.training_data()["seeds"] == [0, 1]
 
 
+ARM_DIMS = [0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12]
+
+
+def _chunk_error(policy, data, features) -> float:
+    """Mean |chunk - the expert's chunk| over the arm joints (rad), at every 5th frame."""
+    rows = np.arange(0, len(data), 5)
+    idx = data.chunk_indices(rows, 10)
+    errors = [
+        np.abs(policy.predict_chunk({}, data.state[r], seed=0, features=features[r]) - data.action[ix])[:, ARM_DIMS]
+        for r, ix in zip(rows, idx, strict=True)
+    ]
+    return float(np.mean(errors))
+
+
+def _swapped(data):
+    """Each frame's features replaced by the other episode's at the same frame index."""
+    out = data.features.copy()
+    n = len(data.seeds)
+    for e in range(n):
+        rows = np.flatnonzero(data.episode_index == e)
+        src = np.flatnonzero(data.episode_index == (e + 1) % n)
+        out[rows] = data.features[src[np.minimum(np.arange(len(rows)), len(src) - 1)]]
+    return out
+
+
 def test_training_reduces_the_loss_and_the_checkpoint_round_trips(tmp_path, data):
     from atomvla_core.eval.policies import sim_policy
     from atomvla_core.eval.sim_eval import SimEvalConfig
@@ -60,6 +85,12 @@ def test_training_reduces_the_loss_and_the_checkpoint_round_trips(tmp_path, data
         progress=False,
     )
     assert np.mean(res.losses[-2:]) < 0.6 * res.losses[0], res.losses
+    # The loss alone is met by a head that ignores the object tokens (the state says most of where
+    # an episode is). The trained head must follow them: given the other episode's object poses
+    # at the same frames, its chunks miss the expert's by far more than with their own (measured:
+    # 0.05 rad with its own, 0.14-0.19 rad with the other's, 0.09-0.11 rad with zeros).
+    own, other = _chunk_error(res.policy, data, data.features), _chunk_error(res.policy, data, _swapped(data))
+    assert other > 2 * own, (own, other)
     loaded = PrivilegedPolicy.load(tmp_path / "priv")
     f, q = data.features[40], data.state[40]
     a = res.policy.predict_chunk({}, q, seed=3, features=f)

@@ -213,7 +213,11 @@ def test_atomvla_works_without_ros_and_names_what_is_missing(blocked):
     assert "--dataset" in r.stdout and "Supervised flow-matching" in r.stdout
     r = _atomvla_without_ros("--help", blocked=blocked)
     assert r.returncode == 0 and "record" in r.stdout and "train" in r.stdout, r.stdout + r.stderr
-    for argv in (["record", "--out", "x", "--instruction", "y"], ["run", "sim"], ["eval", "ros", "--episodes", "1", "--out", "x"]):
+    for argv in (
+        ["record", "--out", "x", "--instruction", "y"],
+        ["run", "sim"],
+        ["eval", "ros", "--episodes", "1", "--out", "x"],
+    ):
         r = _atomvla_without_ros(*argv, blocked=blocked)
         assert r.returncode == 2, (argv, r.stdout, r.stderr)
         assert "needs the ROS 2 runtime" in r.stderr and "atomvla_ros" in r.stderr, r.stderr

@@ -18,7 +18,9 @@ from atomvla_core.robot import JOINT_NAMES, TORSO_DEFAULT, TORSO_JOINT_NAMES, lo
 from atomvla_core.robot.kinematics import R1LiteKinematics
 
 FACTS_PATH = ROOT / "config" / "r1lite_kinematics.yaml"
+# The team's reference copy; a user's clone has only the project's copy and its recorded checksum.
 SHARED_FACTS = Path(__file__).resolve().parents[2].parent / "shared" / "reference" / "r1lite_kinematics.yaml"
+FACTS_SHA256 = FACTS_PATH.with_name(FACTS_PATH.name + ".sha256")
 
 
 def _facts() -> tuple[dict[str, dict], dict[str, dict]]:
@@ -66,10 +68,24 @@ def _rpy(r: float, p: float, y: float) -> np.ndarray:
     return pin.rpy.rpyToMatrix(r, p, y)
 
 
-def test_facts_copy_matches_shared_reference() -> None:
-    if not SHARED_FACTS.is_file():
-        pytest.skip(f"shared reference not present at {SHARED_FACTS} (only in the dev workspace)")
-    assert yaml.safe_load(FACTS_PATH.read_text()) == yaml.safe_load(SHARED_FACTS.read_text())
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_facts_copy_is_the_recorded_reference() -> None:
+    """The facts file is byte for byte the reference it was copied from: its SHA-256 is the one
+    recorded beside it (config/r1lite_kinematics.yaml.sha256), so an edit that is not a new copy of
+    the reference fails here, in every clone. Where the team's reference is present (the dev
+    workspace), it must have that checksum too: a changed reference means copy it again."""
+    recorded, name = FACTS_SHA256.read_text().split()
+    assert name == FACTS_PATH.name
+    assert _sha256(FACTS_PATH) == recorded, f"{FACTS_PATH} differs from the reference recorded in {FACTS_SHA256}"
+    if SHARED_FACTS.is_file():
+        assert _sha256(SHARED_FACTS) == recorded, (
+            f"{SHARED_FACTS} changed: copy it to {FACTS_PATH}, update the checksum"
+        )
 
 
 def test_generated_files_are_up_to_date() -> None:

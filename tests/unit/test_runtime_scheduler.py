@@ -137,6 +137,9 @@ def test_starting_on_a_fresh_frame_uses_it_and_never_starves(raw, period, phase)
     assert s_lead.chunks == s_plain.chunks == len(lat)
     assert s_lead.starvations == 0 and s_plain.starvations == 0
     early = [age for age, before_deadline in starts_lead if before_deadline]
+    # the case is exercised: with frames every <= 100 ms one always arrives within a frame period
+    # of a deadline (300 derandomised draws: never none), so the lead starts some inference early
+    assert early, "no inference started before its deadline: the lead was never used"
     assert all(age <= tick + 1e-9 for age in early), "a start before the deadline must use the frame just arrived"
     assert not any(before for _, before in starts_plain)
 

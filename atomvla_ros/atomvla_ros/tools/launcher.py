@@ -19,6 +19,7 @@ import os
 import re
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -194,8 +195,9 @@ def _episode_media(mcap: str) -> dict[str, str]:
         return {"media_error": f"no contact sheet/video: {e}"}
 
 
-def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
-    """Start the stack, wait for success/duration/Ctrl-C, shut down, return the summary."""
+def run_sim(cfg: SimRunConfig, out=sys.stdout, stop_when: Callable[[RunSummary], bool] | None = None) -> RunSummary:
+    """Start the stack, wait for success/duration/Ctrl-C (or `stop_when(summary)`, checked as the
+    diagnostics arrive: e.g. a benchmark that has its figures), shut down, return the summary."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Bool, String
@@ -278,7 +280,7 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout) -> RunSummary:
                 cur = summary.subtasks[-1][1] if summary.subtasks else "-"
                 out.write(f"[run] t={time.monotonic() - t0:5.1f}s subtask={cur!r} success={summary.success}\n")
                 out.flush()
-            return finished()
+            return finished() or (stop_when is not None and stop_when(summary))
 
         summary.reason = sup.wait(duration=cfg.duration, until=until, period=0.0)
         if recorder:
