@@ -1,7 +1,14 @@
 #!/usr/bin/env bash
-# The test suite, as `make test` runs it. Extra arguments go to pytest.
+# The test suite, as `make test` runs it: in parallel (pytest-xdist, ATOMVLA_TEST_WORKERS processes,
+# default 3; 0 runs in this process), each worker in its own ROS domain (tests/conftest.py), one
+# test file per worker at a time (its module fixtures are built once). Extra arguments go to pytest:
+#   bash scripts/run_tests.sh -k streamer -x        ATOMVLA_TEST_WORKERS=0 bash scripts/run_tests.sh --pdb
+# CI=1 (set by .ci/run) selects hypothesis' derandomised `ci` profile: the same draws every run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
-echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, loopback only"
-loopback_only .venv/bin/python -m pytest "$@"
+workers=${ATOMVLA_TEST_WORKERS:-3}
+xdist=()
+if [ "$workers" != 0 ]; then xdist=(-n "$workers" --dist loadfile); fi
+echo "[test] ROS_DOMAIN_ID=$ROS_DOMAIN_ID (+ worker index), loopback only, ${workers} worker(s)"
+loopback_only .venv/bin/python -m pytest ${xdist[@]+"${xdist[@]}"} "$@"

@@ -26,6 +26,16 @@ os.environ["ROS_DOMAIN_ID"] = str(
     worker_domain(int(os.environ["ROS_DOMAIN_ID"]), os.environ.get("PYTEST_XDIST_WORKER"))
 )
 os.environ.setdefault("MUJOCO_GL", "egl")
+# One intra-op thread per process (the subprocesses tests start inherit it): the models here are
+# tiny, and with several test processes on 2 cores extra OpenMP threads only spin against each
+# other (a 1 s test took 80 s that way). A test that measures threads sets its own.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+# Caches the code writes (SFT's frame cache) go to this run's own folder, not the user's ~/.cache.
+if "ATOMVLA_CACHE" not in os.environ:
+    import tempfile
+
+    os.environ["ATOMVLA_CACHE"] = tempfile.mkdtemp(prefix="atomvla_test_cache_")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 

@@ -37,6 +37,11 @@ FIGURES: dict[str, tuple[str, ...]] = {
     ),
     "dataloader": (rf"^in RAM\s+{N}\s+{N}", rf"^stream, 0 workers\s+{N}\s+{N}"),
     "eval": (rf"rebuild / rosbags read\+deserialize = {N}; timeline / rosbags read\+deserialize = {N}",),
+    "eval_throughput": (
+        rf"^envs 1 workers 1 \(\d+ thr\)\s+{N}\s+1\.00x\s+{N}\s+{N} % /\s*{N} % /\s*{N} % /\s*{N} %\s+0/\d+",
+        rf"^envs 2 workers 1\s+{N}\s+{N}x\s+{N}\s+{N} % /.*\s+\d+/\d+",
+        rf"^envs 2 workers 2\s+{N}\s+{N}x",
+    ),
     "feedback_intake": (
         rf"^callbacks\s+{N}\s+{N}",
         rf"^LatestReader\s+{N}\s+{N}",
@@ -65,6 +70,13 @@ FIGURES: dict[str, tuple[str, ...]] = {
     "streamer": (
         rf"streamer / baseline:\s+zoh: arm RMS {N}x.*linear: arm RMS {N}x",
         rf"^consistent\s+streamer/linear arm RMS {N}x; streamer violations \d+",
+    ),
+    "train_throughput": (
+        rf"^load \d+ demos \(\d+ frames\): decode \+ resize {N} s \(before\), frame cache {N} s \(after, {N}x\)",
+        rf"^\s+before \(\d+ threads\)\s+{N} samples/s \(1\.00x\)\s+{N} /\s+{N} /\s+{N} /\s+{N}",
+        rf"^\s+after, 1 thread\s+{N} samples/s \({N}x\)",
+        rf"^wm\s+tiny config, batch 64: per-tensor AdamW \(before\) {N} samples/s, fused AdamW \(after\) {N} samples/s \({N}x\)",
+        rf"^grpo demo config, .*\(before\) {N} cand/s, once per state \(after\) {N} cand/s \({N}x\)",
     ),
     "tracking_guard": (rf"largest sustained error over all runs {N} rad; threshold {N} rad = {N}x",),
 }

@@ -184,7 +184,8 @@ def test_a_planning_failure_is_reported_and_recorded_as_a_short_hold(tmp_path, m
     )
     assert dropped.results[0].outcome == "failure" and not dropped.results[0].kept
     assert "planning failed" in dropped.results[0].reason
-    assert list((tmp_path / "only").iterdir()) == []  # --only-success: nothing left behind
+    # --only-success: nothing left behind but the log that says the episode is done (resume)
+    assert [p.name for p in (tmp_path / "only").iterdir()] == ["collect_log.jsonl"]
 
     kept = collect_demos(
         "cube_to_bowl",

@@ -53,7 +53,7 @@ def test_dataset_export_command(tmp_path):
     write_synthetic_episode(src / "a.mcap", **SMALL)
     r = runner.invoke(app, ["dataset", "export", str(src), "--out", str(tmp_path / "ds"), "--image-size", "32x24"])
     assert r.exit_code == 0, r.output
-    assert (tmp_path / "ds/meta/info.json").is_file() and "1 episodes" in r.output
+    assert (tmp_path / "ds/meta/info.json").is_file() and "1 episodes" in " ".join(r.output.split())  # rich may wrap
     r = runner.invoke(app, ["dataset", "export", str(src), "--out", str(tmp_path / "ds2"), "--image-size", "31x24"])
     assert r.exit_code != 0
     with pytest.raises(ValueError, match="even"):

@@ -99,14 +99,39 @@ def test_collect_config_rejects_bad_values(kwargs: dict, match: str) -> None:
         CollectConfig(**kwargs)
 
 
-def test_unknown_task_and_existing_files_are_refused_before_anything_runs(tmp_path) -> None:
+def test_unknown_task_and_bad_counts_are_refused_before_anything_runs(tmp_path) -> None:
     with pytest.raises(ValueError, match="unknown sim task 'cube_to_cup'"):
         collect_demos("cube_to_cup", 1, tmp_path, progress=False)
-    (tmp_path / f"{episode_name('cube_to_bowl', 4)}.mcap").write_bytes(b"")
-    with pytest.raises(ValueError, match="cube_to_bowl_seed0004.mcap already exists .*--overwrite"):
-        collect_demos("cube_to_bowl", 3, tmp_path, seed=3, progress=False)
     with pytest.raises(ValueError, match="episodes=0"):
         collect_demos("cube_to_bowl", 0, tmp_path, progress=False)
+
+
+def test_an_interrupted_collection_resumes_to_the_uninterrupted_result(tmp_path) -> None:
+    """Run again, `sim collect` keeps the episodes its log says are done and collects the rest; a
+    file a killed run left half-written is collected again."""
+    from atomvla_core.data.mcap_reader import BagReader
+
+    cfg = CollectConfig(image_size=(32, 18), settle_s=0.2)
+    t0 = 1_700_000_000_000_000_000
+    straight = collect_demos("cube_to_bowl", 3, tmp_path / "a", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    assert straight.kept and len(straight.results) == 3
+    part = collect_demos("cube_to_bowl", 2, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    first = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "b").glob("*.mcap")}
+    half = tmp_path / "b" / f"{episode_name('cube_to_bowl', 2)}.mcap"
+    half.write_bytes((tmp_path / "a" / half.name).read_bytes()[:5000])  # killed while writing episode 2
+    resumed = collect_demos("cube_to_bowl", 3, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    assert [(r.seed, r.outcome, r.frames) for r in resumed.results] == [
+        (r.seed, r.outcome, r.frames) for r in straight.results
+    ]
+    again = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "b").glob("*.mcap")}
+    assert all(again[n] == t for n, t in first.items()), "finished episodes were collected again"
+    assert len(part.results) == 2 and again[half.name] != first.get(half.name)
+    for r in straight.kept:
+        ours = [(m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(r.path).iter_messages()]
+        theirs = [
+            (m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(tmp_path / "b" / r.path.name).iter_messages()
+        ]
+        assert ours == theirs, r.name
 
 
 def test_vendor_messages_round_trip_through_the_episode_file(tmp_path) -> None:

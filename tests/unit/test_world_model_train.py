@@ -91,3 +91,38 @@ def test_normalisation_floors_joints_that_never_move():
     norm = JointNormalization.fit(st, st)
     assert norm.std[0] == pytest.approx(st[:, 0].std())
     assert np.all(norm.std[1:] > 0)  # 1 % of each joint's range, not 0
+
+
+def test_an_interrupted_run_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch):
+    import atomvla_core.train.world_model as wmt
+    from safetensors.torch import load_file
+
+    episodes = synthetic_episodes(6, seed=0, frames=12, cameras=("head",))
+    cfg = WorldModelTrainConfig(
+        steps=12, batch_size=8, warmup_steps=2, save_every=4, progress=False, seed=0, ranking_states=8
+    )
+    wm_cfg = get_world_model_config("tiny")
+    train_world_model(wm_cfg, episodes, cfg, tmp_path / "straight")
+
+    real, calls = wmt.world_model_losses, []
+
+    def dies_at_step_9(*a, **kw):
+        calls.append(1)
+        if len(calls) == 10:
+            raise KeyboardInterrupt  # killed during step 9 (the last checkpoint: step 8)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(wmt, "world_model_losses", dies_at_step_9)
+    with pytest.raises(KeyboardInterrupt):
+        train_world_model(wm_cfg, episodes, cfg, tmp_path / "cut")
+    monkeypatch.setattr(wmt, "world_model_losses", real)
+    state = json.loads((tmp_path / "cut" / "train_state" / "trainer_state.json").read_text())
+    assert state["step"] == 8
+    with pytest.raises(FileNotFoundError, match="--save-every"):
+        train_world_model(wm_cfg, episodes, cfg, tmp_path / "nothing", resume=True)
+    train_world_model(wm_cfg, episodes, cfg, tmp_path / "cut", resume=True)
+    a, b = load_file(tmp_path / "straight" / "model.safetensors"), load_file(tmp_path / "cut" / "model.safetensors")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    steps = [json.loads(ln).get("step") for ln in (tmp_path / "cut" / "metrics.jsonl").read_text().splitlines()]
+    straight = [json.loads(ln).get("step") for ln in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert steps == straight

@@ -114,8 +114,14 @@ def eval_sim_cmd(
         None, help="Subtask plan file for the monitor (default: the instruction templates)."
     ),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
-    threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default)."),
-    overwrite: bool = typer.Option(False, help="Replace a report already in --out."),
+    threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default; with --workers: 1 each)."),
+    envs: int = typer.Option(
+        1, min=1, help="Episodes stepped together per process, with one batched policy call per cycle."
+    ),
+    workers: int = typer.Option(1, min=1, help="Processes sharing the episodes (one per CPU core is fastest)."),
+    overwrite: bool = typer.Option(
+        False, help="Replace a report already in --out (without it an interrupted run resumes there)."
+    ),
 ) -> None:
     """Closed loop in MuJoCo through the robot's control path (scheduler, ChunkStreamer, safety
     envelope, subtask monitor): success rate with a Wilson 95 % interval per perturbation."""
@@ -145,6 +151,8 @@ def eval_sim_cmd(
             num_steps=num_steps,
             num_samples=samples,
             plan_file=str(plan_file) if plan_file else None,
+            envs=envs,
+            workers=workers,
         )
     except ValueError as e:  # EvalInputError, bad option values
         raise UserError(str(e)) from None
@@ -228,28 +236,41 @@ def _eval_sim(
     os.environ.setdefault("MUJOCO_GL", "egl")
     from rich.console import Console
 
+    import shutil
+
+    from atomvla_core.eval.episode_store import EpisodeStore
     from atomvla_core.eval.errors import EvalInputError
-    from atomvla_core.eval.policies import sim_policy
+    from atomvla_core.eval.policies import checkpoint_cameras, sim_policy_factory
     from atomvla_core.eval.report import prepare_report_dir, write_sim_report
     from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
 
     cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
     if cfg.num_samples is not None and policy != "checkpoint":
         raise EvalInputError(f"--samples applies to --policy checkpoint only, not {policy}")
-    pol, label, warnings = sim_policy(
+    if cfg.workers > 1 and policy == "checkpoint" and checkpoint is not None:
+        checkpoint_cameras(checkpoint)  # a broken checkpoint fails here, not in the workers
+    pol, label, warnings, factory = sim_policy_factory(
         policy,
         checkpoint,
         cfg,
         allow_train_seeds=allow_train_seeds,
         oracle_chunk_size=oracle_chunk_size,
         device=device,
-        threads=threads,
+        threads=threads if cfg.workers == 1 else 1,
+        build=cfg.workers == 1,
     )
     con = Console()
     for w in warnings:
         con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
     prepare_report_dir(out, overwrite)
-    result = evaluate_in_sim(pol, cfg, progress=progress, checkpoint=label)
+    episodes_dir = Path(out) / "episodes"
+    if overwrite and episodes_dir.exists():
+        shutil.rmtree(episodes_dir)
+    store = EpisodeStore(episodes_dir, cfg, label)
+    already = len(store.load_all())
+    if already:
+        con.print(f"resuming {out}: {already} episode(s) already evaluated there", highlight=False)
+    result = evaluate_in_sim(pol, cfg, progress=progress, checkpoint=label, store=store, policy_factory=factory)
     result.warnings.extend(warnings)
     index = write_sim_report(result, out)
     for r in result.per_perturbation():

@@ -64,6 +64,14 @@ def train_world_model_cmd(
     cache_dir: Optional[str] = typer.Option(None, help="Directory for cached V-JEPA2 encodings (safetensors)."),
     device: Optional[str] = typer.Option(None, help="torch device (cpu, cuda)."),
     seed: Optional[int] = typer.Option(None, help="Random seed."),
+    save_every: Optional[int] = typer.Option(
+        None, min=0, help="Checkpoint (with a resumable train state) every N steps (default 0: at the end only)."
+    ),
+    resume: bool = typer.Option(
+        False,
+        help="Continue the run saved in --out up to --steps (same data and options; an interrupted-and-resumed "
+        "run equals an uninterrupted one).",
+    ),
 ) -> None:
     """Train the action-conditioned latent world model (frozen V-JEPA2 + V-JEPA 2-AC predictor)."""
     from atomvla_core.train.world_model import run_world_model_training
@@ -85,6 +93,8 @@ def train_world_model_cmd(
             cache_dir=cache_dir,
             device=device,
             seed=seed,
+            save_every=save_every,
+            resume=resume,
         )
     except (ValueError, FileNotFoundError, KeyError) as e:
         raise UserError(str(e)) from None

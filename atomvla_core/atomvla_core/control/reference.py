@@ -53,6 +53,30 @@ def _basis(
     return np.stack(cols, 1), np.stack(d1, 1) / scale, np.stack(d2, 1) / scale**2
 
 
+def _basis_at(t: float, knots_scaled: np.ndarray, degree: int, scale: float) -> np.ndarray:
+    """The rows of _basis at one time t, as a (3, columns) array: value, 1st, 2nd time derivative.
+    (The streamer evaluates its reference three times a cycle: this skips _basis's generic
+    array assembly, which was a third of a control cycle's CPU.)"""
+    x = float(t) / scale
+    out = np.zeros((3, degree + 1 + len(knots_scaled)))
+    pw = [x**k for k in range(degree + 1)]
+    for k in range(degree + 1):
+        out[0, k] = pw[k]
+        if k >= 1:
+            out[1, k] = k * pw[k - 1]
+        if k >= 2:
+            out[2, k] = k * (k - 1) * pw[k - 2]
+    if len(knots_scaled):
+        r = np.maximum(x - knots_scaled, 0.0)
+        c = degree + 1
+        out[0, c:] = r * r * r
+        out[1, c:] = 3.0 * r * r
+        out[2, c:] = 6.0 * r
+    out[1] /= scale
+    out[2] /= scale * scale
+    return out
+
+
 class SmoothReference:
     def __init__(self, ref: ChunkReference, smooth: np.ndarray, coast: float = 0.0) -> None:
         self.chunk = ref
@@ -74,6 +98,7 @@ class SmoothReference:
             self._knots = np.zeros(0)
         basis, _, _ = _basis(t - self.t0, self._knots, self._degree, self._scale)
         self._coef = np.linalg.lstsq(basis, q[:, self._smooth], rcond=None)[0]
+        self._knots_scaled = self._knots / self._scale
         p, v, a = self._inside(self.t_end)
         v[~self._smooth] = 0.0  # grippers (set points, not motions) stop on their last step
         self.end_state = p, v, a
@@ -90,8 +115,8 @@ class SmoothReference:
         v, a = vel.copy(), np.zeros(q.shape[1])
         m = self._smooth
         if m.any():
-            b0, b1, b2 = _basis(t - self.t0, self._knots, self._degree, self._scale)
-            p[m], v[m], a[m] = (b0 @ self._coef)[0], (b1 @ self._coef)[0], (b2 @ self._coef)[0]
+            pva = _basis_at(t - self.t0, self._knots_scaled, self._degree, self._scale) @ self._coef
+            p[m], v[m], a[m] = pva[0], pva[1], pva[2]
         return p, v, a
 
     def state(self, t: float) -> State:

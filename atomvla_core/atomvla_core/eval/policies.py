@@ -42,6 +42,39 @@ def checkpoint_cameras(checkpoint: str | Path) -> tuple[str, ...]:
     return tuple(config.backbone.cameras)
 
 
+def build_sim_policy(
+    kind: str,
+    checkpoint: str | Path | None,
+    *,
+    oracle_chunk_size: int = 10,
+    policy_rate_hz: float = 15.0,
+    device: str = "cpu",
+    threads: int = 0,
+):
+    """The policy object of `eval sim --policy KIND` (no checks of seeds; sim_policy does those).
+    Module-level, so functools.partial(build_sim_policy, ...) is the picklable factory that each
+    `--workers` process builds its own policy with."""
+    if kind == "oracle":
+        from .oracle import OraclePolicy
+
+        return OraclePolicy(chunk_size=oracle_chunk_size, policy_rate_hz=policy_rate_hz)
+    if checkpoint is None:
+        raise EvalInputError(f"--policy {kind} needs --checkpoint DIR")
+    if kind == "checkpoint":
+        return load_checkpoint(checkpoint, device, threads)
+    import torch
+
+    from atomvla_core.model.checkpoint import CheckpointError
+    from atomvla_core.model.privileged import PrivilegedPolicy
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    try:
+        return PrivilegedPolicy.load(checkpoint)
+    except CheckpointError as e:
+        raise EvalInputError(f"--checkpoint: {e}") from None
+
+
 def sim_policy(
     kind: str,
     checkpoint: Path | None,
@@ -54,42 +87,70 @@ def sim_policy(
 ) -> tuple[object, str, list[str]]:
     """(policy, label for the report, warnings) of `eval sim --policy KIND` for the episodes of
     `cfg` (a SimEvalConfig)."""
+    pol, label, warnings, _ = sim_policy_factory(
+        kind,
+        checkpoint,
+        cfg,
+        allow_train_seeds=allow_train_seeds,
+        oracle_chunk_size=oracle_chunk_size,
+        device=device,
+        threads=threads,
+        build=True,
+    )
+    return pol, label, warnings
+
+
+def sim_policy_factory(
+    kind: str,
+    checkpoint: Path | None,
+    cfg,
+    *,
+    allow_train_seeds: bool = False,
+    oracle_chunk_size: int = 10,
+    device: str = "cpu",
+    threads: int = 0,
+    build: bool = True,
+):
+    """(policy or None, label, warnings, factory): the checks of sim_policy, then the policy built
+    here (build=True) and/or a picklable factory for worker processes."""
+    import functools
+
     from .train_seeds import check_eval_seeds
 
     if kind not in SIM_POLICIES:
         raise EvalInputError(f"--policy {kind!r}: use one of {' | '.join(SIM_POLICIES)}")
+    warnings: list[str] = []
     if kind == "oracle":
         if checkpoint is not None:
             raise EvalInputError("--policy oracle replays the scripted expert and takes no --checkpoint; drop it")
-        from .oracle import OraclePolicy
+        label = "oracle"
+    else:
+        if checkpoint is None and kind == "checkpoint":
+            checkpoint = demo_checkpoint()
+        if checkpoint is None:
+            raise EvalInputError(f"--policy {kind} needs --checkpoint DIR")
+        from atomvla_core.model.checkpoint import CheckpointError, read_training_data
 
-        return OraclePolicy(chunk_size=oracle_chunk_size, policy_rate_hz=cfg.policy_rate_hz), "oracle", []
-    if checkpoint is None and kind == "checkpoint":
-        checkpoint = demo_checkpoint()
-    if checkpoint is None:
-        raise EvalInputError(f"--policy {kind} needs --checkpoint DIR")
-    from atomvla_core.model.checkpoint import CheckpointError, read_training_data
-
-    try:
-        training = read_training_data(checkpoint)
-    except CheckpointError as e:
-        raise EvalInputError(f"--checkpoint: {e}") from None
-    seeds = range(cfg.seed, cfg.seed + cfg.episodes)
-    warnings = check_eval_seeds(training, seeds, allow_train_seeds=allow_train_seeds, checkpoint=str(checkpoint))
-    if kind == "checkpoint":
-        return load_checkpoint(checkpoint, device, threads), str(checkpoint), warnings
-    import torch
-
-    from atomvla_core.model.privileged import PrivilegedPolicy
-
-    if threads > 0:
-        torch.set_num_threads(threads)
-    try:
-        policy = PrivilegedPolicy.load(checkpoint)
-    except CheckpointError as e:
-        raise EvalInputError(f"--checkpoint: {e}") from None
-    if abs(policy.rate_hz - cfg.policy_rate_hz) > 1e-9:
+        try:
+            training = read_training_data(checkpoint)
+        except CheckpointError as e:
+            raise EvalInputError(f"--checkpoint: {e}") from None
+        seeds = range(cfg.seed, cfg.seed + cfg.episodes)
+        warnings = check_eval_seeds(training, seeds, allow_train_seeds=allow_train_seeds, checkpoint=str(checkpoint))
+        label = str(checkpoint) if kind == "checkpoint" else f"privileged:{checkpoint}"
+    factory = functools.partial(
+        build_sim_policy,
+        kind,
+        None if checkpoint is None else str(checkpoint),
+        oracle_chunk_size=oracle_chunk_size,
+        policy_rate_hz=cfg.policy_rate_hz,
+        device=device,
+        threads=threads,
+    )
+    policy = factory() if build else None
+    rate = getattr(policy, "rate_hz", None)
+    if kind == "privileged" and rate is not None and abs(rate - cfg.policy_rate_hz) > 1e-9:
         warnings.append(
-            f"{checkpoint} was trained on {policy.rate_hz:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}"
+            f"{checkpoint} was trained on {rate:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}"
         )
-    return policy, f"privileged:{checkpoint}", warnings
+    return policy, label, warnings, factory

@@ -12,7 +12,9 @@ The inference delay is the measured wall time of each predict call (default: wha
 would do on the robot) or a fixed value (reproducible runs). While an inference is "in flight"
 the sim keeps running on the previous chunk, as the real robot does. An episode ends at the first
 step the task's success predicate holds, at `max_duration_s`, or when the streamer latches
-(tracking fault). Episode i uses seed `seed + i` under every perturbation (paired comparison).
+(tracking fault). Episode i uses seed `seed + i` under every perturbation (paired comparison);
+its flow noise is seeded by (seed, perturbation name) alone, so the same episode draws the same
+noise in any run, batch or order (sim_rollout.py runs it; SimEvaluator.run_batch steps several).
 
 Optional policy hooks (checkpoint policies have none; the ChunkPredictor protocol is unchanged):
   reset_episode(sim, layout)  called right after each SimRobot.reset (the oracle plans here),
@@ -23,17 +25,22 @@ Optional policy hooks (checkpoint policies have none; the ChunkPredictor protoco
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
 from .bag_eval import ChunkPredictor, policy_cameras
 from .errors import EvalInputError
 from .metrics import latency_summary, wilson_interval
+from .sim_rollout import EpisodeRollout, Request, Timing
+
+if TYPE_CHECKING:
+    from .episode_store import EpisodeStore
 
 METRICS_FORMAT = "atomvla-eval-sim/1"
 
@@ -56,6 +63,13 @@ class SimEvalConfig:
     plan_file: str | None = None  # subtask plan file for the monitor (else templates)
     trace_every: int = 2  # control cycles per recorded trace sample (plots)
     warmup: bool = True  # one predict call before the first episode, outside sim time
+    # Throughput, not outcomes: episodes stepped together per process with one batched policy call
+    # per cycle (envs), and processes sharing the episodes (workers). An episode's layout and its
+    # flow noise depend on (seed, perturbation) only (sim_rollout.episode_noise_seed); batched
+    # kernels can differ from single calls by float round-off (benchmarks/eval_throughput.py
+    # counts the outcomes that flip).
+    envs: int = 1
+    workers: int = 1
 
     def __post_init__(self) -> None:
         from atomvla_core.sim.perturbations import get_perturbation
@@ -87,6 +101,8 @@ class SimEvalConfig:
             raise EvalInputError(f"--camera-size {self.camera_size}: each side must be 16..4096")
         if self.trace_every < 1:
             raise EvalInputError("trace_every must be >= 1")
+        if self.envs < 1 or self.workers < 1:
+            raise EvalInputError(f"--envs {self.envs} / --workers {self.workers}: each must be >= 1")
 
 
 @dataclass
@@ -148,6 +164,7 @@ class SimEvalResult:
     episodes: list[SimEpisodeResult]
     checkpoint: str = ""
     warnings: list[str] = field(default_factory=list)  # e.g. eval seeds the policy trained on (--allow-train-seeds)
+    timing: Timing = field(default_factory=Timing)  # wall seconds per part of this run (not in metrics.json)
 
     def per_perturbation(self) -> list[dict]:
         rows = []
@@ -200,10 +217,15 @@ def _thumbnail(img: np.ndarray, width: int = 320) -> np.ndarray:
 
 
 class SimEvaluator:
-    """One SimRobot reused over episodes; `run_episode` is one closed-loop rollout."""
+    """`envs` SimRobots reused over episodes; `run_episode` is one closed-loop rollout, `run_batch`
+    steps several together (one rollout per sim) with one batched policy call per cycle."""
 
     def __init__(
-        self, policy: ChunkPredictor, config: SimEvalConfig, clock: Callable[[], float] = time.perf_counter
+        self,
+        policy: ChunkPredictor,
+        config: SimEvalConfig,
+        clock: Callable[[], float] = time.perf_counter,
+        envs: int | None = None,
     ) -> None:
         from atomvla_core.sim import CameraConfig, RenderConfig, SimConfig, SimRobot
         from atomvla_core.sim.scene import CAMERA_NAMES as SIM_CAMERAS
@@ -211,8 +233,9 @@ class SimEvaluator:
         self.policy, self.config, self.clock = policy, config, clock
         # ground-truth policies see no images: rendering them would only cost time
         self.cameras = policy_cameras(policy) if getattr(policy, "needs_images", True) else ()
-        self._reset_hook = getattr(policy, "reset_episode", None)
-        self._observe_hook = getattr(policy, "observe", None)
+        # policies with per-episode hooks (oracle, privileged) keep episode state: one copy per rollout
+        self.episodic = any(hasattr(policy, h) for h in ("reset_episode", "observe"))
+        self.batched = hasattr(policy, "predict_chunks") and not self.episodic
         unknown = [c for c in self.cameras if c not in SIM_CAMERAS]
         if unknown:
             raise EvalInputError(
@@ -232,163 +255,98 @@ class SimEvaluator:
             raise EvalInputError(
                 f"--control-period {config.control_period_s}: must be a multiple of the sim timestep {base.timestep} s"
             )
-        self.sim = SimRobot(dataclasses.replace(base, control_decimation=int(round(decimation)), render=render))
+        sim_cfg = dataclasses.replace(base, control_decimation=int(round(decimation)), render=render)
+        self.sims = [SimRobot(sim_cfg) for _ in range(max(1, envs if envs is not None else config.envs))]
+        self.sim = self.sims[0]
         from atomvla_core.robot.kinematics import R1LiteKinematics
 
         self.kinematics = R1LiteKinematics()  # the hands' positions for the subtask monitor's lift and travel rules
         self._warm = not config.warmup
+        self.timing = Timing()
 
     def close(self) -> None:
-        self.sim.close()
+        for sim in self.sims:
+            sim.close()
 
-    def _images(self) -> dict[str, np.ndarray]:
-        return self.sim.render(list(self.cameras)) if self.cameras else {}
-
-    def _predict(self, images, q, instruction, subtask, seed) -> tuple[np.ndarray, float]:
-        kw: dict = {"seed": seed}
+    def _predict(self, requests: Sequence[Request]) -> tuple[list[np.ndarray], float]:
+        """Chunks for the requests, and the wall time of the call (one batched call when the
+        policy has predict_chunks: AtomVLAPolicy; per request for the others)."""
+        kw: dict = {}
         if self.config.num_steps is not None:
             kw["num_steps"] = self.config.num_steps
         if self.config.num_samples is not None:
             kw["num_samples"] = self.config.num_samples
         t0 = self.clock()
-        if self._observe_hook is not None:
-            self._observe_hook(self.sim)
-        chunk = self.policy.predict_chunk(images, q, instruction, subtask, **kw)
-        return np.asarray(chunk, dtype=float), self.clock() - t0
+        if self.batched and len(requests) > 1:
+            chunks = list(
+                self.policy.predict_chunks(  # type: ignore[attr-defined]
+                    [r.images for r in requests],
+                    np.stack([r.state for r in requests]),
+                    [r.instruction for r in requests],
+                    [r.subtask for r in requests],
+                    seeds=[r.seed for r in requests],
+                    **kw,
+                )
+            )
+        else:
+            chunks = []
+            for r in requests:
+                pol = r.rollout.policy if r.rollout.policy is not None else self.policy
+                hook = getattr(pol, "observe", None)
+                if hook is not None:
+                    hook(r.rollout.sim)
+                chunks.append(pol.predict_chunk(r.images, r.state, r.instruction, r.subtask, seed=r.seed, **kw))
+        return [np.asarray(c, dtype=float) for c in chunks], self.clock() - t0
+
+    def _warm_up(self, rollout: EpisodeRollout) -> None:
+        """One predict before the first episode, outside sim time (lazy initialisation, caches)."""
+        if self._warm:
+            return
+        self._warm = True
+        req = rollout.request()
+        rng_state = rollout.rng.bit_generator.state  # the warm-up draws nothing from the episode's stream
+        self._predict([Request(req.images, req.state, req.instruction, "", 0, rollout)])
+        rollout.rng.bit_generator.state = rng_state
+
+    def _rollout(self, sim, perturbation: str, seed: int) -> EpisodeRollout:
+        policy = copy.copy(self.policy) if self.episodic else None
+        return EpisodeRollout(self, sim, perturbation, seed, policy)
 
     def run_episode(self, perturbation: str, seed: int) -> SimEpisodeResult:
-        from atomvla_core.control import ActionChunk, ChunkRejected, ChunkStreamer, StreamerConfig
-        from atomvla_core.control.streamer import LATCHED_STATES
-        from atomvla_core.robot import LEFT_GRIPPER, RIGHT_GRIPPER
-        from atomvla_core.runtime.inference_scheduler import InferenceScheduler, SchedulerConfig
-        from atomvla_core.subtasks.progress import SubtaskProgressTracker, hand_positions
+        return self.run_batch([(perturbation, seed)])[0]
 
-        from .subtask_timeline import monitor_plan
-
-        cfg, sim = self.config, self.sim
-        wall0 = time.perf_counter()
-        dt, cp = 1.0 / cfg.policy_rate_hz, cfg.control_period_s
-        obs = sim.reset(cfg.task, seed, perturbation, render=False)
-        start_poses = sim.object_poses()
-        instruction = obs.instruction
-        q = obs.joint_position
-        notes: list[str] = []
-        if self._reset_hook is not None:
-            note = self._reset_hook(sim, sim.layout)
-            if note:  # e.g. the oracle's planning failure
-                notes.append(str(note))
-        if not self._warm:
-            self._predict(self._images(), q, instruction, "", 0)
-            self._warm = True
-        streamer = ChunkStreamer(q, 0.0, StreamerConfig(control_period=cp))
-        sched = InferenceScheduler(
-            SchedulerConfig(
-                horizon=self.horizon,
-                dt=dt,
-                min_steps_between=min(cfg.min_steps_between, self.horizon),
-                margin=cfg.margin_s,
-            )
-        )
-        plan, note = monitor_plan(instruction, cfg.plan_file, None)
-        if note:
-            notes.append(note)
-        tracker = SubtaskProgressTracker(plan, 0.0) if plan is not None else None
-        kin = self.kinematics
-        rng = np.random.default_rng([cfg.seed, seed, cfg.perturbations.index(perturbation)])
-
-        pending: tuple[float, np.ndarray, float] | None = None  # (arrival time, chunk, stamp)
-        rejections: Counter[str] = Counter()
-        last_rejection = ""
-        latencies: list[float] = []
-        chunk_times: list[float] = []
-        accepted = 0
-        tt, tc, tm = [], [], []
-        success, t_success, end = False, None, "timeout"
-        n_cycles = int(round(cfg.max_duration_s / cp))
-
-        def deliver(now: float) -> None:
-            nonlocal pending, accepted, last_rejection
-            arrival, chunk, stamp = pending  # type: ignore[misc]
-            pending = None
-            try:
-                streamer.submit(ActionChunk.uniform(chunk, stamp, dt), now)
-            except ChunkRejected as e:
-                rejections[e.reason.value] += 1
-                last_rejection = str(e)
-                sched.finished(now, None)
-                return
-            accepted += 1
-            chunk_times.append(now)
-            sched.finished(now, stamp)
-
-        for c in range(n_cycles):
-            now = sim.time
-            if pending is not None and now >= pending[0] - 1e-9:
-                deliver(now)
-            if pending is None and sched.should_start(now):
-                subtask = tracker.current if tracker is not None else ""
-                chunk, lat = self._predict(self._images(), q, instruction, subtask, int(rng.integers(2**31)))
-                latencies.append(lat)
-                delay = lat if cfg.inference_delay_s is None else cfg.inference_delay_s
-                sched.started(now)
-                pending = (now + delay, chunk, now)
-                if delay <= 1e-9:
-                    deliver(now)
-            cmd = streamer.step(now, feedback=q)
-            obs = sim.step(cmd, render=False)
-            q = obs.joint_position
-            if tracker is not None:
-                tracker.update(
-                    sim.time,
-                    grippers=(float(q[LEFT_GRIPPER]), float(q[RIGHT_GRIPPER])),
-                    joint_velocities=obs.joint_velocity,
-                    hand_positions=hand_positions(kin, q),
-                )
-            if c % cfg.trace_every == 0:
-                tt.append(sim.time)
-                tc.append(cmd)
-                tm.append(q)
-            if obs.success:
-                success, t_success, end = True, sim.time, "success"
-                break
-            if streamer.state in LATCHED_STATES:
-                end = streamer.state.value
-                notes.append(f"streamer latched ({end}) at {sim.time:.2f} s: episode ended")
-                break
-        final = _thumbnail(sim.render(["head"])["head"]) if "head" in self.cameras else None
-        to_target, height = _object_outcome(sim, cfg.task, start_poses)
-        if rejections:
-            notes.append(f"{sum(rejections.values())} chunk(s) rejected by the safety envelope; last: {last_rejection}")
-        return SimEpisodeResult(
-            perturbation=perturbation,
-            seed=seed,
-            instruction=instruction,
-            success=success,
-            time_to_success_s=t_success,
-            duration_s=sim.time,
-            end_reason=end,
-            inferences=len(latencies),
-            chunks_accepted=accepted,
-            rejections=dict(rejections),
-            last_rejection=last_rejection,
-            streamer=streamer.status().as_dict(),
-            latencies_s=latencies,
-            subtask_events=[{"time_s": t, "from": i, "reason": r} for t, i, r in (tracker.history if tracker else [])],
-            final_subtask=tracker.current if tracker is not None else "",
-            trace_times_s=np.asarray(tt),
-            trace_command=np.asarray(tc).reshape(-1, 14),
-            trace_measured=np.asarray(tm).reshape(-1, 14),
-            chunk_times_s=chunk_times,
-            final_image=final,
-            notes=notes,
-            wall_s=time.perf_counter() - wall0,
-            object_to_target_m=to_target,
-            object_height_m=height,
-        )
-
-
-def _object_outcome(sim, task_name: str, start: dict[str, np.ndarray]) -> tuple[float | None, float | None]:
-    return object_outcome(task_name, sim.object_poses(), start)
+    def run_batch(
+        self, runs: Sequence[tuple[str, int]], on_done: Callable[[int, SimEpisodeResult], None] | None = None
+    ) -> list[SimEpisodeResult]:
+        """Every (perturbation, seed) of `runs`, up to len(self.sims) at a time; results in run order.
+        on_done(index, result) is called as each episode finishes."""
+        results: list[SimEpisodeResult | None] = [None] * len(runs)
+        queue = list(enumerate(runs))[::-1]
+        slots: list[tuple[int, EpisodeRollout] | None] = [None] * len(self.sims)
+        while queue or any(slots):
+            for k, slot in enumerate(slots):  # a free sim takes the next episode
+                if slot is None and queue:
+                    i, (p, s) = queue.pop()
+                    r = self._rollout(self.sims[k], p, s)
+                    self._warm_up(r)
+                    slots[k] = (i, r)
+            live = [sl for sl in slots if sl is not None]
+            due = [r for _, r in live if r.due()]
+            if due:
+                requests = [r.request() for r in due]
+                chunks, wall = self._predict(requests)
+                for r, c in zip(due, chunks, strict=True):
+                    r.timing.inference += wall / len(due)
+                    r.start(c, wall)
+            for k, slot in enumerate(slots):
+                if slot is not None and slot[1].advance():
+                    i, r = slot
+                    res = results[i] = r.result()
+                    self.timing.add(r.timing)
+                    slots[k] = None
+                    if on_done is not None:
+                        on_done(i, res)
+        return [r for r in results if r is not None]
 
 
 def object_outcome(
@@ -410,35 +368,62 @@ def object_outcome(
 
 
 def evaluate_in_sim(
-    policy: ChunkPredictor,
+    policy: ChunkPredictor | None,
     config: SimEvalConfig = SimEvalConfig(),
     *,
     progress: bool = False,
     clock: Callable[[], float] = time.perf_counter,
     checkpoint: str = "",
+    store: "EpisodeStore | None" = None,
+    policy_factory: Callable[[], ChunkPredictor] | None = None,
 ) -> SimEvalResult:
-    """Every perturbation x `episodes` seeds; see the module docstring."""
-    ev = SimEvaluator(policy, config, clock)
-    runs: Sequence[tuple[str, int]] = [
-        (p, config.seed + i) for p in config.perturbations for i in range(config.episodes)
-    ]
-    episodes: list[SimEpisodeResult] = []
+    """Every perturbation x `episodes` seeds; see the module docstring.
+
+    config.envs episodes run together per process (batched policy calls); config.workers > 1
+    splits the episodes over that many processes, each building its policy with the picklable
+    `policy_factory` (needed then; `policy` may be None). `store`: finished episodes are saved there
+    as they end, and episodes already in it are not run again (resume after an interruption)."""
+    runs: list[tuple[str, int]] = [(p, config.seed + i) for p in config.perturbations for i in range(config.episodes)]
+    done: dict[tuple[str, int], SimEpisodeResult] = dict(store.load_all()) if store is not None else {}
+    todo = [r for r in runs if r not in done]
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(runs), desc=f"eval sim {config.task}", unit="episode")
+        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=f"eval sim {config.task}", unit="episode")
+
+    def finished(res: SimEpisodeResult) -> None:
+        done[(res.perturbation, res.seed)] = res
+        if store is not None:
+            store.save(res)
+        if bar is not None:
+            bar.update(1)
+            ok = sum(e.success for e in done.values())
+            bar.set_postfix_str(
+                f"{res.perturbation} seed {res.seed}: {'success' if res.success else res.end_reason}; {ok}/{len(done)} ok"
+            )
+
+    timing = Timing()
     try:
-        for p, s in runs:
-            episodes.append(ev.run_episode(p, s))
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(
-                    f"{p} seed {s}: {'success' if episodes[-1].success else episodes[-1].end_reason}; "
-                    f"{sum(e.success for e in episodes)}/{len(episodes)} ok"
-                )
+        if todo and config.workers > 1:
+            from .sim_workers import run_in_workers
+
+            if policy_factory is None:
+                raise EvalInputError("workers > 1 needs a policy_factory (each process builds its own policy)")
+            timing = run_in_workers(policy_factory, config, todo, finished, clock)
+        elif todo:
+            if policy is None:
+                assert policy_factory is not None, "give a policy or a policy_factory"
+                policy = policy_factory()
+            ev = SimEvaluator(policy, config, clock)
+            try:
+                ev.run_batch(todo, on_done=lambda i, res: finished(res))
+            finally:
+                ev.close()
+            timing = ev.timing
     finally:
         if bar is not None:
             bar.close()
-        ev.close()
-    return SimEvalResult(config, episodes, checkpoint)
+    result = SimEvalResult(config, [done[r] for r in runs], checkpoint)
+    result.timing = timing
+    return result

@@ -9,6 +9,7 @@ predicts v = 0 and each block starts as the identity (DiT's initialisation).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -56,11 +57,28 @@ class Attention(nn.Module):
         self.kv = nn.Linear(kv_width or width, 2 * width)
         self.out = nn.Linear(width, width)
 
-    def forward(self, x: torch.Tensor, context: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    def project_kv(self, context: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keys and values (B, heads, L, W / heads) of a context."""
+        B, L, _ = context.shape
+        W, h = self.q.out_features, self.num_heads
+        k, v = self.kv(context).view(B, L, 2, h, W // h).permute(2, 0, 3, 1, 4)
+        return k, v
+
+    def forward(
+        self,
+        x: torch.Tensor,
+        context: torch.Tensor | None,
+        mask: torch.Tensor | None = None,
+        kv: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor:
+        """`kv`: project_kv(context) computed before (a context that stays the same over calls)."""
         B, N, W = x.shape
         h = self.num_heads
         q = self.q(x).view(B, N, h, W // h).transpose(1, 2)
-        k, v = self.kv(context).view(B, context.shape[1], 2, h, W // h).permute(2, 0, 3, 1, 4)
+        if kv is None:
+            assert context is not None
+            kv = self.project_kv(context)
+        k, v = kv
         attn_mask = None if mask is None else mask[:, None, None, :]  # (B, 1, 1, L): True = attend
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask)
         return self.out(y.transpose(1, 2).reshape(B, N, W))
@@ -80,13 +98,42 @@ class DiTBlock(nn.Module):
         nn.init.zeros_(self.modulation[1].weight)
         nn.init.zeros_(self.modulation[1].bias)
 
-    def forward(self, x: torch.Tensor, c: torch.Tensor, context: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        c: torch.Tensor,
+        context: torch.Tensor | None,
+        mask: torch.Tensor,
+        kv: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> torch.Tensor:
         s1, m1, g1, s2, m2, g2, s3, m3, g3 = self.modulation(c).chunk(9, dim=-1)
         h = modulate(self.norm1(x), s1, m1)
         x = x + g1[:, None] * self.self_attn(h, h)
-        x = x + g2[:, None] * self.cross_attn(modulate(self.norm2(x), s2, m2), context, mask)
+        x = x + g2[:, None] * self.cross_attn(modulate(self.norm2(x), s2, m2), context, mask, kv)
         x = x + g3[:, None] * self.mlp(modulate(self.norm3(x), s3, m3))
         return x
+
+
+@dataclass
+class HeadCache:
+    """What stays the same over the denoising steps of one batch of observations (DiTActionHead.cache):
+    every block's cross-attention keys and values, the state (and object) embeddings. The steps
+    then compute exactly what forward() computes, without re-projecting the context each step."""
+
+    kv: list[tuple[torch.Tensor, torch.Tensor]]
+    mask: torch.Tensor
+    state_embedding: torch.Tensor
+    object_embedding: torch.Tensor | None
+
+    def repeat(self, k: int) -> "HeadCache":
+        """Each observation k times (interleaved), as repeat_interleave(k) of the inputs would give."""
+        r = lambda t: t.repeat_interleave(k, dim=0)  # noqa: E731
+        return HeadCache(
+            [(r(a), r(b)) for a, b in self.kv],
+            r(self.mask),
+            r(self.state_embedding),
+            None if self.object_embedding is None else r(self.object_embedding),
+        )
 
 
 class DiTActionHead(nn.Module):
@@ -128,6 +175,35 @@ class DiTActionHead(nn.Module):
             ctx = torch.cat([ctx[:, :n] + self.context_position[:, :n].to(ctx.dtype), ctx[:, n:]], dim=1)
         return ctx
 
+    def _object_embedding(self, objects: torch.Tensor | None) -> torch.Tensor | None:
+        if self.object_in is None:
+            return None
+        if objects is None or objects.shape[-1] != self.config.object_inputs:
+            got = None if objects is None else tuple(objects.shape)
+            raise ValueError(f"this head is conditioned on {self.config.object_inputs} object inputs, got {got}")
+        return self.object_in(object_features(objects).to(self.action_in.weight.dtype))
+
+    def cache(
+        self,
+        context: torch.Tensor,
+        context_mask: torch.Tensor,
+        state: torch.Tensor,
+        objects: torch.Tensor | None = None,
+    ) -> HeadCache:
+        """The per-observation part of forward() (arguments as there), for forward_cached()."""
+        dtype = self.action_in.weight.dtype
+        context = context.to(dtype)
+        return HeadCache(
+            [blk.cross_attn.project_kv(context) for blk in self.blocks],  # type: ignore[union-attr,operator]
+            context_mask,
+            self.state_mlp(state.to(dtype)),
+            self._object_embedding(objects),
+        )
+
+    def forward_cached(self, x: torch.Tensor, tau: torch.Tensor, cache: HeadCache) -> torch.Tensor:
+        """forward(x, tau, state, context, context_mask, objects) from cache(context, ...): the same values."""
+        return self._run(x, tau, cache.state_embedding, cache.object_embedding, None, cache.mask, cache.kv)
+
     def forward(
         self,
         x: torch.Tensor,  # (B, N, action_dim) noisy chunk x_tau (normalised units)
@@ -137,21 +213,30 @@ class DiTActionHead(nn.Module):
         context_mask: torch.Tensor,  # (B, L) bool
         objects: torch.Tensor | None = None,  # (B, object_inputs) standardised positions, if built with them
     ) -> torch.Tensor:
+        dtype = self.action_in.weight.dtype
+        return self._run(
+            x, tau, self.state_mlp(state.to(dtype)), self._object_embedding(objects), context.to(dtype), context_mask
+        )
+
+    def _run(
+        self,
+        x: torch.Tensor,
+        tau: torch.Tensor,
+        state_embedding: torch.Tensor,
+        object_embedding: torch.Tensor | None,
+        context: torch.Tensor | None,
+        context_mask: torch.Tensor,
+        kv: list[tuple[torch.Tensor, torch.Tensor]] | None = None,
+    ) -> torch.Tensor:
         N = x.shape[1]
         if N != self.config.chunk_size:
             raise ValueError(f"chunk of {N} steps, the head was built for {self.config.chunk_size}")
         dtype = self.action_in.weight.dtype
-        c = self.time_mlp(timestep_features(tau, self.config.time_embed_dim).to(dtype)) + self.state_mlp(
-            state.to(dtype)
-        )
-        if self.object_in is not None:
-            if objects is None or objects.shape[-1] != self.config.object_inputs:
-                got = None if objects is None else tuple(objects.shape)
-                raise ValueError(f"this head is conditioned on {self.config.object_inputs} object inputs, got {got}")
-            c = c + self.object_in(object_features(objects).to(dtype))
+        c = self.time_mlp(timestep_features(tau, self.config.time_embed_dim).to(dtype)) + state_embedding
+        if object_embedding is not None:
+            c = c + object_embedding
         h = self.action_in(x.to(dtype)) + self.position
-        context = context.to(dtype)
-        for block in self.blocks:
-            h = block(h, c, context, context_mask)
+        for i, block in enumerate(self.blocks):
+            h = block(h, c, context, context_mask, None if kv is None else kv[i])
         shift, scale = self.final_modulation(c).chunk(2, dim=-1)
         return self.action_out(modulate(self.final_norm(h), shift, scale))

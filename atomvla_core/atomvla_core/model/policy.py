@@ -159,11 +159,13 @@ class AtomVLAPolicy(nn.Module):
 
     # -- the flow field
     def velocity_fn(self, ctx: PolicyContext) -> VelocityFn:
-        """v = A_phi(x, tau; H_t, s_t) with the observation bound (context projected once)."""
+        """v = A_phi(x, tau; H_t, s_t) with the observation bound: the context projected, and each
+        block's cross-attention keys and values computed, once for all denoising steps."""
         projected = self.head.project_context(ctx.features.to(self.head.context_proj.weight.dtype))
+        cache = self.head.cache(projected, ctx.mask, ctx.state, ctx.objects)
 
         def velocity(x: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-            return self.head(x, tau, ctx.state, projected, ctx.mask, ctx.objects)
+            return self.head.forward_cached(x, tau, cache)
 
         return velocity
 
@@ -190,14 +192,14 @@ class AtomVLAPolicy(nn.Module):
             if self.object_probe is None:
                 raise ValueError("object targets given but the policy has no object probe (config.object_probe)")
             object_loss = self.object_probe.loss(context, ctx.mask, *objects)
-        projected = context.repeat_interleave(R, dim=0)
-        mask = ctx.mask.repeat_interleave(R, dim=0)
-        state = ctx.state.repeat_interleave(R, dim=0)
+        # The per-sample part of the head (cross-attention keys/values of the context, the state
+        # embedding) once per sample, then shared by its R draws: the K/V projection of a long
+        # context is most of the head's work, and R copies of it bought nothing.
+        cache = self.head.cache(context, ctx.mask, ctx.state, estimates).repeat(R)
         a = actions_normalized.to(self.device).repeat_interleave(R, dim=0)
         eps = noise.to(self.device).reshape(B * R, *noise.shape[2:])
         t = tau.to(self.device).reshape(B * R)
-        est = None if estimates is None else estimates.repeat_interleave(R, dim=0)
-        v = self.head(interpolate(a, eps, t), t, state, projected, mask, est)
+        v = self.head.forward_cached(interpolate(a, eps, t), t, cache)
         flow = flow_matching_loss(v, a, eps)
         return flow if object_loss is None else (flow, object_loss)
 
@@ -234,25 +236,40 @@ class AtomVLAPolicy(nn.Module):
         *,
         num_steps: int | None = None,
         seed: int | None = None,
+        seeds: Sequence[int] | None = None,
         noise_scale: float | None = None,
         num_samples: int | None = None,
     ) -> np.ndarray:
         """(B, N, 14) chunks in robot units (arm rad, gripper 0..100) for a batch of observations.
+        seed: one generator for the whole batch's noise; seeds: one per observation, so row i gets
+        exactly the noise of predict_chunk(..., seed=seeds[i]) whatever else is in the batch
+        (batched evaluation: an episode's draws do not depend on its neighbours).
         noise_scale: std of the initial noise (default: the config's flow.noise_scale).
         num_samples: chunks drawn per observation and averaged (default: the config's flow.num_samples);
         the backbone runs once, the head K times in one batch."""
+        if seed is not None and seeds is not None:
+            raise ValueError("give seed (one generator for the batch) or seeds (one per observation), not both")
         was_training = self.training
         self.eval()
         try:
             subtasks = list(subtasks) if subtasks is not None else [""] * len(images)
             ctx = self.encode_observations(images, states, instructions, subtasks)
-            gen = torch.Generator().manual_seed(seed) if seed is not None else None
             scale = self.config.flow.noise_scale if noise_scale is None else noise_scale
             k = self.config.flow.num_samples if num_samples is None else int(num_samples)
             if k < 1:
                 raise ValueError(f"num_samples must be >= 1, got {k}")
             B = len(ctx)
-            noise = scale * torch.randn((B * k, self.chunk_size, self.config.head.action_dim), generator=gen)
+            shape = (self.chunk_size, self.config.head.action_dim)
+            if seeds is not None:
+                if len(seeds) != B:
+                    raise ValueError(f"{len(seeds)} seeds for {B} observations")
+                noise = scale * torch.cat(
+                    [torch.randn((k, *shape), generator=torch.Generator().manual_seed(int(s))) for s in seeds]
+                )
+                gen = None
+            else:
+                gen = torch.Generator().manual_seed(seed) if seed is not None else None
+                noise = scale * torch.randn((B * k, *shape), generator=gen)
             out = self.sample(ctx.repeat(k) if k > 1 else ctx, num_steps=num_steps, noise=noise, generator=gen)
             actions = out.actions.reshape(B, k, *out.actions.shape[1:]).mean(dim=1)
             chunks = self.normalizer.unnormalize_action(actions.double().cpu().numpy())

@@ -420,31 +420,106 @@ def collect_demos(
     collector = DemoCollector(task, config)  # checks the task and perturbation names first
     task = collector.task.name
     jittered = config.grasp_jitter_m > 0 or config.grasp_jitter_deg > 0
-    if not config.overwrite:
-        files = [out / f"{episode_name(task, s, jittered)}.mcap" for s in seeds]
-        clash = [p for p in files if p.exists() or sidecar_path(p).exists()]
-        if clash:
-            collector.close()
-            raise ValueError(
-                f"{clash[0]} already exists ({len(clash)} of the {episodes} episodes): "
-                "pick another --out or --seed, or pass --overwrite"
-            )
     out.mkdir(parents=True, exist_ok=True)
+    log = CollectLog(out)
+    done = {} if config.overwrite else log.finished(task, jittered, config)
     summary = CollectSummary(collector.task.name, out)
     from tqdm import tqdm
 
-    bar = tqdm(seeds, desc=f"collect {task}", unit="ep", disable=not progress)
+    todo = [s for s in seeds if s not in done]
+    if len(todo) < len(seeds) and progress:
+        tqdm.write(
+            f"collect: {len(seeds) - len(todo)} of the {len(seeds)} episodes are already in {out}; collecting the rest"
+        )
+    bar = tqdm(seeds, desc=f"collect {task}", unit="ep", disable=not progress, initial=0)
     try:
         for s in bar:
-            if config.overwrite:  # an old file must not survive a new episode that is not kept
-                old = out / f"{episode_name(task, s, jittered)}.mcap"
-                old.unlink(missing_ok=True)
-                sidecar_path(old).unlink(missing_ok=True)
-            summary.results.append(collector.collect_episode(s, out, start_time_ns))
+            if s in done:
+                summary.results.append(done[s])
+                continue
+            # an old file (--overwrite), or one a killed run left half-written, must not survive
+            old = out / f"{episode_name(task, s, jittered)}.mcap"
+            old.unlink(missing_ok=True)
+            sidecar_path(old).unlink(missing_ok=True)
+            res = collector.collect_episode(s, out, start_time_ns)
+            log.append(res, task, jittered, config)
+            summary.results.append(res)
             bar.set_postfix(success=f"{summary.successes}/{len(summary.results)}")
     finally:
         collector.close()
     return summary
+
+
+class CollectLog:
+    """collect_log.jsonl in the output folder: one line per finished episode (kept or not), written
+    after its files are complete, so running the same `sim collect` again resumes where it stopped:
+    logged episodes are taken as they are, any other (a file a killed run left half-written) is
+    collected again. Collectors on disjoint seeds may share a folder (each line is one append)."""
+
+    NAME = "collect_log.jsonl"
+
+    def __init__(self, out: Path) -> None:
+        self.path = Path(out) / self.NAME
+
+    @staticmethod
+    def _settings(task: str, jittered: bool, config: "CollectConfig") -> dict:
+        return {
+            "task": task,
+            "perturbation": config.perturbation,
+            "jittered": jittered,
+            "grasp_jitter_m": config.grasp_jitter_m,
+            "grasp_jitter_deg": config.grasp_jitter_deg,
+            "image_size": list(config.image_size),
+            "only_success": config.only_success,
+        }
+
+    def append(self, res: EpisodeResult, task: str, jittered: bool, config: "CollectConfig") -> None:
+        doc = {
+            **self._settings(task, jittered, config),
+            "name": res.name,
+            "seed": res.seed,
+            "arm": res.arm,
+            "outcome": res.outcome,
+            "reason": res.reason,
+            "frames": res.frames,
+            "duration_s": res.duration_s,
+            "wall_s": res.wall_s,
+            "bytes": res.bytes,
+            "kept": res.kept,
+        }
+        with open(self.path, "a") as f:
+            f.write(json.dumps(doc) + "\n")
+
+    def finished(self, task: str, jittered: bool, config: "CollectConfig") -> dict[int, EpisodeResult]:
+        """{seed: result} of the episodes this folder already holds for these settings."""
+        if not self.path.is_file():
+            return {}
+        want = self._settings(task, jittered, config)
+        out: dict[int, EpisodeResult] = {}
+        for line in self.path.read_text().splitlines():
+            try:
+                d = json.loads(line)
+            except ValueError:
+                continue  # a line cut by a kill: that episode is collected again
+            if {k: d.get(k) for k in want} != want:
+                continue
+            path = self.path.parent / f"{d['name']}.mcap"
+            if d["kept"] and not path.is_file():
+                continue  # its file was deleted since: collect it again
+            out[int(d["seed"])] = EpisodeResult(
+                d["name"],
+                int(d["seed"]),
+                d["arm"],
+                d["outcome"],
+                d["reason"],
+                int(d["frames"]),
+                float(d["duration_s"]),
+                float(d["wall_s"]),
+                int(d["bytes"]),
+                bool(d["kept"]),
+                path if d["kept"] else None,
+            )
+        return out
 
 
 def collect_command(

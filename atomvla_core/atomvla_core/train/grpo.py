@@ -181,11 +181,12 @@ def all_step_means(head: nn.Module, ctx: PolicyContext, chain: torch.Tensor, noi
     grpo_sde.chain_step_means, without K sequential passes. -> (B, K, N, A)."""
     B, K = chain.shape[0], chain.shape[1] - 1
     projected = head.project_context(ctx.features.to(head.context_proj.weight.dtype))
-    rep = lambda t: t.repeat_interleave(K, dim=0)  # noqa: E731 - row b*K + k = state b, step k
+    # the per-state part (cross-attention keys/values, state embedding) once per state, shared by
+    # its K steps: row b*K + k = state b, step k
+    cache = head.cache(projected, ctx.mask, ctx.state, ctx.objects).repeat(K)
     taus = time_grid(K, device=chain.device)[:-1]
     x = chain[:, :-1].reshape(B * K, *chain.shape[2:])
-    objects = None if ctx.objects is None else rep(ctx.objects)
-    v = head(x, taus.repeat(B), rep(ctx.state), rep(projected), rep(ctx.mask), objects).float()
+    v = head.forward_cached(x, taus.repeat(B), cache).float()
     mu = sde_mean(x, v, taus.repeat(B).view(-1, *([1] * (x.ndim - 1))), 1.0 / K, noise_level)
     return mu.view(B, K, *chain.shape[2:])
 
@@ -300,7 +301,7 @@ def train_grpo(
     objective = GRPOObjective(policy.head, cfg.noise_level, cfg.kl_weight).to(device)  # ref = the SFT head
     named = [(n, p) for n, p in policy.head.named_parameters() if p.requires_grad]
     params, names = [p for _, p in named], [n for n, _ in named]
-    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     start = 0
     if resume:
         if out is None:
@@ -487,9 +488,9 @@ def run_grpo_training(
                 synthetic_episodes, seed=cfg.seed + 1000, image_size=max(h, wm.encoder.crop_size)
             )
         else:
-            from atomvla_core.train.world_model import load_dataset_episodes
+            from atomvla_core.train.world_model import open_dataset
 
-            episodes = load_dataset_episodes(dataset)
+            episodes = open_dataset(dataset)
         meta = dict(meta, grpo_init=str(init), grpo_world_model=str(world_model))
         if resume:  # the same pi_ref and world model as the run being continued
             if not (Path(out) / "config.json").is_file():

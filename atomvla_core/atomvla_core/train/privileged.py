@@ -216,7 +216,7 @@ def train_privileged(
     state = torch.as_tensor(norm.normalize_state(data.state), dtype=torch.float32)
     action = torch.as_tensor(norm.normalize_action(data.action), dtype=torch.float32)
     model = PrivilegedModel(model_config)
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
     N, R = model_config.head.chunk_size, cfg.repeats
     losses, window = [], []
     bar = tqdm(range(cfg.steps), desc="train privileged", unit="step", disable=not progress, dynamic_ncols=True)

@@ -163,7 +163,7 @@ def step_noise(
     return eps[info.rank :: info.world_size], tau[info.rank :: info.world_size]
 
 
-def _optimizer(policy: AtomVLAPolicy, cfg: SFTConfig) -> tuple[torch.optim.Optimizer, list[str]]:
+def _optimizer(policy: AtomVLAPolicy, cfg: SFTConfig, fused: bool = True) -> tuple[torch.optim.Optimizer, list[str]]:
     decay, no_decay, names = [], [], []
     for n, p in policy.named_parameters():
         if not p.requires_grad:
@@ -174,7 +174,10 @@ def _optimizer(policy: AtomVLAPolicy, cfg: SFTConfig) -> tuple[torch.optim.Optim
     # Order the names like the optimizer's flat parameter index (group by group).
     order = {id(p): n for n, p in policy.named_parameters()}
     names = [order[id(p)] for g in groups for p in g["params"]]
-    return torch.optim.AdamW(groups, lr=cfg.lr, betas=cfg.betas), names
+    # fused: one kernel for every tensor's update (4x faster than the per-tensor loop on a CPU for
+    # the demo config; the same optimizer state); FSDP's sharded DTensors take the foreach kernels
+    kind = {"fused": True} if fused else {"foreach": True}
+    return torch.optim.AdamW(groups, lr=cfg.lr, betas=cfg.betas, **kind), names
 
 
 def learning_rate(cfg: SFTConfig, step: int) -> float:
@@ -275,7 +278,7 @@ def _train(
     fsdp = cfg.strategy == "fsdp" and info.distributed
     if fsdp:  # shard first: the optimizer must see the sharded (DTensor) parameters
         model = wrap_fsdp(policy, info, bf16=_use_bf16(cfg, device))
-    optimizer, names = _optimizer(policy, cfg)
+    optimizer, names = _optimizer(policy, cfg, fused=not fsdp)
     if resume and cfg.strategy == "fsdp":
         state = load_sharded_state(out / TRAIN_STATE_DIR, policy, optimizer, names, info.world_size)
         start = int(state["step"])

@@ -48,6 +48,13 @@ class WorldModelTrainConfig:
     device: str = "cpu"
     cache_dir: str | None = None
     progress: bool = True
+    # Steps between checkpoints that a later run can continue (--resume: weights, optimizer, RNG,
+    # the step); 0: at the end only. Every step's batch is drawn from (seed, step), so an
+    # interrupted-and-resumed run equals an uninterrupted one.
+    save_every: int = 0
+
+
+TRAIN_STATE_DIR = "train_state"
 
 
 def _lr_at(step: int, cfg: WorldModelTrainConfig) -> float:
@@ -80,8 +87,16 @@ def train_world_model(
     episodes: Iterable[Episode],
     cfg: WorldModelTrainConfig,
     out: str | Path | None = None,
+    resume: bool = False,
 ) -> tuple[LatentWorldModel, dict[str, Any]]:
-    """Train W_theta; returns the model and its final diagnostics (also saved under `out`)."""
+    """Train W_theta; returns the model and its final diagnostics (also saved under `out`).
+    resume: continue the run saved in `out` (cfg.save_every checkpoints) up to cfg.steps."""
+    from atomvla_core.train.train_state import load_train_state, save_train_state
+
+    if resume and (out is None or not (Path(out) / TRAIN_STATE_DIR).is_dir()):
+        raise FileNotFoundError(
+            f"--resume: {out} holds no resumable world-model run (no {TRAIN_STATE_DIR}/; train with --save-every N)"
+        )
     torch.manual_seed(cfg.seed)
     dev = torch.device(cfg.device)
     encoder = LatentEncoder(wm_config.encoder).to(dev)
@@ -101,27 +116,50 @@ def train_world_model(
     norm = JointNormalization.fit(np.concatenate([e.state for e in tr_eps]), np.concatenate([e.action for e in tr_eps]))
 
     wm = LatentWorldModel(wm_config, norm, encoder=encoder).to(dev)
-    opt = torch.optim.AdamW(wm.predictor.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(wm.predictor.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, fused=True)
+    names = [n for n, _ in wm.predictor.named_parameters()]
     index = all_states(tr_eps)
-    rng = np.random.default_rng(cfg.seed)
 
     out = Path(out) if out is not None else None
+    start = 0
+    if resume:
+        assert out is not None
+        saved = LatentWorldModel.load(out, map_location=dev)
+        wm.predictor.load_state_dict(saved.predictor.state_dict())
+        state = load_train_state(out / TRAIN_STATE_DIR, opt, names)
+        if state.get("trainer") != "world_model" or state.get("train_config", {}).get("seed") != cfg.seed:
+            raise ValueError(f"--resume: {out} was not saved by `train world-model` with --seed {cfg.seed}")
+        start = int(state["step"])
     metrics_f = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        metrics_f = open(out / "metrics.jsonl", "w")
+        if resume:  # keep the records of the steps already done, drop any after the checkpoint
+            kept = [
+                ln
+                for ln in (out / "metrics.jsonl").read_text().splitlines()
+                if "step" in json.loads(ln) and not json.loads(ln).get("final") and json.loads(ln)["step"] < start
+            ]
+            (out / "metrics.jsonl").write_text("".join(ln + "\n" for ln in kept))
+        metrics_f = open(out / "metrics.jsonl", "a")
+
+    def checkpoint(step_done: int) -> None:
+        assert out is not None
+        wm.save(out, train_info={"train_config": asdict(cfg), "trained_steps": step_done})
+        save_train_state(
+            out / TRAIN_STATE_DIR, opt, names, step_done, extra={"trainer": "world_model", "train_config": asdict(cfg)}
+        )
 
     def log(rec: dict[str, Any]) -> None:
         if metrics_f is not None:
             metrics_f.write(json.dumps(rec) + "\n")
             metrics_f.flush()
 
-    steps = range(cfg.steps)
+    steps = range(start, cfg.steps)
     bar = None
     if cfg.progress:
         from tqdm import tqdm
 
-        bar = tqdm(steps, desc="train world model", unit="step")
+        bar = tqdm(steps, desc="train world model", unit="step", initial=start, total=cfg.steps)
         steps = bar
     t0 = time.perf_counter()
     wm.predictor.train()
@@ -129,6 +167,7 @@ def train_world_model(
         lr = _lr_at(step, cfg)
         for g in opt.param_groups:
             g["lr"] = lr
+        rng = np.random.default_rng([cfg.seed, step])  # the step's draw: resumable, order-free
         picks = rng.choice(len(index), min(cfg.batch_size, len(index)), replace=len(index) < cfg.batch_size)
         batch = make_batch(tr_eps, tr_lat, [index[i] for i in picks], wm_config.predictor)
         losses = world_model_losses(wm, batch)
@@ -162,6 +201,8 @@ def train_world_model(
             wm.predictor.eval()
             log({"step": step, **validation_l1(wm, va_eps, va_lat, seed=cfg.seed)})
             wm.predictor.train()
+        if out is not None and cfg.save_every and (step + 1) % cfg.save_every == 0 and step + 1 < cfg.steps:
+            checkpoint(step + 1)
     wm.predictor.eval()
 
     final = {
@@ -184,11 +225,20 @@ def train_world_model(
         metrics_f.close()
     if out is not None:
         wm.save(out, train_info={"train_config": asdict(cfg), "diagnostics": final})
+        if cfg.save_every:
+            save_train_state(
+                out / TRAIN_STATE_DIR,
+                opt,
+                names,
+                cfg.steps,
+                extra={"trainer": "world_model", "train_config": asdict(cfg)},
+            )
     return wm, final
 
 
-def load_dataset_episodes(dataset: str | Path, cameras: tuple[str, ...] | None = None):
-    """A LeRobot v3 dataset directory as a lazy Sequence[Episode] (the data area's reader)."""
+def open_dataset(dataset: str | Path, cameras: tuple[str, ...] | None = None):
+    """A LeRobot v3 dataset directory as a lazy Sequence[Episode] at its recorded size (the world model
+    and GRPO encode each frame once into their latent cache; SFT loads through train/datasets.py)."""
     from atomvla_core.data.lerobot import read_dataset
 
     path = Path(dataset)
@@ -208,9 +258,11 @@ def run_world_model_training(
     num_blocks: int | None = None,
     cameras: tuple[str, ...] | None = None,
     encoder_dir: str | None = None,
+    resume: bool = False,
     **train_overrides: Any,
 ) -> dict[str, Any]:
-    """The CLI's entry point: builds the episodes and configs, trains, saves; returns diagnostics."""
+    """The CLI's entry point: builds the episodes and configs, trains (or continues, `resume`), saves;
+    returns diagnostics."""
     if (dataset is None) == (not synthetic):
         raise ValueError("give exactly one of --dataset DATASET or --synthetic")
     wm_cfg = get_world_model_config(config).with_overrides(
@@ -226,7 +278,7 @@ def run_world_model_training(
             cameras=wm_cfg.encoder.cameras,
         )
     else:
-        episodes = load_dataset_episodes(dataset, wm_cfg.encoder.cameras)
+        episodes = open_dataset(dataset, wm_cfg.encoder.cameras)
     cfg = WorldModelTrainConfig(steps=steps, **{k: v for k, v in train_overrides.items() if v is not None})
-    _, final = train_world_model(wm_cfg, episodes, cfg, out)
+    _, final = train_world_model(wm_cfg, episodes, cfg, out, resume=resume)
     return final

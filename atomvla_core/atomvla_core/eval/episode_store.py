@@ -1,0 +1,116 @@
+"""Finished episodes of an evaluation on disk, one file pair each, so an interrupted `atomvla eval
+sim` (or a study cell) resumes at the next unfinished episode instead of starting over.
+
+    <dir>/run.json                      what was being evaluated (checkpoint, config without the
+                                        throughput options): a rerun with other settings is refused
+    <dir>/<perturbation>_seed<S>.json   SimEpisodeResult.to_dict() + the latencies and chunk times
+    <dir>/<perturbation>_seed<S>.npz    its traces and final image (numpy, no pickle)
+Files are written to a temporary name and renamed, so a kill mid-write leaves no half episode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .errors import EvalInputError
+
+# Options that change how fast a run goes, not what it measures.
+THROUGHPUT_FIELDS = ("envs", "workers")
+
+
+def run_identity(config, checkpoint: str) -> dict:
+    cfg = {k: v for k, v in dataclasses.asdict(config).items() if k not in THROUGHPUT_FIELDS}
+    return json.loads(json.dumps({"checkpoint": checkpoint, "config": cfg}, default=list))
+
+
+class EpisodeStore:
+    def __init__(self, directory: str | Path, config, checkpoint: str) -> None:
+        self.dir = Path(directory)
+        self.identity = run_identity(config, checkpoint)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        meta = self.dir / "run.json"
+        if meta.is_file():
+            saved = json.loads(meta.read_text())
+            if saved != self.identity:
+                changed = sorted(
+                    k
+                    for k in set(saved["config"]) | set(self.identity["config"])
+                    if saved["config"].get(k) != self.identity["config"].get(k)
+                ) + (["checkpoint"] if saved["checkpoint"] != self.identity["checkpoint"] else [])
+                raise EvalInputError(
+                    f"{self.dir} holds the episodes of another evaluation (differs in {', '.join(changed)}); "
+                    "rerun it with the same options to resume, or pass --overwrite to start over"
+                )
+        else:
+            _write_atomic(meta, json.dumps(self.identity, indent=1).encode())
+
+    @staticmethod
+    def _stem(perturbation: str, seed: int) -> str:
+        return f"{perturbation}_seed{int(seed):05d}"
+
+    def save(self, ep) -> None:
+        stem = self.dir / self._stem(ep.perturbation, ep.seed)
+        arrays = {
+            "trace_times_s": ep.trace_times_s,
+            "trace_command": ep.trace_command,
+            "trace_measured": ep.trace_measured,
+        }
+        if ep.final_image is not None:
+            arrays["final_image"] = ep.final_image
+        tmp = stem.with_name(stem.name + ".npz.tmp")
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, stem.with_suffix(".npz"))
+        doc = {**ep.to_dict(), "latencies_s": list(ep.latencies_s), "chunk_times_s": list(ep.chunk_times_s)}
+        _write_atomic(stem.with_suffix(".json"), json.dumps(doc).encode())  # last: marks the episode done
+
+    def load_all(self) -> dict[tuple[str, int], object]:
+        from .sim_eval import SimEpisodeResult
+
+        out: dict[tuple[str, int], object] = {}
+        for js in sorted(self.dir.glob("*_seed*.json")):
+            npz = js.with_suffix(".npz")
+            if not npz.is_file():
+                continue
+            d = json.loads(js.read_text())
+            with np.load(npz, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+            ep = SimEpisodeResult(
+                perturbation=d["perturbation"],
+                seed=int(d["seed"]),
+                instruction=d["instruction"],
+                success=bool(d["success"]),
+                time_to_success_s=d["time_to_success_s"],
+                duration_s=d["duration_s"],
+                end_reason=d["end_reason"],
+                inferences=d["inferences"],
+                chunks_accepted=d["chunks_accepted"],
+                rejections=dict(d["rejections"]),
+                last_rejection=d["last_rejection"],
+                streamer=d["streamer"],
+                latencies_s=list(d["latencies_s"]),
+                subtask_events=list(d["subtask_events"]),
+                final_subtask=d["final_subtask"],
+                trace_times_s=arrays["trace_times_s"],
+                trace_command=arrays["trace_command"],
+                trace_measured=arrays["trace_measured"],
+                chunk_times_s=list(d["chunk_times_s"]),
+                final_image=arrays.get("final_image"),
+                notes=list(d["notes"]),
+                wall_s=d["wall_s"],
+                object_to_target_m=d["object_to_target_m"],
+                object_height_m=d["object_height_m"],
+            )
+            out[(ep.perturbation, ep.seed)] = ep
+        return out
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)

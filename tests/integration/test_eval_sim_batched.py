@@ -1,0 +1,133 @@
+"""`eval sim --envs N --workers W` and resume: an episode's outcome is a function of its (seed,
+perturbation) and the policy's answers, not of the batch it ran in, the run's first seed, the
+order of the perturbations, the process it ran in, or an interruption."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from atomvla_core.eval.episode_store import EpisodeStore
+from atomvla_core.eval.errors import EvalInputError
+from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
+
+pytestmark = pytest.mark.slow
+
+
+class NoisyBatchPolicy:
+    """A batchable policy whose rows are computed one by one (exact in any batch): it steps the arm
+    towards a seeded random pose, so different noise seeds give different motions. Counts its
+    calls and the batch sizes it was asked for."""
+
+    chunk_size = 10
+    cameras = ("head",)
+
+    def __init__(self) -> None:
+        self.batches: list[int] = []
+
+    def _row(self, state, seed) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        goal = np.asarray(state, float).copy()
+        goal[[0, 1, 2, 7, 8, 9]] += rng.uniform(-0.3, 0.3, 6)
+        return np.linspace(state, goal, self.chunk_size)
+
+    def predict_chunk(self, images, state, instruction, subtask="", *, seed=None):
+        self.batches.append(1)
+        assert images["head"].shape == (24, 32, 3)
+        return self._row(state, seed)
+
+    def predict_chunks(self, images, states, instructions, subtasks=None, *, seeds=None):
+        self.batches.append(len(images))
+        return np.stack([self._row(s, sd) for s, sd in zip(states, seeds, strict=True)])
+
+
+def make_policy() -> NoisyBatchPolicy:
+    return NoisyBatchPolicy()
+
+
+BASE = dict(max_duration_s=2.0, camera_size=(32, 24), inference_delay_s=0.05, warmup=False)
+
+
+def _key(res) -> list[tuple]:
+    return [(e.perturbation, e.seed, e.success, e.inferences, e.chunks_accepted) for e in res.episodes]
+
+
+def _same_episodes(a, b) -> None:
+    assert _key(a) == _key(b)
+    for x, y in zip(a.episodes, b.episodes, strict=True):
+        np.testing.assert_array_equal(x.trace_command, y.trace_command)
+        np.testing.assert_array_equal(x.trace_measured, y.trace_measured)
+
+
+def test_batched_envs_and_worker_processes_give_the_same_episodes():
+    cfg = SimEvalConfig(episodes=3, perturbations=("none", "position"), seed=1000, **BASE)
+    one = evaluate_in_sim(make_policy(), cfg)
+    pol = make_policy()
+    batched = evaluate_in_sim(pol, SimEvalConfig(**{**cfg.__dict__, "envs": 4}))
+    assert max(pol.batches) >= 2, "the envs were never batched"  # the case was exercised
+    moved = [np.abs(e.trace_measured[-1] - e.trace_measured[0]).max() for e in one.episodes]
+    assert min(moved) > 0.05 and all(e.chunks_accepted >= 3 for e in one.episodes), "the arms did not move"
+    _same_episodes(one, batched)
+
+
+def test_worker_processes_give_the_same_episodes_as_one():
+    """Two processes, each building its policy from a picklable factory (the oracle: a policy with
+    per-episode hooks, so each rollout keeps its own copy), two sims each."""
+    from atomvla_core.eval.policies import build_sim_policy
+
+    factory = functools.partial(build_sim_policy, "oracle", None)
+    cfg = SimEvalConfig(episodes=3, perturbations=("none",), seed=1000, **BASE)
+    one = evaluate_in_sim(factory(), cfg)
+    assert all(e.chunks_accepted >= 3 for e in one.episodes)
+    workers = evaluate_in_sim(None, SimEvalConfig(**{**cfg.__dict__, "envs": 2, "workers": 2}), policy_factory=factory)
+    _same_episodes(one, workers)
+
+
+def test_an_episodes_noise_depends_on_its_seed_and_perturbation_only():
+    both = evaluate_in_sim(
+        make_policy(), SimEvalConfig(episodes=2, perturbations=("paraphrase", "none"), seed=1000, **BASE)
+    )
+    alone = evaluate_in_sim(make_policy(), SimEvalConfig(episodes=1, perturbations=("none",), seed=1001, **BASE))
+    (ep,) = [e for e in both.episodes if (e.perturbation, e.seed) == ("none", 1001)]
+    np.testing.assert_array_equal(ep.trace_command, alone.episodes[0].trace_command)
+
+
+def test_an_interrupted_evaluation_resumes_to_the_uninterrupted_result(tmp_path):
+    cfg = SimEvalConfig(episodes=4, seed=1000, envs=2, **BASE)
+    straight = evaluate_in_sim(make_policy(), cfg)
+
+    class Stop(Exception):
+        pass
+
+    store = EpisodeStore(tmp_path / "episodes", cfg, "fake")
+    calls = []
+
+    class StopAfterTwo(EpisodeStore):
+        def save(self, ep) -> None:
+            super().save(ep)
+            calls.append(ep.seed)
+            if len(calls) == 2:
+                raise Stop  # killed after two episodes were written
+
+    with pytest.raises(Stop):
+        evaluate_in_sim(make_policy(), cfg, store=StopAfterTwo(tmp_path / "episodes", cfg, "fake"))
+    assert len(store.load_all()) == 2
+    pol = make_policy()
+    resumed = evaluate_in_sim(pol, cfg, store=EpisodeStore(tmp_path / "episodes", cfg, "fake"))
+    assert sum(pol.batches) < sum(make_policy_calls(cfg)), "the resumed run redid finished episodes"
+    _same_episodes(straight, resumed)
+    measured = {"wall_s": 0, "latency": 0}  # wall-clock figures of each run
+    for a, b in zip(straight.episodes, resumed.episodes, strict=True):
+        assert a.to_dict() | measured == b.to_dict() | measured
+    # another evaluation's folder is refused, not mixed in
+    with pytest.raises(EvalInputError, match="another evaluation .*max_duration_s"):
+        EpisodeStore(tmp_path / "episodes", SimEvalConfig(**{**cfg.__dict__, "max_duration_s": 3.0}), "fake")
+
+
+@functools.cache
+def make_policy_calls(cfg) -> list[int]:
+    pol = make_policy()
+    evaluate_in_sim(pol, cfg)
+    return pol.batches
