@@ -21,9 +21,17 @@
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
 # ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3, ~20 min collecting the
 # jittered demos, ~8 min export, ~40 min stage 5.
+# Stage 6 (issue 26, the generalisation recipe; the committed checkpoint): demos with the training
+# variations (sim/perturbations.py, pools the evaluation never draws from): 2-3 training
+# distractors, the bowl raised 1.5-4 or 11-13 cm, training wordings of the instruction, and the
+# three at once; with a share of the earlier kinds (nominal, position, jittered grasps) so nothing
+# is forgotten; warm start from stage 5, GEN_STEPS cosine steps at MORE_LR with the object loss.
+# SKIP_TO_STAGE6=1 STAGE5=DIR: start there from an existing stage-5 checkpoint (checkpoints/demo
+# before issue 26). Every collection resumes where it stopped (collect_log.jsonl), SFT stages run
+# with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), NPROC (2), WORK (runs/demo_data).
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (4000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -50,6 +58,9 @@ POS_SEED=$(( (TRAIN_START + TRAIN_STOP) / 2 ))
 if [ $(( TRAIN_START + NONE + MORE_NONE )) -gt "$POS_SEED" ] || [ $(( POS_SEED + POS + MORE_POS )) -gt "$TRAIN_STOP" ]; then
   echo "NONE+MORE_NONE and POS+MORE_POS must each fit in half the training seeds ($TRAIN_START..$((TRAIN_STOP - 1)))" >&2; exit 2
 fi
+GEN_STEPS=${GEN_STEPS:-4000}
+STAGE5=${STAGE5:-$WORK/checkpoint_jitter}
+if [ -z "${SKIP_TO_STAGE6:-}" ]; then
 half=$(( NONE / 2 ))
 # two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
 .venv/bin/atomvla sim collect --task cube_to_bowl --episodes "$half" --seed "$TRAIN_START" --out "$WORK/demos" --overwrite &
@@ -98,7 +109,24 @@ for f in "$WORK"/demos/*.mcap "$WORK"/demos/*.subtasks.json "$WORK"/demos_jitter
   --dataset "$WORK/dataset_jitter" --steps "$JITTER_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint_more" \
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_jitter" --overwrite
+fi  # SKIP_TO_STAGE6
+# stage 6: the generalisation recipe (seeds: none 0-299, position 500-599, jitter 0-99 as before;
+# train_distractor 300-499, train_height 600-799, train_paraphrase 800-899, train_all 900-999)
+G="$WORK/demos_gen"
+J="--grasp-jitter-m 0.015 --grasp-jitter-deg 45"
+collect() { .venv/bin/atomvla sim collect --task cube_to_bowl --out "$G" "$@" >/dev/null; }
+{ collect --episodes 300 --seed "$TRAIN_START"; collect --episodes 100 --seed "$POS_SEED" --perturbation position
+  collect --episodes 100 --seed "$TRAIN_START" $J; collect --episodes 100 --seed $(( TRAIN_START + 800 )) --perturbation train_paraphrase; } &
+{ collect --episodes 200 --seed $(( TRAIN_START + 300 )) --perturbation train_distractor
+  collect --episodes 200 --seed $(( TRAIN_START + 600 )) --perturbation train_height
+  collect --episodes 100 --seed $(( TRAIN_START + 900 )) --perturbation train_all; } &
+wait
+.venv/bin/atomvla dataset export "$G" --cameras head --out "$WORK/dataset_gen" --overwrite
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset_gen" --steps "$GEN_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
+  --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$STAGE5" \
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-cp -r "$WORK/checkpoint_jitter"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+cp -r "$WORK/checkpoint_gen"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
 echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"

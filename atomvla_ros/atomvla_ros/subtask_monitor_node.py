@@ -22,6 +22,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from atomvla_core.robot import SIDES, arm_slice
+from atomvla_core.subtasks.known_plans import trained_plans
 from atomvla_core.subtasks.plan import PlanError, SubtaskPlan, make_plan
 from atomvla_core.subtasks.progress import ProgressConfig, SubtaskProgressTracker, hand_positions
 
@@ -62,6 +63,9 @@ class SubtaskMonitorNode(Node):
             self.llm_client = OpenAIChatClient(
                 LLMClientConfig(base_url=str(p["llm_base_url"]), model=str(p["llm_model"]))
             )
+        self.known_plans = trained_plans(str(p["checkpoint"])) if p["checkpoint"] else None
+        if p["checkpoint"] and not self.known_plans:
+            self.get_logger().warn(f"{p['checkpoint']} records no trained plans: plans come from the templates alone")
         self.tracker: SubtaskProgressTracker | None = None
         # a new plan starts its tracker at the next update: the planner may finish before a node on
         # sim time has its first /clock (now = 0), and a tracker started at 0 would time out at once
@@ -108,6 +112,7 @@ class SubtaskMonitorNode(Node):
                 plan_file=self.p["plan_file"] or None,
                 llm_client=self.llm_client,
                 use_templates=bool(self.p["use_templates"]),
+                known_plans=self.known_plans,
             )
         except PlanError as e:
             with self._lock:

@@ -9,6 +9,10 @@ subtask_monitor_node:
     llm_base_url: ""
     llm_model: gpt-4o
     use_templates: true
+    # The policy checkpoint whose trained subtask plans (config.json training_data.plans) the
+    # planner maps any wording onto; LLM and template plans with other steps are not taken, so the
+    # policy never gets subtask text it was not trained on. "": no trained plans known (templates).
+    checkpoint: ""
     # Progress rules (gripper measured 0..100; joint speed = 2-norm over one arm's 6 joints).
     gripper_closed_below: 85.0
     gripper_open_above: 92.0

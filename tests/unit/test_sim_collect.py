@@ -132,6 +132,11 @@ def test_an_interrupted_collection_resumes_to_the_uninterrupted_result(tmp_path)
             (m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(tmp_path / "b" / r.path.name).iter_messages()
         ]
         assert ours == theirs, r.name
+    # the same seeds under other settings are not collected over these silently
+    with pytest.raises(ValueError, match="other settings .*--overwrite"):
+        collect_demos(
+            "cube_to_bowl", 1, tmp_path / "b", seed=0, config=CollectConfig(image_size=(32, 18), perturbation="height")
+        )
 
 
 def test_vendor_messages_round_trip_through_the_episode_file(tmp_path) -> None:

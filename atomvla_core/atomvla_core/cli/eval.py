@@ -111,7 +111,12 @@ def eval_sim_cmd(
         help="Chunks drawn per inference and averaged (default: the checkpoint's flow.num_samples).",
     ),
     plan_file: Optional[Path] = typer.Option(
-        None, help="Subtask plan file for the monitor (default: the instruction templates)."
+        None,
+        help="Subtask plan file for the monitor (default: the instruction templates, then the trained plan the "
+        "instruction names).",
+    ),
+    instruction: Optional[str] = typer.Option(
+        None, help="Give every episode this instruction (your own words) instead of its layout's."
     ),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
     threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default; with --workers: 1 each)."),
@@ -151,6 +156,7 @@ def eval_sim_cmd(
             num_steps=num_steps,
             num_samples=samples,
             plan_file=str(plan_file) if plan_file else None,
+            instruction=instruction,
             envs=envs,
             workers=workers,
         )
@@ -244,7 +250,16 @@ def _eval_sim(
     from atomvla_core.eval.report import prepare_report_dir, write_sim_report
     from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
 
-    cfg = SimEvalConfig(task=task, episodes=episodes, perturbations=tuple(perturbations), **config)
+    from atomvla_core.eval.policies import known_plans
+
+    from atomvla_core.paths import demo_checkpoint
+
+    plans, plans_note = known_plans(
+        None if policy == "oracle" else (checkpoint or (demo_checkpoint() if policy == "checkpoint" else None)), task
+    )
+    cfg = SimEvalConfig(
+        task=task, episodes=episodes, perturbations=tuple(perturbations), known_plans=plans or None, **config
+    )
     if cfg.num_samples is not None and policy != "checkpoint":
         raise EvalInputError(f"--samples applies to --policy checkpoint only, not {policy}")
     if cfg.workers > 1 and policy == "checkpoint" and checkpoint is not None:
@@ -260,6 +275,8 @@ def _eval_sim(
         build=cfg.workers == 1,
     )
     con = Console()
+    if plans_note:
+        warnings.append(plans_note)
     for w in warnings:
         con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
     prepare_report_dir(out, overwrite)

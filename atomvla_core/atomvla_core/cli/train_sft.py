@@ -161,11 +161,15 @@ def training_data(episodes, dataset: Path | None) -> dict:
     """config.json's "training_data": task, layout seeds, perturbations (eval sim checks overlap)."""
     from atomvla_core.data.provenance import summarize_training_data
 
+    # the subtask plans the policy learns: the runtime planner maps a user's wording onto one of
+    # them and hands the policy no other subtask text (subtasks/known_plans.py)
+    plans = sorted({tuple(s.instruction for s in e.subtasks) for e in episodes if e.subtasks})
     if dataset is None:  # generated toy episodes: no sim layouts to overlap with
-        return {"episodes": len(episodes), "sources": ["synthetic"]}
+        return {"episodes": len(episodes), "sources": ["synthetic"], "plans": [list(p) for p in plans]}
     return {
         **summarize_training_data(e.meta.get("provenance") for e in episodes),
         "dataset": str(Path(dataset).resolve()),
+        "plans": [list(p) for p in plans],
     }
 
 

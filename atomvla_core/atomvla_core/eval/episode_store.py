@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import EvalInputError
+from .sim_types import SimEpisodeResult
 
 # Options that change how fast a run goes, not what it measures.
 THROUGHPUT_FIELDS = ("envs", "workers")
@@ -70,8 +71,6 @@ class EpisodeStore:
         _write_atomic(stem.with_suffix(".json"), json.dumps(doc).encode())  # last: marks the episode done
 
     def load_all(self) -> dict[tuple[str, int], object]:
-        from .sim_eval import SimEpisodeResult
-
         out: dict[tuple[str, int], object] = {}
         for js in sorted(self.dir.glob("*_seed*.json")):
             npz = js.with_suffix(".npz")

@@ -154,3 +154,24 @@ def sim_policy_factory(
             f"{checkpoint} was trained on {rate:g} Hz chunks, the eval runs --policy-rate {cfg.policy_rate_hz:g}"
         )
     return policy, label, warnings, factory
+
+
+def known_plans(checkpoint: str | Path | None, task: str) -> tuple[tuple[tuple[str, ...], ...], str | None]:
+    """(the subtask plans the policy was trained on, a note): the checkpoint's recorded plans
+    (train sft records them), else the sim task's own plan (the demo checkpoint predates the
+    record; its demos are that plan)."""
+    from atomvla_core.sim.tasks import get_task
+    from atomvla_core.subtasks.known_plans import trained_plans
+    from atomvla_core.subtasks.plan import PlanError, plan_from_template
+
+    plans = trained_plans(checkpoint) if checkpoint is not None else ()
+    if plans:
+        return plans, None
+    try:
+        own = plan_from_template(get_task(task).instruction).steps
+    except (PlanError, ValueError) as e:
+        return (), f"no trained plans known ({e}): the monitor reads each instruction with its templates"
+    return (tuple(own),), (
+        f"{checkpoint or 'the policy'} records no trained plans; the monitor maps instructions onto the "
+        f"task's own plan {list(own)}"
+    )

@@ -20,28 +20,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .sim_rollout_timing import Timing
+from .sim_types import SimEpisodeResult, _thumbnail, object_outcome
+
 
 def episode_noise_seed(seed: int, perturbation: str) -> list[int]:
     """The seed of an episode's flow-noise stream: (layout seed, perturbation name) alone, not the
     run's first seed nor the perturbation's place in the list (the same episode, the same draws)."""
     return [int(seed), zlib.crc32(perturbation.encode())]
-
-
-@dataclass
-class Timing:
-    """Wall seconds per part of the loop (benchmarks/eval_throughput.py prints the split)."""
-
-    physics: float = 0.0
-    rendering: float = 0.0
-    inference: float = 0.0
-    bookkeeping: float = 0.0  # streamer, subtask monitor, traces, resets
-
-    def add(self, other: "Timing") -> None:
-        for k in ("physics", "rendering", "inference", "bookkeeping"):
-            setattr(self, k, getattr(self, k) + getattr(other, k))
-
-    def as_dict(self) -> dict[str, float]:
-        return {k: getattr(self, k) for k in ("physics", "rendering", "inference", "bookkeeping")}
 
 
 @dataclass
@@ -75,7 +61,7 @@ class EpisodeRollout:
         self.dt, self.cp = 1.0 / cfg.policy_rate_hz, cfg.control_period_s
         obs = sim.reset(cfg.task, seed, perturbation, render=False)
         self.start_poses = sim.object_poses()
-        self.instruction = obs.instruction
+        self.instruction = cfg.instruction or obs.instruction  # --instruction: the user's own words
         self.q = obs.joint_position
         self.notes: list[str] = []
         hook = getattr(policy, "reset_episode", None)
@@ -92,7 +78,7 @@ class EpisodeRollout:
                 margin=cfg.margin_s,
             )
         )
-        plan, note = monitor_plan(self.instruction, cfg.plan_file, None)
+        plan, note = monitor_plan(self.instruction, cfg.plan_file, None, cfg.known_plans)
         if note:
             self.notes.append(note)
         self.tracker = SubtaskProgressTracker(plan, 0.0) if plan is not None else None
@@ -197,8 +183,6 @@ class EpisodeRollout:
         return self.done
 
     def result(self):
-        from .sim_eval import SimEpisodeResult, _thumbnail, object_outcome
-
         t0 = time.perf_counter()
         sim = self.sim
         final = _thumbnail(sim.render(["head"])["head"]) if "head" in self.ev.cameras else None

@@ -20,7 +20,7 @@ def _worker(factory, config, runs, events, torch_threads: int):
     import torch
 
     torch.set_num_threads(torch_threads)
-    from .sim_eval import SimEvaluator
+    from .sim_evaluator import SimEvaluator
 
     policy = factory()
     ev = SimEvaluator(policy, config)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -104,11 +105,15 @@ def annotated_timeline(subtasks: list[Subtask], num_frames: int, source: str) ->
 
 
 def monitor_plan(
-    instruction: str, plan_file: str | Path | None, annotated: list[Subtask] | None
+    instruction: str,
+    plan_file: str | Path | None,
+    annotated: list[Subtask] | None,
+    known_plans: Sequence[Sequence[str]] | None = None,
 ) -> tuple[SubtaskPlan | None, str | None]:
-    """The plan the monitor would run: plan file / templates (as the node), else the annotated steps."""
+    """The plan the monitor would run: plan file / templates / the trained plan the instruction
+    names (as the node), else the annotated steps."""
     try:
-        return make_plan(instruction, plan_file=plan_file), None
+        return make_plan(instruction, plan_file=plan_file, known_plans=known_plans), None
     except PlanError as e:
         if annotated:
             return SubtaskPlan(instruction, tuple(s.instruction for s in annotated), "annotation"), (

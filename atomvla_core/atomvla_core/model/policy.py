@@ -52,6 +52,15 @@ class PolicyContext:
         return PolicyContext(self.features.detach(), self.mask, self.state.detach(), objects)
 
 
+def _sharded(head: nn.Module) -> bool:
+    """Are the head's blocks FSDP2 units (train sft --strategy fsdp)?"""
+    try:
+        from torch.distributed.fsdp import FSDPModule
+    except ImportError:  # a torch without FSDP2
+        return False
+    return any(isinstance(m, FSDPModule) for m in head.modules())
+
+
 class AtomVLAPolicy(nn.Module):
     def __init__(
         self,
@@ -192,14 +201,20 @@ class AtomVLAPolicy(nn.Module):
             if self.object_probe is None:
                 raise ValueError("object targets given but the policy has no object probe (config.object_probe)")
             object_loss = self.object_probe.loss(context, ctx.mask, *objects)
-        # The per-sample part of the head (cross-attention keys/values of the context, the state
-        # embedding) once per sample, then shared by its R draws: the K/V projection of a long
-        # context is most of the head's work, and R copies of it bought nothing.
-        cache = self.head.cache(context, ctx.mask, ctx.state, estimates).repeat(R)
         a = actions_normalized.to(self.device).repeat_interleave(R, dim=0)
         eps = noise.to(self.device).reshape(B * R, *noise.shape[2:])
         t = tau.to(self.device).reshape(B * R)
-        v = self.head.forward_cached(interpolate(a, eps, t), t, cache)
+        if _sharded(self.head):
+            # FSDP: each DiT block is a sharded unit whose weights exist only inside its own
+            # forward, so its keys/values are computed there, for each of the R draws
+            rep = lambda x: None if x is None else x.repeat_interleave(R, dim=0)  # noqa: E731
+            v = self.head(interpolate(a, eps, t), t, rep(ctx.state), rep(context), rep(ctx.mask), rep(estimates))
+        else:
+            # The per-sample part of the head (cross-attention keys/values of the context, the state
+            # embedding) once per sample, then shared by its R draws: the K/V projection of a long
+            # context is most of the head's work, and R copies of it bought nothing.
+            cache = self.head.cache(context, ctx.mask, ctx.state, estimates).repeat(R)
+            v = self.head.forward_cached(interpolate(a, eps, t), t, cache)
         flow = flow_matching_loss(v, a, eps)
         return flow if object_loss is None else (flow, object_loss)
 

@@ -31,12 +31,14 @@ import json
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from atomvla_core.data.mcap_writer import EpisodeMetadata
+from atomvla_core.sim.perturbations import get_perturbation
 from atomvla_core.subtasks.annotate import sidecar_path
 from atomvla_core.subtasks.schema import Annotation, Subtask
 
@@ -194,11 +196,14 @@ def _steps_at(rate_hz: float, timestep: float):
 
 
 def ground_truth_subtasks(
-    plan_subtasks: tuple[Subtask, ...], num_frames: int, instruction: str
+    plan_subtasks: tuple[Subtask, ...], num_frames: int, instruction: str, canonical: bool = False
 ) -> tuple[tuple[Subtask, ...], list[str]]:
     """The expert's segmentation stretched to `num_frames`, its objects named as the instruction
     names them (a paraphrase says "red block": method.md wants the instruction's names), else as
-    the layout describes them. Returns (subtasks, problems left after the best naming)."""
+    the layout describes them. canonical: always the layout's names, the task's standardised
+    vocabulary (the training wordings' demos: the runtime planner maps any wording onto the trained
+    plans, so their subtasks must be those plans, not one plan per wording). Returns (subtasks,
+    problems left after the best naming)."""
     from atomvla_core.subtasks.instruction import InstructionParseError, instruction_steps
     from atomvla_core.subtasks.validate import check_invariants
     from atomvla_core.subtasks.vocabulary import PICK, PLACE
@@ -207,6 +212,8 @@ def ground_truth_subtasks(
     frames[-1] = (frames[-1][0], num_frames - 1)
     candidates = []
     try:
+        if canonical:
+            raise InstructionParseError("canonical names")
         steps = instruction_steps(instruction)
         if [st.verb for st in steps] == [PICK, PLACE] and len(plan_subtasks) == 2:
             candidates.append([st.text() for st in steps])
@@ -354,7 +361,8 @@ class DemoCollector:
         subtasks: tuple[Subtask, ...] = ()
         notes: list[str] = []
         if plan is not None:
-            subtasks, problems = ground_truth_subtasks(plan.subtasks, n_frames, lay.instruction)
+            canonical = get_perturbation(lay.perturbation).pool == "train"
+            subtasks, problems = ground_truth_subtasks(plan.subtasks, n_frames, lay.instruction, canonical)
             if problems:  # kept (the boundaries are right), but the annotation validator would refuse the names
                 notes.append(
                     f"ground-truth subtasks do not validate against '{lay.instruction}': {'; '.join(problems)}"
@@ -423,6 +431,14 @@ def collect_demos(
     out.mkdir(parents=True, exist_ok=True)
     log = CollectLog(out)
     done = {} if config.overwrite else log.finished(task, jittered, config)
+    if not config.overwrite:  # an episode of these names made with other settings is not replaced silently
+        other = log.other_settings(task, jittered, config, [s for s in seeds if s not in done])
+        if other:
+            collector.close()
+            raise ValueError(
+                f"{out} already holds {len(other)} of these episodes collected with other settings "
+                f"({other[0]}); pick another --out or --seed, or pass --overwrite"
+            )
     summary = CollectSummary(collector.task.name, out)
     from tqdm import tqdm
 
@@ -489,6 +505,22 @@ class CollectLog:
         }
         with open(self.path, "a") as f:
             f.write(json.dumps(doc) + "\n")
+
+    def other_settings(self, task: str, jittered: bool, config: "CollectConfig", seeds: Sequence[int]) -> list[str]:
+        """Names of episodes among `seeds` that this folder holds from a collection with other settings."""
+        if not self.path.is_file():
+            return []
+        want, wanted = self._settings(task, jittered, config), {int(s) for s in seeds}
+        out = []
+        for line in self.path.read_text().splitlines():
+            try:
+                d = json.loads(line)
+            except ValueError:
+                continue
+            if int(d.get("seed", -1)) in wanted and d.get("task") == task and d.get("jittered") == jittered:
+                if {k: d.get(k) for k in want} != want and (self.path.parent / f"{d['name']}.mcap").is_file():
+                    out.append(d["name"])
+        return out
 
     def finished(self, task: str, jittered: bool, config: "CollectConfig") -> dict[int, EpisodeResult]:
         """{seed: result} of the episodes this folder already holds for these settings."""

@@ -7,6 +7,17 @@
 - paraphrase: the instruction is replaced by a paraphrase (same meaning, other words)
 - all:        all four at once
 Each gets its own seeded random stream, so e.g. `height` and `all` raise the target identically.
+
+Training variations (pool "train"; `sim collect --perturbation train_...` makes demos with them)
+vary the same things from pools the evaluation perturbations never draw from, so a policy
+trained on them is still tested on objects, heights and wordings it has not seen:
+- train_distractor: 2-3 objects from TRAINING_DISTRACTORS (other shapes' sizes, other colours,
+                    other names than DISTRACTOR_CATALOGUE and the task objects)
+- train_height:     the target on a platform 1.5-4 or 11-13 cm high (the height
+                    perturbation's 5-10 cm are left out)
+- train_paraphrase: a wording from the task's training_paraphrases (disjoint from its paraphrases)
+- train_all:        the three at once
+tests/unit/test_sim_variations.py checks that the pools are disjoint.
 """
 
 from __future__ import annotations
@@ -32,12 +43,15 @@ class Task(Protocol):
     def target_object(self) -> str: ...
     @property
     def paraphrases(self) -> tuple[str, ...]: ...
+    @property
+    def training_paraphrases(self) -> tuple[str, ...]: ...
 
 
 @dataclass(frozen=True)
 class Perturbation:
     name: str
     description: str
+    pool: str = "eval"  # "eval": what evaluation perturbs with; "train": training-time variation
 
     def apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         return replace(self._apply(layout, task, rng), perturbation=self.name)
@@ -110,21 +124,38 @@ DISTRACTOR_CATALOGUE: tuple[ObjectSpec, ...] = (
 )
 
 
+# Training distractors: no name, description, colour or shape-and-size of DISTRACTOR_CATALOGUE,
+# and no red and no bowl (the task objects'), so the evaluation's distractors stay unseen.
+TRAINING_DISTRACTORS: tuple[ObjectSpec, ...] = (
+    ObjectSpec("train_cyan_cylinder", "cylinder", "cyan can", (0.03, 0.03), (0, 0, 0), 0.0, (0.1, 0.75, 0.8, 1), 0.08),
+    ObjectSpec("train_pink_ball", "sphere", "pink sphere", (0.022,), (0, 0, 0), 0.0, (0.95, 0.55, 0.75, 1), 0.04),
+    ObjectSpec(
+        "train_beige_box", "box", "beige carton", (0.035, 0.045, 0.02), (0, 0, 0), 0.0, (0.85, 0.72, 0.5, 1), 0.08
+    ),
+    ObjectSpec("train_black_marker", "capsule", "black pen", (0.01, 0.06), (0, 0, 0), 0.0, (0.08, 0.08, 0.08, 1), 0.02),
+    ObjectSpec(
+        "train_brown_block", "box", "brown brick", (0.025, 0.025, 0.03), (0, 0, 0), 0.0, (0.45, 0.28, 0.12, 1), 0.06
+    ),
+    ObjectSpec("train_grey_can", "cylinder", "grey tin", (0.022, 0.05), (0, 0, 0), 0.0, (0.55, 0.55, 0.58, 1), 0.07),
+)
+
+
 @dataclass(frozen=True)
 class Distractors(Perturbation):
     count: tuple[int, int] = (2, 3)
     gap: float = 0.03
+    catalogue: tuple[ObjectSpec, ...] = DISTRACTOR_CATALOGUE
 
     def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
-        n = int(rng.integers(self.count[0], self.count[1] + 1))
-        picks = rng.choice(len(DISTRACTOR_CATALOGUE), size=n, replace=False)
+        n = int(rng.integers(self.count[0], min(self.count[1], len(self.catalogue)) + 1))
+        picks = rng.choice(len(self.catalogue), size=n, replace=False)
         ws = layout.workspace
         top = ws.table.height
         placed = [(o.xy, o.footprint_radius) for o in layout.objects]
         placed += [(np.array(p.centre_xy), p.radius) for p in layout.platforms]
         new = []
         for i in sorted(picks):
-            proto = DISTRACTOR_CATALOGUE[i]
+            proto = self.catalogue[i]
             # anywhere either arm reaches: distractors may sit on the other arm's side too
             region = ws.region("left" if rng.uniform() < 0.5 else "right", extended=True)
             for _ in range(500):
@@ -142,10 +173,24 @@ class Distractors(Perturbation):
 class TargetHeight(Perturbation):
     height: tuple[float, float] = (0.05, 0.10)
     pad: float = 0.02  # platform extends this far beyond the target's footprint
+    # more ranges the height is drawn from (each as likely as its width); none: `height` alone
+    more: tuple[tuple[float, float], ...] = ()
+
+    @property
+    def ranges(self) -> tuple[tuple[float, float], ...]:
+        return (self.height, *self.more)
 
     def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
         target = layout.object(task.target_object)
         h = float(rng.uniform(*self.height))
+        if self.more:  # a point uniform over the union of the ranges
+            widths = [hi - lo for lo, hi in self.ranges]
+            u = float(rng.uniform(0.0, sum(widths)))
+            k = 0
+            while k < len(widths) - 1 and u > widths[k]:
+                u -= widths[k]
+                k += 1
+            h = self.ranges[k][0] + min(u, widths[k])
         platform = Platform(
             name=f"{target.name}_platform",
             centre_xy=(target.pos[0], target.pos[1]),
@@ -159,9 +204,10 @@ class TargetHeight(Perturbation):
 @dataclass(frozen=True)
 class Paraphrase(Perturbation):
     def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
-        if not task.paraphrases:
-            raise ValueError(f"task {task.name!r} has no paraphrases")
-        return replace(layout, instruction=str(task.paraphrases[int(rng.integers(len(task.paraphrases)))]))
+        wordings = task.training_paraphrases if self.pool == "train" else task.paraphrases
+        if not wordings:
+            raise ValueError(f"task {task.name!r} has no {'training ' if self.pool == 'train' else ''}paraphrases")
+        return replace(layout, instruction=str(wordings[int(rng.integers(len(wordings)))]))
 
 
 @dataclass(frozen=True)
@@ -187,6 +233,20 @@ PERTURBATIONS: dict[str, Perturbation] = {
         "all",
         "position, distractor, height and paraphrase together",
         parts=("position", "height", "distractor", "paraphrase"),
+    ),
+    # training-time variations: pools the evaluation perturbations above never draw from
+    "train_distractor": Distractors(
+        "train_distractor", "2-3 training distractors on the table", "train", catalogue=TRAINING_DISTRACTORS
+    ),
+    "train_height": TargetHeight(
+        "train_height", "target raised 1.5-4 or 11-13 cm", "train", height=(0.015, 0.04), more=((0.11, 0.13),)
+    ),
+    "train_paraphrase": Paraphrase("train_paraphrase", "instruction from the training wordings", "train"),
+    "train_all": Combined(
+        "train_all",
+        "train_height, train_distractor and train_paraphrase together",
+        "train",
+        parts=("train_height", "train_distractor", "train_paraphrase"),
     ),
 }
 

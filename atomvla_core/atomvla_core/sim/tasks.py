@@ -29,11 +29,14 @@ class Task:
 
     name: str
     instruction: str
-    paraphrases: tuple[str, ...]
+    paraphrases: tuple[str, ...]  # the paraphrase perturbation's wordings (evaluation only)
     arm: ArmChoice = "auto"
     moved_object: str = ""  # what the robot carries (a position shift moves it)
     target_object: str = ""  # where it goes (a height change raises it)
     workspace: Workspace = Workspace()
+    # wordings the train_paraphrase variation draws from: none of `paraphrases`, none of their
+    # distinctive words (tests/unit/test_sim_variations.py)
+    training_paraphrases: tuple[str, ...] = ()
 
     def sample(self, rng: np.random.Generator, seed: int) -> TaskLayout:
         raise NotImplementedError
@@ -132,14 +135,43 @@ _PARAPHRASES = (
     "grab the crimson cube and set it in the bowl",
 )
 
+_TRAINING_PARAPHRASES = (
+    "please put the red cube into the bowl",
+    "put the red cube in the bowl",
+    "lift the red cube and put it into the bowl",
+    "take the red cube and put it in the bowl",
+    "transfer the red cube to the bowl",
+    "deposit the red cube into the bowl",
+    "carry the red cube over to the bowl",
+    "the red cube goes into the bowl",
+    "i want the red cube in the bowl",
+    "get the red cube into the bowl",
+    "put the scarlet cube into the bowl",
+    "put the red square into the bowl",
+    "put the red cube into the dish",
+    "put the red cube into the basin",
+    "now put the red cube into the bowl please",
+    "stick the red cube in the bowl",
+    "bring the red cube to the bowl",
+    "load the red cube into the bowl",
+    "toss the red cube into the bowl",
+    "fetch the red cube and put it into the bowl",
+)
+
+def _cube_to_bowl(name: str, arm: ArmChoice = "auto") -> CubeToBowl:
+    return CubeToBowl(
+        name=name,
+        instruction=_INSTRUCTION,
+        paraphrases=_PARAPHRASES,
+        training_paraphrases=_TRAINING_PARAPHRASES,
+        arm=arm,
+    )
+
+
 TASKS: dict[str, Task] = {
-    "cube_to_bowl": CubeToBowl(name="cube_to_bowl", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES),
-    "cube_to_bowl_left": CubeToBowl(
-        name="cube_to_bowl_left", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="left"
-    ),
-    "cube_to_bowl_right": CubeToBowl(
-        name="cube_to_bowl_right", instruction=_INSTRUCTION, paraphrases=_PARAPHRASES, arm="right"
-    ),
+    "cube_to_bowl": _cube_to_bowl("cube_to_bowl"),
+    "cube_to_bowl_left": _cube_to_bowl("cube_to_bowl_left", "left"),
+    "cube_to_bowl_right": _cube_to_bowl("cube_to_bowl_right", "right"),
 }
 
 

@@ -1,9 +1,13 @@
 """Runtime subtask plans: the ordered atomic subtasks the monitor walks through for an instruction.
 
 Sources, in the order `make_plan` tries them: a plan file (YAML/JSON), the LLM planner (any
-OpenAI-compatible endpoint, text only), rule-based templates for common instruction forms.
-Every step is normalised to the same canonical vocabulary the annotations use, so the policy sees
-the same subtask strings at run time as in training.
+OpenAI-compatible endpoint, text only), rule-based templates for common instruction forms, and,
+when the plans the policy was trained on are known (`known_plans`: a checkpoint's training data,
+or a sim task's own plan), the trained plan whose objects the instruction names
+(known_plans.py). Every step is normalised to the same canonical vocabulary the annotations use;
+with known plans, an LLM or template plan is taken only if each of its steps is one the policy
+was trained on, so the policy is never handed subtask text it has not seen: a wording that fits
+no trained plan is a PlanError that says so.
 
 Plan file (YAML or JSON), either form:
     plans:
@@ -158,23 +162,44 @@ def plan_with_llm(instruction: str, client) -> SubtaskPlan:
 
 
 def make_plan(
-    instruction: str, *, plan_file: str | Path | None = None, llm_client=None, use_templates: bool = True
+    instruction: str,
+    *,
+    plan_file: str | Path | None = None,
+    llm_client=None,
+    use_templates: bool = True,
+    known_plans: Sequence[Sequence[str]] | None = None,
 ) -> SubtaskPlan:
-    """First plan that works: plan file, then LLM planner, then templates. PlanError lists why each failed."""
+    """First plan that works: plan file, then LLM planner, then templates, then (with known_plans)
+    the trained plan the instruction names. PlanError lists why each failed."""
+    from .known_plans import NoKnownPlan, match_known_plan, plan_vocabulary
+
     errors: list[str] = []
+    vocab = plan_vocabulary(known_plans) if known_plans else None
+
+    def trained(plan: SubtaskPlan, source: str) -> SubtaskPlan:
+        unknown = [s for s in plan.steps if vocab is not None and s not in vocab]
+        if unknown:
+            raise PlanError(f"{source} gave steps the policy was not trained on: {unknown}")
+        return plan
+
     if plan_file:
         try:
-            return load_plan_file(plan_file, instruction)
+            return load_plan_file(plan_file, instruction)  # the user's own plan: taken as written
         except PlanError as e:
             errors.append(f"plan file: {e}")
     if llm_client is not None:
         try:
-            return plan_with_llm(instruction, llm_client)
+            return trained(plan_with_llm(instruction, llm_client), "LLM planner")
         except PlanError as e:
             errors.append(str(e))
     if use_templates:
         try:
-            return plan_from_template(instruction)
+            return trained(plan_from_template(instruction), "template")
         except PlanError as e:
             errors.append(f"template: {e}")
+    if known_plans:
+        try:
+            return SubtaskPlan(instruction, match_known_plan(instruction, known_plans), "known plan")
+        except NoKnownPlan as e:
+            errors.append(f"known plans: {e}")
     raise PlanError(f"no plan for '{instruction}': " + ("; ".join(errors) or "no source enabled"))

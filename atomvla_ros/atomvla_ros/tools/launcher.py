@@ -32,6 +32,7 @@ class SimRunConfig:
     task: str = "cube_to_bowl"
     seed: int = 0
     perturbation: str = "none"
+    instruction: str | None = None  # the user's own words instead of the task's (None: the layout's)
     duration: float = 60.0  # s wall clock; the run also ends `linger` s after task success
     record: str | None = None  # directory for the episode MCAP
     device: str = "cpu"
@@ -101,7 +102,7 @@ def build_specs(cfg: SimRunConfig) -> list[ProcessSpec]:
         # waiting for views the model ignores
         ("camera_node", {"width": w, "height": h, "cameras": cameras}),
         ("policy_node", {"checkpoint": cfg.checkpoint, "device": cfg.device, "cameras": cameras}),
-        ("subtask_monitor_node", {}),
+        ("subtask_monitor_node", {"checkpoint": cfg.checkpoint}),  # its trained plans (known_plans.py)
         ("streamer_node", {}),
     ]
     if cfg.record:
@@ -223,7 +224,7 @@ def run_sim(cfg: SimRunConfig, out=sys.stdout, stop_when: Callable[[RunSummary],
                 info = json.loads(msg.data)
             except json.JSONDecodeError:
                 return
-            text = info.get("instruction", "")
+            text = cfg.instruction or info.get("instruction", "")
             if text and text != summary.instruction:
                 summary.instruction = text
                 instr_pub.publish(String(data=text))
@@ -320,7 +321,7 @@ def build_robot_specs(cfg: RobotRunConfig) -> list[ProcessSpec]:
     nodes: list[tuple[str, dict[str, object]]] = [
         ("camera_node", {"width": w, "height": h, "cameras": cameras}),
         ("policy_node", {"checkpoint": cfg.checkpoint, "device": cfg.device, "cameras": cameras}),
-        ("subtask_monitor_node", {}),
+        ("subtask_monitor_node", {"checkpoint": cfg.checkpoint}),
         ("streamer_node", {"shadow": cfg.shadow}),
     ]
     if cfg.record:

@@ -27,6 +27,9 @@ def run_sim_cmd(
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
     seed: int = typer.Option(1000, help="Seed of the task layout (>= 1000: held out from training)."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all"),
+    instruction: Optional[str] = typer.Option(
+        None, help="Tell the robot in your own words (default: the task's instruction for the layout)."
+    ),
     duration: float = typer.Option(
         60.0, help="Wall-clock limit in seconds; the run also ends shortly after task success."
     ),
@@ -94,6 +97,7 @@ def run_sim_cmd(
             task=task,
             seed=seed,
             perturbation=perturbation,
+            instruction=instruction,
             duration=duration,
             record=str(record) if record else None,
             device=device,

@@ -1,0 +1,131 @@
+"""A user's wording of a task, mapped onto a plan the policy was trained on (the local fallback of
+the runtime planner when no language model is configured).
+
+A policy only knows the subtask strings of its training data ("Pick up the red cube", "Place the
+red cube into the bowl"); a plan read off an unfamiliar wording by the templates ("Pick up the red
+cube so that it ends up", "Place the crimson cube into the bowl") gives it text it has never seen.
+So with the trained plans known, `match_known_plan` picks the one whose objects the instruction
+names, in words or in common synonyms (SYNONYMS: colours and everyday object nouns, written from
+general English, not from any evaluation set), and refuses to guess when none or several fit.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+from .vocabulary import PLACE, VocabularyError, object_mentions, parse_step
+
+# Each group: words that name the same colour or the same kind of object in an instruction.
+SYNONYMS: tuple[frozenset[str], ...] = tuple(
+    frozenset(g.split())
+    for g in (
+        # colours
+        "red crimson scarlet ruby cherry vermilion maroon",
+        "blue navy azure cobalt sapphire",
+        "green emerald lime olive",
+        "yellow golden gold lemon amber",
+        "white ivory cream",
+        "black ebony",
+        "orange tangerine",
+        "purple violet lilac magenta",
+        "pink rose",
+        "brown tan chocolate",
+        "grey gray silver",
+        # objects
+        "cube block box brick square dice cuboid",
+        "bowl dish basin",
+        "basket bin hamper",
+        "cup mug",
+        "plate platter saucer",
+        "drawer",
+        "towel cloth rag",
+        "ball sphere",
+        "bottle flask",
+        "can tin",
+        "peg hook",
+    )
+)
+_GROUP_OF: dict[str, frozenset[str]] = {w: g for g in SYNONYMS for w in g}
+
+
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z]+", text.lower())
+
+
+def same_word(a: str, b: str) -> bool:
+    """One word names what the other does: equal, a plural of it, or in one synonym group."""
+    a, b = a.lower(), b.lower()
+    if a == b or a.rstrip("s") == b.rstrip("s"):
+        return True
+    ga = _GROUP_OF.get(a) or _GROUP_OF.get(a.rstrip("s"))
+    return ga is not None and (b in ga or b.rstrip("s") in ga)
+
+
+def names(instruction: str, phrase: str) -> bool:
+    """Does the instruction name the object `phrase` ("red cube"): every word of the phrase, or a
+    synonym of it, among the instruction's words?"""
+    words = _words(instruction)
+    return all(any(same_word(p, w) for w in words) for p in _words(phrase))
+
+
+def plan_objects(plan: Sequence[str]) -> tuple[str, ...]:
+    """The object phrases a canonical plan's steps name, moved objects and targets, in order."""
+    out: list[str] = []
+    for text in plan:
+        # a canonical step names its own objects: read it against the nouns it contains
+        try:
+            parsed = parse_step(text, object_mentions(text), text)
+        except VocabularyError:
+            continue
+        step = parsed.step
+        if step is None:
+            continue
+        for o in (step.obj, step.target if step.verb == PLACE else None):
+            if o and o not in out:
+                out.append(o.removeprefix("the "))
+    return tuple(out)
+
+
+class NoKnownPlan(ValueError):
+    """The instruction fits none, or more than one, of the plans the policy knows."""
+
+
+def match_known_plan(instruction: str, plans: Iterable[Sequence[str]]) -> tuple[str, ...]:
+    """The known plan whose objects the instruction names; among several, the one naming the most
+    objects (a pick-and-place over a pick of the same object). NoKnownPlan when none fits or the
+    best are tied."""
+    known = list(dict.fromkeys(tuple(p) for p in plans))
+    if not known:
+        raise NoKnownPlan("no trained plans are known")
+    scored = []
+    for plan in known:
+        objs = plan_objects(plan)
+        if objs and all(names(instruction, o) for o in objs):
+            scored.append((len(objs), plan))
+    if not scored:
+        listing = "; ".join(" -> ".join(p) for p in known[:5])
+        raise NoKnownPlan(f"'{instruction}' names the objects of none of the trained plans ({listing})")
+    best = max(n for n, _ in scored)
+    top = [p for n, p in scored if n == best]
+    if len(top) > 1:
+        raise NoKnownPlan(f"'{instruction}' fits {len(top)} trained plans equally: {[' -> '.join(p) for p in top]}")
+    return top[0]
+
+
+def plan_vocabulary(plans: Iterable[Sequence[str]]) -> frozenset[str]:
+    """Every subtask string of the known plans."""
+    return frozenset(s for p in plans for s in p)
+
+
+def trained_plans(checkpoint: str | Path) -> tuple[tuple[str, ...], ...]:
+    """The subtask plans a policy checkpoint records it was trained on (() when it records none)."""
+    import json
+
+    try:
+        doc = json.loads((Path(checkpoint) / "config.json").read_text())
+    except (OSError, ValueError):
+        return ()
+    plans = (doc.get("training_data") or {}).get("plans") or []
+    return tuple(tuple(str(s) for s in p) for p in plans if p)

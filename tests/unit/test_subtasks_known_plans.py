@@ -1,0 +1,58 @@
+"""The runtime planner maps a wording of a known task onto a plan the policy was trained on, and
+says when it cannot, instead of handing the policy subtask text it has never seen."""
+
+from __future__ import annotations
+
+import pytest
+
+from atomvla_core.sim.tasks import TASKS
+from atomvla_core.subtasks.known_plans import NoKnownPlan, match_known_plan, names, plan_objects
+from atomvla_core.subtasks.plan import PlanError, make_plan
+
+CUBE_BOWL = ("Pick up the red cube", "Place the red cube into the bowl")
+CUBE_PLATE = ("Pick up the red cube", "Place the red cube on the plate")
+PICK_ONLY = ("Pick up the red cube",)
+
+
+def test_plan_objects_and_synonyms():
+    assert plan_objects(CUBE_BOWL) == ("red cube", "bowl")
+    assert names("grab the crimson block and set it in the dish", "red cube")
+    assert names("grab the crimson block and set it in the dish", "bowl")
+    assert not names("put the blue cube in the bowl", "red cube")
+    assert not names("put the red cube in the basket", "bowl")
+
+
+@pytest.mark.parametrize(
+    "wording",
+    # the evaluation's paraphrases, the training ones, and wordings in neither pool
+    [*TASKS["cube_to_bowl"].paraphrases, *TASKS["cube_to_bowl"].training_paraphrases]
+    + [
+        "would you mind getting the ruby brick into the basin",
+        "the bowl needs the red cube in it",
+        "red cube -> bowl",
+        "Put The RED cubes in the bowl!",
+        "scoop up the cherry cube and leave it in the dish",
+    ],
+)
+def test_any_wording_of_the_task_gets_the_trained_plan(wording):
+    plan = make_plan(wording, known_plans=[CUBE_BOWL, PICK_ONLY])
+    assert plan.steps == CUBE_BOWL, (wording, plan)
+
+
+def test_a_template_plan_with_untrained_steps_is_not_taken():
+    garbled = "move the red cube so that it ends up inside the bowl"
+    assert make_plan(garbled).steps[0] == "Pick up the red cube so that it ends up"  # what the templates read
+    plan = make_plan(garbled, known_plans=[CUBE_BOWL])
+    assert plan.steps == CUBE_BOWL and plan.source == "known plan"
+    assert make_plan("put the red cube into the bowl", known_plans=[CUBE_BOWL]).source == "template"
+
+
+def test_wordings_that_fit_no_trained_plan_or_several_are_refused():
+    with pytest.raises(PlanError, match="none of the trained plans"):
+        make_plan("put the blue cylinder into the basket", known_plans=[CUBE_BOWL])
+    with pytest.raises(NoKnownPlan, match="fits 2 trained plans"):
+        match_known_plan("the red cube goes to the bowl or the plate", [CUBE_BOWL, CUBE_PLATE])
+    assert match_known_plan("leave the red cube on the plate", [CUBE_BOWL, CUBE_PLATE]) == CUBE_PLATE
+    assert match_known_plan("lift the red cube", [CUBE_BOWL, PICK_ONLY]) == PICK_ONLY
+    with pytest.raises(NoKnownPlan, match="no trained plans"):
+        match_known_plan("put the red cube into the bowl", [])
