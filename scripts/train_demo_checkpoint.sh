@@ -114,7 +114,8 @@ fi  # SKIP_TO_STAGE6
 # train_distractor 300-499, train_height 600-799, train_paraphrase 800-899, train_all 900-999)
 G="$WORK/demos_gen"
 J="--grasp-jitter-m 0.015 --grasp-jitter-deg 45"
-collect() { .venv/bin/atomvla sim collect --task cube_to_bowl --out "$G" "$@" >/dev/null; }
+# the head camera only (what the demo config reads): half the collection time and a third of the disk
+collect() { .venv/bin/atomvla sim collect --task cube_to_bowl --cameras head --out "$G" "$@" >/dev/null; }
 { collect --episodes 300 --seed "$TRAIN_START"; collect --episodes 100 --seed "$POS_SEED" --perturbation position
   collect --episodes 100 --seed "$TRAIN_START" $J; collect --episodes 100 --seed $(( TRAIN_START + 800 )) --perturbation train_paraphrase; } &
 { collect --episodes 200 --seed $(( TRAIN_START + 300 )) --perturbation train_distractor

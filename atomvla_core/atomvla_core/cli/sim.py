@@ -46,6 +46,10 @@ def sim_collect(
     seed: int = typer.Option(0, min=0, help="Seed of the first episode (layout, arm)."),
     perturbation: str = typer.Option("none", help="none | position | distractor | height | paraphrase | all."),
     image_size: str = typer.Option("320x180", help="WIDTHxHEIGHT of all three cameras."),
+    cameras: str = typer.Option(
+        "head,wrist_left,wrist_right",
+        help="Cameras recorded (comma-separated; head always): fewer is faster to collect and smaller on disk.",
+    ),
     feedback_rate_hz: float = typer.Option(
         100.0, help="Joint feedback rate (sim time); cameras and commands run at the expert's 15 Hz."
     ),
@@ -78,6 +82,7 @@ def sim_collect(
         cfg = CollectConfig(
             perturbation=perturbation,
             image_size=size,
+            cameras=tuple(c.strip() for c in cameras.split(",") if c.strip()),
             feedback_rate_hz=feedback_rate_hz,
             jpeg_quality=jpeg_quality,
             settle_s=settle_s,
