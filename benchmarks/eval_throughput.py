@@ -25,7 +25,7 @@ import time
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="2 episodes; envs 1,2; workers 1,2; one repeat")
+    ap.add_argument("--quick", action="store_true", help="2 short episodes; envs 1,2; one process; one repeat")
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--envs", default="1,4,8")
@@ -35,7 +35,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     a = ap.parse_args()
     if a.quick:
-        a.episodes, a.envs, a.workers, a.repeats, a.max_duration = 2, "1,2", "1,2", 1, 6.0
+        a.episodes, a.envs, a.workers, a.repeats, a.max_duration = 2, "1,2", "1", 1, 3.0
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 

@@ -51,13 +51,13 @@ def bench_physics(sim: SimRobot, repeats: int) -> None:
     print(f"physics  observe (no images)  {obs_rate:10.0f} /s")
 
 
-def bench_render(sim: SimRobot, frames: int, repeats: int) -> None:
+def bench_render(sim: SimRobot, frames: int, repeats: int, resolutions=RESOLUTIONS) -> None:
     print(f"render   fps per camera, median of {repeats} runs; shadows on and 4x MSAA (head) use fewer frames")
     print(
         f"         {'size':>10} {'camera':>12} {'plain':>8} {'shadows':>8} {'ratio':>6} {'msaa':>7} {'ratio':>6} {'jpeg ms':>8}"
     )
     qpos = sim.qpos()
-    for w, h in RESOLUTIONS:
+    for w, h in resolutions:
         cams = {c: CameraConfig(w, h) for c in ("head", "wrist_left", "wrist_right")}
         fps = {}
         for variant, kw, n in (
@@ -188,7 +188,7 @@ def bench_node(seconds: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="smoke run: one repeat, 2 frames, the node for 2 s")
+    ap.add_argument("--quick", action="store_true", help="smoke run: one repeat, 2 frames at 224x224, the node for 2 s")
     ap.add_argument("--no-node", action="store_true", help="skip the ROS node measurement")
     ap.add_argument("--node-seconds", type=float, default=None, help="node measurement (default 5 s, --quick 2 s)")
     a = ap.parse_args()
@@ -202,7 +202,7 @@ def main() -> None:
         f"nbody={sim.model.nbody} ngeom={sim.model.ngeom} nu={sim.model.nu}"
     )
     bench_physics(sim, repeats)
-    bench_render(sim, frames, repeats)
+    bench_render(sim, frames, repeats, RESOLUTIONS[:1] if a.quick else RESOLUTIONS)
     if not a.no_node:
         bench_node(a.node_seconds)
 

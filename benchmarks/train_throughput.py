@@ -50,7 +50,8 @@ def _dataset(root: Path, episodes: int) -> Path:
     from atomvla_core.data.lerobot import VideoConfig
     from atomvla_core.sim.collect import CollectConfig, collect_demos
 
-    collect_demos("cube_to_bowl", episodes, root / "demos", seed=0, config=CollectConfig(), progress=False)
+    cfg = CollectConfig(cameras=("head",))  # what the demo config reads
+    collect_demos("cube_to_bowl", episodes, root / "demos", seed=0, config=cfg, progress=False)
     export_dataset(
         root / "demos", root / "ds", ExtractionConfig(fps=15.0, cameras=("head",)), VideoConfig(), progress=False
     )
@@ -204,13 +205,13 @@ def bench_grpo(episodes, steps: int, default_threads: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="2 demos, batch 4, 2 measured steps")
+    ap.add_argument("--quick", action="store_true", help="1 demo, batch 4, 1 measured step")
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--batch", type=int, default=16, help="per process (scripts/train_demo_checkpoint.sh: 16 x 2)")
     ap.add_argument("--steps", type=int, default=6)
     a = ap.parse_args()
     if a.quick:
-        a.episodes, a.batch, a.steps = 2, 4, 2
+        a.episodes, a.batch, a.steps = 1, 4, 1
     os.environ.setdefault("MUJOCO_GL", "egl")
     from atomvla_core.model.config import get_policy_config
     from atomvla_core.train.datasets import load_dataset_episodes

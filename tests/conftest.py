@@ -39,8 +39,26 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 
+import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 
 settings.register_profile("ci", derandomize=True, print_blob=True, suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("dev", print_blob=True)
 settings.load_profile(os.environ.get("ATOMVLA_HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
+
+
+@pytest.fixture(autouse=True)
+def _ros_tests_keep_their_cpu(request):
+    """Under pytest-xdist on a small machine, a test that starts ROS nodes (marker `ros`: timed
+    behaviour, real rates) runs at normal CPU priority, every other test at nice +10 while it
+    runs (its subprocesses inherit it): the CPU-bound tests use the cores the ROS graphs leave idle
+    instead of starving them. Root only (lowering is allowed to all, raising back only to root)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER") or os.geteuid() != 0 or request.node.get_closest_marker("ros"):
+        yield
+        return
+    old = os.getpriority(os.PRIO_PROCESS, 0)
+    os.setpriority(os.PRIO_PROCESS, 0, min(old + 10, 19))
+    try:
+        yield
+    finally:
+        os.setpriority(os.PRIO_PROCESS, 0, old)

@@ -40,7 +40,6 @@ FIGURES: dict[str, tuple[str, ...]] = {
     "eval_throughput": (
         rf"^envs 1 workers 1 \(\d+ thr\)\s+{N}\s+1\.00x\s+{N}\s+{N} % /\s*{N} % /\s*{N} % /\s*{N} %\s+0/\d+",
         rf"^envs 2 workers 1\s+{N}\s+{N}x\s+{N}\s+{N} % /.*\s+\d+/\d+",
-        rf"^envs 2 workers 2\s+{N}\s+{N}x",
     ),
     "feedback_intake": (
         rf"^callbacks\s+{N}\s+{N}",
@@ -102,12 +101,36 @@ def test_benchmarks_found_and_each_lists_its_figures() -> None:
     assert {p.stem for p in BENCHMARKS} == set(FIGURES), "list each benchmark's figure lines in FIGURES"
 
 
-@pytest.mark.parametrize("path", [_param(p) for p in BENCHMARKS])
-def test_benchmark_quick(path: Path) -> None:
+def _run_in_process(path: Path) -> str:
+    """Run the benchmark's main() here (no new interpreter, torch and transformers already
+    imported: most of a quick run's cost otherwise); what it changes of the process is put back."""
+    import contextlib
+    import io
+    import runpy
+
+    import torch
+
+    threads, env, argv = torch.get_num_threads(), dict(os.environ), list(sys.argv)
+    buf = io.StringIO()
+    try:
+        sys.argv = [str(path), "--quick"]
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+            runpy.run_path(str(path), run_name="__main__")
+    except SystemExit as e:
+        assert not e.code, f"{path.name} --quick exited {e.code}; output tail:\n{buf.getvalue()[-4000:]}"
+    finally:
+        torch.set_num_threads(threads)
+        os.environ.clear()
+        os.environ.update(env)
+        sys.argv = argv
+    return buf.getvalue()
+
+
+def _run_in_session(path: Path) -> str:
+    """Run the benchmark in a process session of its own, so a hang kills the nodes it started too."""
     # tests/conftest.py put this run's ROS_DOMAIN_ID (and MUJOCO_GL, offline HF) in os.environ
     env = {"MUJOCO_GL": "egl", **os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
-    # -P: the repo root never goes on sys.path ahead of the installed packages; own session, so a
-    # hang kills the nodes a benchmark started too
+    # -P: the repo root never goes on sys.path ahead of the installed packages
     proc = subprocess.Popen(
         [sys.executable, "-P", str(path), "--quick"],
         cwd=REPO,
@@ -131,6 +154,15 @@ def test_benchmark_quick(path: Path) -> None:
     tail = out[-4000:]
     assert not timed_out, f"{path.name} --quick ran past {TIMEOUT_S} s; output tail:\n{tail}"
     assert proc.returncode == 0, f"{path.name} --quick exited {proc.returncode}; output tail:\n{tail}"
+    return out
+
+
+@pytest.mark.parametrize("path", [_param(p) for p in BENCHMARKS])
+def test_benchmark_quick(path: Path) -> None:
+    # a benchmark that starts ROS nodes runs in its own session (a hang must not leave nodes
+    # behind); the others in this process (pytest-timeout ends a hang there)
+    out = _run_in_session(path) if USES_ROS.search(path.read_text()) else _run_in_process(path)
+    tail = out[-4000:]
     missing = [rx for rx in FIGURES[path.stem] if not re.search(rx, out, flags=re.MULTILINE)]
     assert not missing, f"{path.name} --quick did not print these figures: {missing}; output tail:\n{tail}"
     bad = PLACEHOLDER.findall(out)

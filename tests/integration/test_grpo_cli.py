@@ -225,14 +225,22 @@ def _grpo(ckpts, out, steps: int, *extra: str) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+def _grpo_here(ckpts, out, steps: int, resume: bool = False):
+    """The same run as _grpo, in this process (run_grpo_training is what the CLI calls; the CLI
+    layer itself is checked by the other tests): no interpreter and model import per run."""
+    return run_grpo_training(
+        ckpts / "sft", ckpts / "wm", out, steps, synthetic=True, synthetic_episodes=2, state_stride=8,
+        num_candidates=4, num_flow_steps=4, lr=1e-3, device="cpu", seed=0, resume=resume,
+    )  # fmt: skip
+
+
 def test_grpo_interrupted_and_resumed_equals_uninterrupted(ckpts, tmp_path):
     """4 steps in one go vs 2 steps, then --resume to 4: the same head, optimizer, metrics."""
     whole, cut = tmp_path / "whole", tmp_path / "cut"
-    for proc in (_grpo(ckpts, whole, 4), _grpo(ckpts, cut, 2)):
-        assert proc.returncode == 0, proc.stderr[-3000:]
+    _grpo_here(ckpts, whole, 4)
+    _grpo_here(ckpts, cut, 2)
     assert (cut / "train_state" / "optimizer.safetensors").is_file()
-    proc = _grpo(ckpts, cut, 4, "--resume")
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    _grpo_here(ckpts, cut, 4, resume=True)
     w_whole, w_cut = load_file(str(whole / "model.safetensors")), load_file(str(cut / "model.safetensors"))
     worst = max(float((w_whole[k] - w_cut[k]).abs().max()) for k in w_whole)
     assert worst == 0.0, worst
@@ -241,6 +249,8 @@ def test_grpo_interrupted_and_resumed_equals_uninterrupted(ckpts, tmp_path):
     assert json.loads((cut / "config.json").read_text())["trained_steps"] == 4
     # the resumed run keeps pi_ref: the KL of step 3 is measured against the SFT head, as in `whole`
     np.testing.assert_array_equal(read_metrics(cut)[2]["kl"], read_metrics(whole)[2]["kl"])
-    # nothing to resume / already done / another --init: one-line errors
-    assert "no checkpoint to continue" in _grpo(ckpts, tmp_path / "none", 4, "--resume").stderr
-    assert "already at step 4" in _grpo(ckpts, cut, 4, "--resume").stderr
+    # nothing to resume / already done: errors that say so (the CLI prints them as one line)
+    with pytest.raises(FileNotFoundError, match="no checkpoint to continue"):
+        _grpo_here(ckpts, tmp_path / "none", 4, resume=True)
+    with pytest.raises(ValueError, match="already at step 4"):
+        _grpo_here(ckpts, cut, 4, resume=True)

@@ -13,7 +13,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[2]
 NODES = sorted(p.stem for p in (REPO / "atomvla_ros" / "atomvla_ros").glob("*_node.py"))
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.ros]
 
 
 @pytest.fixture(scope="module")

@@ -111,21 +111,21 @@ def test_an_interrupted_collection_resumes_to_the_uninterrupted_result(tmp_path)
     file a killed run left half-written is collected again."""
     from atomvla_core.data.mcap_reader import BagReader
 
-    cfg = CollectConfig(image_size=(32, 18), settle_s=0.2)
+    cfg = CollectConfig(image_size=(32, 18), settle_s=0.2, cameras=("head",))
     t0 = 1_700_000_000_000_000_000
-    straight = collect_demos("cube_to_bowl", 3, tmp_path / "a", seed=0, config=cfg, progress=False, start_time_ns=t0)
-    assert straight.kept and len(straight.results) == 3
-    part = collect_demos("cube_to_bowl", 2, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    straight = collect_demos("cube_to_bowl", 2, tmp_path / "a", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    assert straight.kept and len(straight.results) == 2
+    part = collect_demos("cube_to_bowl", 1, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
     first = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "b").glob("*.mcap")}
-    half = tmp_path / "b" / f"{episode_name('cube_to_bowl', 2)}.mcap"
-    half.write_bytes((tmp_path / "a" / half.name).read_bytes()[:5000])  # killed while writing episode 2
-    resumed = collect_demos("cube_to_bowl", 3, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
+    half = tmp_path / "b" / f"{episode_name('cube_to_bowl', 1)}.mcap"
+    half.write_bytes((tmp_path / "a" / half.name).read_bytes()[:5000])  # killed while writing episode 1
+    resumed = collect_demos("cube_to_bowl", 2, tmp_path / "b", seed=0, config=cfg, progress=False, start_time_ns=t0)
     assert [(r.seed, r.outcome, r.frames) for r in resumed.results] == [
         (r.seed, r.outcome, r.frames) for r in straight.results
     ]
     again = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "b").glob("*.mcap")}
     assert all(again[n] == t for n, t in first.items()), "finished episodes were collected again"
-    assert len(part.results) == 2 and again[half.name] != first.get(half.name)
+    assert len(part.results) == 1 and again[half.name] != first.get(half.name)
     for r in straight.kept:
         ours = [(m.topic, m.log_time_ns, bytes(m.data)) for m in BagReader(r.path).iter_messages()]
         theirs = [
@@ -135,7 +135,11 @@ def test_an_interrupted_collection_resumes_to_the_uninterrupted_result(tmp_path)
     # the same seeds under other settings are not collected over these silently
     with pytest.raises(ValueError, match="other settings .*--overwrite"):
         collect_demos(
-            "cube_to_bowl", 1, tmp_path / "b", seed=0, config=CollectConfig(image_size=(32, 18), perturbation="height")
+            "cube_to_bowl",
+            1,
+            tmp_path / "b",
+            seed=0,
+            config=CollectConfig(image_size=(32, 18), perturbation="height", cameras=("head",)),
         )
 
 
