@@ -158,6 +158,7 @@ _TRAINING_PARAPHRASES = (
     "fetch the red cube and put it into the bowl",
 )
 
+
 def _cube_to_bowl(name: str, arm: ArmChoice = "auto") -> CubeToBowl:
     return CubeToBowl(
         name=name,
