@@ -6,7 +6,8 @@
     data.py      bag info | recover, dataset export
     train.py     train plan | world-model | grpo
     train_sft.py train sft
-    eval.py      eval bag | sim
+    eval.py      eval sim
+    eval_bag.py  eval bag
     model.py     model info
     parsing.py   option values shared by the commands (sizes, delays)
     plugins.py   groups other packages register (atomvla_ros: run, eval ros, bag play, record, teleop, viz)
@@ -16,7 +17,7 @@ is the full app, plugins included (loaded on first access).
 
 from __future__ import annotations
 
-from . import annotate, data, eval, model, sim, train, train_sft  # noqa: F401  (each registers its commands)
+from . import annotate, data, eval, eval_bag, model, sim, train, train_sft  # noqa: F401  (each registers its commands)
 from .root import GROUPS, UserError, main
 
 
