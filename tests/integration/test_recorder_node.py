@@ -179,6 +179,7 @@ def test_recorded_episode_opens_in_rosbags(publisher, tmp_path, ros_node):
     )
 
 
+@pytest.mark.realtime
 def test_sigkill_mid_episode_then_recover(publisher, tmp_path, ros_node):
     chunk_s = 0.5
     rec = _start_recorder(tmp_path, "recorder_kill", diagnostics_period_s=0.2, max_chunk_duration_s=chunk_s)

@@ -156,6 +156,7 @@ def test_faults_leave_the_stack_up_and_the_robot_holding(ros_node, start_node, s
     assert np.ptp(recent, axis=0).max() < 1e-9  # the command is constant: holding
 
 
+@pytest.mark.realtime
 def test_atomvla_run_sim_streams_within_limits_does_the_task_and_stops_the_stack(demo_checkpoint, tmp_path, ros_node):
     """`atomvla run sim` as `make demo` runs it (held-out seed 1000, every node on the shim's sim time,
     the world at half speed: 2 cores cannot run the graph at real time), watched by a probe on the

@@ -179,6 +179,7 @@ def _drive_right_arm(probe: Probe) -> bool:
     )
 
 
+@pytest.mark.realtime
 def test_feedback_and_task_info_arrive(shim):
     proc, probe, log = shim
     ok = probe.spin_until(
