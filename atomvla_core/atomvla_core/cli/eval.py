@@ -202,3 +202,37 @@ def _eval_sim(
         )
     con.print(f"report: {index}")
     return 0
+
+
+@eval_app.command("compare")
+def eval_compare_cmd(
+    a: Path = typer.Argument(..., help="Report folder of the first evaluation (its metrics.json)."),
+    b: Path = typer.Argument(..., help="Report folder of the second, on the same seeds and perturbations."),
+    label_a: str = typer.Option("A", help="Name of the first in the table."),
+    label_b: str = typer.Option("B", help="Name of the second in the table."),
+    pool: str = typer.Option(
+        "distractor,height,paraphrase,position",
+        help="Perturbations pooled into one more row (default: the generalisation set, in equal shares when "
+        "each was run on the same seeds).",
+    ),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="Also write the rows here as JSON."),
+) -> None:
+    """Paired comparison of two closed-loop evaluations episode by episode: per perturbation each
+    run's successes with a Wilson 95 % interval, the discordant pairs and the exact McNemar p-value
+    (episodes held by only one run are left out, and counted)."""
+    import json
+
+    from atomvla_core.eval.compare import compare_outcomes, format_rows, load_outcomes
+    from atomvla_core.eval.errors import EvalInputError
+
+    try:
+        rows, unpaired = compare_outcomes(
+            load_outcomes(a), load_outcomes(b), pooled=tuple(p.strip() for p in pool.split(",") if p.strip())
+        )
+    except EvalInputError as e:
+        raise UserError(str(e)) from None
+    typer.echo(format_rows(rows, label_a, label_b))
+    if unpaired:
+        typer.echo(f"({unpaired} episode(s) held by one run only: left out)")
+    if json_out:
+        json_out.write_text(json.dumps([r.to_dict() for r in rows], indent=1))
