@@ -8,6 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from atomvla_core.data import cdr
 from atomvla_core.data.bag_tools import bag_info, recover_bag
@@ -102,6 +104,25 @@ def test_time_limit_bounds_every_chunk(tmp_path):
     size = q.stat().st_size
     assert w.flush_if_stale(NS + 600_000_000) and q.stat().st_size > size
     w.close()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.lists(st.integers(-150, 150), min_size=20, max_size=200))
+def test_time_limit_holds_when_log_times_arrive_out_of_order(tmp_path, jitter_ms):
+    """Receive stamps of callbacks that ran late are not in order across topics: a message earlier
+    than the chunk's first must not stretch the chunk past the limit either (the recorder's
+    SIGKILL loss bound is one chunk)."""
+    p = tmp_path / "jitter.mcap"
+    p.unlink(missing_ok=True)
+    times = [NS + i * 20_000_000 + j * 1_000_000 for i, j in enumerate(jitter_ms)]  # 50 Hz +- 150 ms
+    with McapEpisodeWriter(p, chunking=ChunkPolicy(chunk_bytes=64 * 1024 * 1024, max_chunk_duration_s=0.3)) as w:
+        w.add_topic("/x", "std_msgs/msg/String")
+        for t in times:
+            w.write("/x", cdr.encode_string("a"), t)
+    spans = _chunk_spans(p)
+    assert max(spans) < 0.3
+    assert len(spans) >= (max(times) - min(times)) / NS / 0.3  # the case was exercised: several chunks
+    assert sum(1 for _ in BagReader(p).iter_messages()) == len(times)  # nothing dropped
 
 
 def test_byte_limit_bounds_chunks_and_data_reaches_the_os_per_chunk(tmp_path):

@@ -174,7 +174,8 @@ class McapEpisodeWriter:
         self._schemas: dict[str, int] = {}
         self.topics: dict[str, TopicStats] = {}
         self._encoders: dict[str, object] = {}
-        self._chunk_first_ns: int | None = None
+        self._chunk_first_ns: int | None = None  # earliest log time in the open chunk
+        self._chunk_max_ns = 0  # latest log time in the open chunk
         self._closed = False
         self.chunks_written = 0
         # Written now, outside any chunk: a crash-truncated file still carries the instruction.
@@ -233,9 +234,12 @@ class McapEpisodeWriter:
         if self._closed:
             raise RuntimeError(f"{self.path}: writer already closed")
         log_time_ns = int(log_time_ns)
-        if (
-            self._chunk_first_ns is not None
-            and log_time_ns - self._chunk_first_ns >= self.chunking.max_chunk_duration_s * 1e9
+        # The chunk's span is max - min of its log times, and messages of different topics can
+        # arrive slightly out of log-time order (receive stamps of callbacks run late under load):
+        # close the chunk before a message would stretch that span to the limit, on either side.
+        if self._chunk_first_ns is not None and (
+            max(self._chunk_max_ns, log_time_ns) - min(self._chunk_first_ns, log_time_ns)
+            >= self.chunking.max_chunk_duration_s * 1e9
         ):
             self._close_chunk()
         pos_before = self._sink.tell()
@@ -255,7 +259,10 @@ class McapEpisodeWriter:
             # mcap closed the chunk (byte limit) inside add_message; it is already in the OS.
             self._after_chunk()
         elif self._chunk_first_ns is None:
-            self._chunk_first_ns = log_time_ns
+            self._chunk_first_ns = self._chunk_max_ns = log_time_ns
+        else:
+            self._chunk_first_ns = min(self._chunk_first_ns, log_time_ns)  # earliest log time in the chunk
+            self._chunk_max_ns = max(self._chunk_max_ns, log_time_ns)
 
     def write_message(self, topic: str, message: object, log_time_ns: int, publish_time_ns: int | None = None) -> None:
         """Encode a dict/object with the topic's schema (mcap_ros2 encoder) and write it."""
