@@ -124,6 +124,18 @@ def test_an_interrupted_evaluation_resumes_to_the_uninterrupted_result(tmp_path)
     # another evaluation's folder is refused, not mixed in
     with pytest.raises(EvalInputError, match="another evaluation .*max_duration_s"):
         EpisodeStore(tmp_path / "episodes", SimEvalConfig(**{**cfg.__dict__, "max_duration_s": 3.0}), "fake")
+    # fewer seeds: every episode comes from the store (no policy call) and only those are reported
+    fewer = SimEvalConfig(**{**cfg.__dict__, "episodes": 3})
+    pol = make_policy()
+    part = evaluate_in_sim(pol, fewer, store=EpisodeStore(tmp_path / "episodes", fewer, "fake"))
+    assert sum(pol.batches) == 0 and [e.seed for e in part.episodes] == [1000, 1001, 1002]
+    # more seeds: the stored four are reused, only the fifth runs
+    more = SimEvalConfig(**{**cfg.__dict__, "episodes": 5})
+    pol = make_policy()
+    ext = evaluate_in_sim(pol, more, store=EpisodeStore(tmp_path / "episodes", more, "fake"))
+    assert [e.seed for e in ext.episodes] == [1000, 1001, 1002, 1003, 1004]
+    assert 0 < sum(pol.batches) < sum(make_policy_calls(more))
+    _same_episodes(evaluate_in_sim(make_policy(), more), ext)
 
 
 @functools.cache

@@ -20,12 +20,15 @@ import numpy as np
 from .errors import EvalInputError
 from .sim_types import SimEpisodeResult
 
-# Options that change how fast a run goes, not what it measures.
+# Options that change how fast a run goes, not what it measures (envs, workers), and the ones that
+# only choose which episodes run: an episode's outcome depends on its own (perturbation, seed)
+# alone, so a rerun with more seeds or another perturbation extends the run instead of refusing it.
 THROUGHPUT_FIELDS = ("envs", "workers")
+SELECTION_FIELDS = ("episodes", "seed", "perturbations")
 
 
 def run_identity(config, checkpoint: str) -> dict:
-    cfg = {k: v for k, v in dataclasses.asdict(config).items() if k not in THROUGHPUT_FIELDS}
+    cfg = {k: v for k, v in dataclasses.asdict(config).items() if k not in THROUGHPUT_FIELDS + SELECTION_FIELDS}
     return json.loads(json.dumps({"checkpoint": checkpoint, "config": cfg}, default=list))
 
 
