@@ -16,7 +16,7 @@ Ground truth:
   /sim/episode_state std_msgs/String, JSON {episode, sim_time, success} at the ground-truth rate
   /clock             rosgraph_msgs/Clock, with publish_clock:=true (every stamp is then sim time)
   /sim/reset         std_srvs/Trigger: new episode from the current task/seed/perturbation params
-                     (set them first with the parameter service); answers JSON incl. "episode"
+                     (set them first with the parameter service); answers JSON incl. "episode" and "reset_stamp"
 "episode" counts resets (1 at start-up), so consumers can drop messages of an earlier episode.
 Malformed commands are refused (last good target held), counted on /diagnostics, and warned
 about at most once per warn_throttle_s per topic and reason.
@@ -242,6 +242,7 @@ class SimRobotNode(Node):
                 "seed": lay.seed,
                 "perturbation": lay.perturbation,
                 "instruction": lay.instruction,
+                "reset_stamp": self._reset_stamp,
             }
         )
         return response
@@ -256,6 +257,8 @@ class SimRobotNode(Node):
             self._targets_dirty = False
         self._last_success = self.sim.is_success()
         self._generation += 1
+        # every message of the new episode is stamped later than this (same clock as the stamps)
+        self._reset_stamp = self._now()
         self._fb_sched = Periodic(self._fb_rate)
         self._gt_sched = Periodic(self._gt_rate)
         self._cam_sched = {c: Periodic(self._cam_rate[c]) for c in self._pub_cam}

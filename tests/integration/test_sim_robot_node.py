@@ -3,6 +3,7 @@ rclpy on loopback in this run's own ROS_DOMAIN_ID (tests/conftest.py)."""
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
@@ -28,6 +29,7 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from atomvla_core.robot import home_position  # noqa: E402
 from atomvla_ros import topics  # noqa: E402
+from atomvla_ros.conversions import stamp_to_sec  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -68,6 +70,7 @@ class Probe:
         self.exec = rclpy.executors.SingleThreadedExecutor(context=self.ctx)
         self.exec.add_node(self.node)
         self.last: dict[str, object] = {}
+        self.right_arm: collections.deque = collections.deque(maxlen=2000)  # (stamp, position)
         self.count: dict[str, int] = {}
         q = topics.VENDOR_QOS
         # feedback: best effort like the vendor QoS but a deeper reader queue, so the counts measure
@@ -93,6 +96,8 @@ class Probe:
         def cb(msg, key=key):
             self.last[key] = msg
             self.count[key] = self.count.get(key, 0) + 1
+            if key == "arm_right":
+                self.right_arm.append((stamp_to_sec(msg.header.stamp), np.asarray(msg.position[:6])))
 
         self.node.create_subscription(typ, topic, cb, qos)
 
@@ -274,7 +279,16 @@ def test_reset_service_restores_the_episode_and_sigint_exits_cleanly(shim):
     assert probe.reset.wait_for_service(timeout_sec=5.0)
     fut = probe.reset.call_async(Trigger.Request())
     assert probe.spin_until(fut.done, 10.0)
-    assert fut.result().success and json.loads(fut.result().message)["seed"] == 3
+    answer = json.loads(fut.result().message)
+    assert fut.result().success and answer["seed"] == 3
     assert probe.spin_until(lambda: np.allclose(_arm(probe, "right"), home_position()[7:13], atol=0.01), 5.0)
+    probe.spin_until(lambda: False, 0.5)
+    # the reset's stamp splits the feedback (eval ros keeps only this episode's messages by it):
+    # everything stamped later is the home pose, the driven arm is stamped no later
+    home = home_position()[7:13]
+    after = [q for t, q in probe.right_arm if t > answer["reset_stamp"]]
+    before = [q for t, q in probe.right_arm if t <= answer["reset_stamp"]]
+    assert after and all(np.allclose(q, home, atol=0.01) for q in after)
+    assert any(not np.allclose(q, home, atol=0.01) for q in before)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=10) == 0

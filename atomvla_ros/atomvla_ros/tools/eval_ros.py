@@ -111,7 +111,7 @@ def run_eval_ros(
         instr_pub = node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS)
 
         def fresh(stamp) -> bool:
-            return stamp_to_sec(stamp) >= st["t0"]
+            return stamp_to_sec(stamp) > st["t0"]
 
         def on_info(msg: String) -> None:
             try:
@@ -281,12 +281,15 @@ def run_eval_ros(
             res = call(cli_sim, Trigger.Request(), "reset the sim")
             if not res.success:
                 raise GraphError(f"/sim/reset failed: {res.message}{where}")
-            ep = int(json.loads(res.message)["episode"])
+            answer = json.loads(res.message)
+            ep = int(answer["episode"])
             if not spin_until(lambda ep=ep: ep in st["info"], SERVICE_TIMEOUT_S):
                 raise GraphError(f"no /sim/task_info for episode {ep} after the reset{where}")
             info = st["info"][ep]
             # 3. policy forgets the old episode; 4. fresh streamer from the new pose
-            st["t0"] = now_ros()
+            # Messages stamped after the shim's reset are this episode's. Not this node's clock
+            # alone: under load its /clock lags the shim's, and feedback of the old pose then looks new.
+            st["t0"] = max(now_ros(), float(answer.get("reset_stamp", 0.0)))
             call(cli_policy, Trigger.Request(), "reset the policy")
             fb[:], cmd[:] = np.nan, np.nan
             en = json.loads(call(cli_stream, SetBool.Request(data=True), "enable the streamer").message)
