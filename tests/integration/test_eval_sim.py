@@ -158,6 +158,29 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
     return path
 
 
+def _eval_sim_args(checkpoint, out) -> list[str]:
+    return [
+        "eval",
+        "sim",
+        "--checkpoint",
+        str(checkpoint),
+        "--episodes",
+        "1",
+        "--perturbation",
+        "none,position",
+        "--max-duration",
+        "0.6",
+        "--camera-size",
+        "64x48",
+        "--inference-delay",
+        "0.05",
+        "--threads",
+        "1",
+        "--out",
+        str(out),
+    ]
+
+
 def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
     import torch
 
@@ -166,29 +189,7 @@ def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
     out = tmp_path / "report"
     n = torch.get_num_threads()
     try:
-        res = CliRunner().invoke(
-            app,
-            [
-                "eval",
-                "sim",
-                "--checkpoint",
-                str(tiny_checkpoint),
-                "--episodes",
-                "1",
-                "--perturbation",
-                "none,position",
-                "--max-duration",
-                "0.6",
-                "--camera-size",
-                "64x48",
-                "--inference-delay",
-                "0.05",
-                "--threads",
-                "1",
-                "--out",
-                str(out),
-            ],
-        )
+        res = CliRunner().invoke(app, _eval_sim_args(tiny_checkpoint, out))
     finally:
         torch.set_num_threads(n)
     assert res.exit_code == 0, res.output
@@ -209,6 +210,20 @@ def test_eval_sim_command_with_a_tiny_checkpoint(tmp_path, tiny_checkpoint):
         and (out / "plots/latency.png").is_file()
         and (out / "plots/episode00_tracks.png").is_file()
     )
+    # the same command with one more perturbation: the stored episodes are reused, the report rewritten
+    first = {(e["perturbation"], e["seed"]): e["wall_s"] for e in doc["episodes"]}
+    args = [a if a != "none,position" else "none,position,height" for a in _eval_sim_args(tiny_checkpoint, out)]
+    n = torch.get_num_threads()
+    try:
+        res = CliRunner().invoke(app, args)
+    finally:
+        torch.set_num_threads(n)
+    assert res.exit_code == 0, res.output
+    assert "2 episode(s) already evaluated" in " ".join(res.output.split())  # rich wraps long paths
+    doc = json.loads((out / "metrics.json").read_text())
+    assert [r["perturbation"] for r in doc["per_perturbation"]] == ["none", "position", "height"]
+    again = {(e["perturbation"], e["seed"]): e["wall_s"] for e in doc["episodes"]}
+    assert all(again[k] == v for k, v in first.items())  # the very records, not reruns
     bad = CliRunner().invoke(
         app,
         [

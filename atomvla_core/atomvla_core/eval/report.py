@@ -123,13 +123,15 @@ def _clean(o: Any) -> Any:
 
 def prepare_report_dir(out: str | Path, overwrite: bool) -> Path:
     """Create the report folder `out`; refuse (EvalInputError) to replace a report already there
-    unless `overwrite`, and a path that is a file."""
+    unless `overwrite` or the folder holds an episode store (`eval sim` then reuses its episodes,
+    extends them with new seeds and rewrites the report), and a path that is a file."""
     from .errors import EvalInputError
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise EvalInputError(f"--out {out} exists and is not a directory")
-    if (out / "metrics.json").exists() and not overwrite:
+    resumable = (out / "episodes" / "run.json").is_file()  # eval sim's episode store: it refuses other settings
+    if (out / "metrics.json").exists() and not overwrite and not resumable:
         raise EvalInputError(
             f"--out {out} already holds a report (metrics.json); pass --overwrite or choose another folder"
         )
