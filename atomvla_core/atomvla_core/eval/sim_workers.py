@@ -6,6 +6,7 @@ store), so an interruption loses only the episodes in flight."""
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue as queue_mod
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -13,9 +14,25 @@ from concurrent.futures import ProcessPoolExecutor
 from .sim_rollout import Timing
 
 
-def _worker(factory, config, runs, events, torch_threads: int):
+def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
+    """A worker whose parent was killed (SIGTERM/SIGKILL skip the pool's shutdown) would go on
+    evaluating for nobody: leave as soon as the parent is gone."""
+    import os
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(period_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+def _worker(factory, config, runs, events, torch_threads: int, parent_pid: int):
     import os
 
+    _exit_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
@@ -47,7 +64,9 @@ def run_in_workers(
     with ctx.Manager() as manager:
         events = manager.Queue()
         with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-            futures = [pool.submit(_worker, factory, config, share, events, torch_threads) for share in shares]
+            futures = [
+                pool.submit(_worker, factory, config, share, events, torch_threads, os.getpid()) for share in shares
+            ]
             remaining = len(runs)
             while remaining:
                 try:
