@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The generalisation evaluation of issue 26 for one checkpoint: ST (none) and the GE perturbations
 # (position, distractor, height, paraphrase) on the same seeds, then the user's own wordings
-# (WORDINGS, one per line: written for the test, never used to tune anything), each with its
+# (WORDINGS, one per line; default the task's test_wordings, written for the test and never used
+# to tune anything), each with its
 # Wilson interval. Resumable: rerun the same command after an interruption.
 #   bash scripts/eval_generalisation.sh CKPT OUT [SEED] [EPISODES] [WORDING_EPISODES] [--templates-only]
 #   e.g. bash scripts/eval_generalisation.sh checkpoints/demo runs/gen_test 5000 40 15
@@ -13,10 +14,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 [ $# -ge 2 ] || { sed -n 2,11p "$0"; exit 2; }
 CKPT=$1 OUT=$2 SEED=${3:-1000} EPISODES=${4:-20} WEPISODES=${5:-10} EXTRA=${6:-}
-WORDINGS=${WORDINGS:-"could you grab the red block and drop it in the bowl
-red cube goes in the bowl please
-move the red cube over to the bowl and let go of it
-take the scarlet cube and set it down inside the dish"}
+# default wordings: the task's test_wordings (atomvla_core/sim/tasks.py: in neither paraphrase pool)
+WORDINGS=${WORDINGS:-$(.venv/bin/python -c "from atomvla_core.sim.tasks import get_task; print('\n'.join(get_task('cube_to_bowl').test_wordings))")}
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 common=(--checkpoint "$CKPT" --inference-delay 0.05 --envs 8 --workers 2 $EXTRA)
 .venv/bin/atomvla eval sim "${common[@]}" --seed "$SEED" --episodes "$EPISODES" \

@@ -31,7 +31,7 @@
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (4000), NPROC (2), WORK (runs/demo_data).
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -58,7 +58,7 @@ POS_SEED=$(( (TRAIN_START + TRAIN_STOP) / 2 ))
 if [ $(( TRAIN_START + NONE + MORE_NONE )) -gt "$POS_SEED" ] || [ $(( POS_SEED + POS + MORE_POS )) -gt "$TRAIN_STOP" ]; then
   echo "NONE+MORE_NONE and POS+MORE_POS must each fit in half the training seeds ($TRAIN_START..$((TRAIN_STOP - 1)))" >&2; exit 2
 fi
-GEN_STEPS=${GEN_STEPS:-4000}
+GEN_STEPS=${GEN_STEPS:-2000}
 STAGE5=${STAGE5:-$WORK/checkpoint_jitter}
 if [ -z "${SKIP_TO_STAGE6:-}" ]; then
 half=$(( NONE / 2 ))

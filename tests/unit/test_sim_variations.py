@@ -73,6 +73,17 @@ def test_training_wordings_are_not_evaluation_wordings_nor_use_their_words():
         assert eval_words and not eval_words & train_words, eval_words & train_words
 
 
+def test_the_test_wordings_share_no_word_with_either_paraphrase_pool():
+    function = {"the", "a", "it", "and", "in", "into", "to", "up", "so", "that", "you"}
+    for task in TASKS.values():
+        assert len(task.test_wordings) >= 3
+        own = set(_DISTINCT.findall(task.instruction)) | function
+        pools = {w for p in task.paraphrases + task.training_paraphrases for w in _DISTINCT.findall(p)}
+        for wording in task.test_wordings:
+            new_words = set(_DISTINCT.findall(wording)) - own
+            assert new_words and not new_words & pools, (wording, new_words & pools)
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 999))
 def test_training_layouts_use_training_pools_only(seed):

@@ -37,6 +37,9 @@ class Task:
     # wordings the train_paraphrase variation draws from: none of `paraphrases`, none of their
     # distinctive words (tests/unit/test_sim_variations.py)
     training_paraphrases: tuple[str, ...] = ()
+    # a user's own wordings for the test range (scripts/eval_generalisation.sh): in neither pool,
+    # and no word of theirs beyond the task's instruction and function words is in either
+    test_wordings: tuple[str, ...] = ()
 
     def sample(self, rng: np.random.Generator, seed: int) -> TaskLayout:
         raise NotImplementedError
@@ -158,6 +161,14 @@ _TRAINING_PARAPHRASES = (
     "fetch the red cube and put it into the bowl",
 )
 
+# written for the test range, never used to choose or tune anything
+_TEST_WORDINGS = (
+    "would you kindly relocate the red cube into the bowl",
+    "position the red cube within the bowl",
+    "shift the red cube into the bowl",
+    "the red cube belongs in the bowl",
+)
+
 
 def _cube_to_bowl(name: str, arm: ArmChoice = "auto") -> CubeToBowl:
     return CubeToBowl(
@@ -165,6 +176,7 @@ def _cube_to_bowl(name: str, arm: ArmChoice = "auto") -> CubeToBowl:
         instruction=_INSTRUCTION,
         paraphrases=_PARAPHRASES,
         training_paraphrases=_TRAINING_PARAPHRASES,
+        test_wordings=_TEST_WORDINGS,
         arm=arm,
     )
 
