@@ -143,3 +143,11 @@ def make_policy_calls(cfg) -> list[int]:
     pol = make_policy()
     evaluate_in_sim(pol, cfg)
     return pol.batches
+
+
+def test_batched_or_parallel_evaluation_needs_a_fixed_inference_delay():
+    measured = {**BASE, "inference_delay_s": None}
+    for kw in ({"envs": 2}, {"workers": 2}):
+        with pytest.raises(EvalInputError, match="need a fixed --inference-delay"):
+            SimEvalConfig(episodes=1, **measured, **kw)
+    assert SimEvalConfig(episodes=1, **measured).envs == 1  # one at a time: the measured delay is the policy's

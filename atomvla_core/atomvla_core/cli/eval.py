@@ -77,9 +77,13 @@ def eval_sim_cmd(
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
     threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default; with --workers: 1 each)."),
     envs: int = typer.Option(
-        1, min=1, help="Episodes stepped together per process, with one batched policy call per cycle."
+        1,
+        min=1,
+        help="Episodes stepped together per process, with one batched policy call per cycle (needs a fixed --inference-delay).",
     ),
-    workers: int = typer.Option(1, min=1, help="Processes sharing the episodes (one per CPU core is fastest)."),
+    workers: int = typer.Option(
+        1, min=1, help="Processes sharing the episodes (one per CPU core is fastest; needs a fixed --inference-delay)."
+    ),
     overwrite: bool = typer.Option(
         False, help="Replace a report already in --out (without it an interrupted run resumes there)."
     ),

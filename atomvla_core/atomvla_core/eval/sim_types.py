@@ -81,6 +81,13 @@ class SimEvalConfig:
             raise EvalInputError("trace_every must be >= 1")
         if self.envs < 1 or self.workers < 1:
             raise EvalInputError(f"--envs {self.envs} / --workers {self.workers}: each must be >= 1")
+        if (self.envs > 1 or self.workers > 1) and self.inference_delay_s is None:
+            # a measured delay would be a whole batch's wall time, or a call on a core shared with
+            # other workers: a slower policy than the one being evaluated
+            raise EvalInputError(
+                f"--envs {self.envs} / --workers {self.workers} need a fixed --inference-delay (e.g. 0.05): "
+                "a measured delay would time the batch or a shared core, not the policy; measure with --envs 1 --workers 1"
+            )
 
 
 @dataclass
