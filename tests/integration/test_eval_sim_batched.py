@@ -5,6 +5,7 @@ order of the perturbations, the process it ran in, or an interruption."""
 from __future__ import annotations
 
 import functools
+import time
 
 import numpy as np
 import pytest
@@ -151,3 +152,18 @@ def test_batched_or_parallel_evaluation_needs_a_fixed_inference_delay():
         with pytest.raises(EvalInputError, match="need a fixed --inference-delay"):
             SimEvalConfig(episodes=1, **measured, **kw)
     assert SimEvalConfig(episodes=1, **measured).envs == 1  # one at a time: the measured delay is the policy's
+
+
+def test_a_failing_worker_is_raised_and_stops_the_pool(tmp_path):
+    import multiprocessing as mp
+
+    from atomvla_core.eval.policies import build_sim_policy
+
+    factory = functools.partial(build_sim_policy, "checkpoint", str(tmp_path / "no_such_checkpoint"))
+    cfg = SimEvalConfig(episodes=4, perturbations=("none",), seed=1000, envs=1, workers=2, **BASE)
+    with pytest.raises(Exception, match="no_such_checkpoint"):
+        evaluate_in_sim(None, cfg, policy_factory=factory)
+    deadline = time.monotonic() + 10
+    while mp.active_children() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not mp.active_children(), mp.active_children()

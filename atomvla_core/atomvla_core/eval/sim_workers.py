@@ -29,10 +29,18 @@ def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-def _worker(factory, config, runs, events, torch_threads: int, parent_pid: int):
+_EVENTS = None  # this worker's queue to the parent (set by the pool's initializer)
+
+
+def _init_worker(events, parent_pid: int) -> None:
+    global _EVENTS
+    _EVENTS = events
+    _exit_with_parent(parent_pid)
+
+
+def _worker(factory, config, runs, torch_threads: int):
     import os
 
-    _exit_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch
 
@@ -42,7 +50,7 @@ def _worker(factory, config, runs, events, torch_threads: int, parent_pid: int):
     policy = factory()
     ev = SimEvaluator(policy, config)
     try:
-        ev.run_batch(runs, on_done=lambda i, res: events.put(res))
+        ev.run_batch(runs, on_done=lambda i, res: _EVENTS.put(res))
     finally:
         ev.close()
     return ev.timing.as_dict()
@@ -56,29 +64,44 @@ def run_in_workers(
     clock=None,
     torch_threads: int = 1,
 ) -> Timing:
-    """Run `runs` in config.workers processes; on_result(episode) in this process as each ends."""
+    """Run `runs` in config.workers processes; on_result(episode) in this process as each ends.
+    A failing worker stops the others (what they finished has reached on_result) and is raised."""
     ctx = mp.get_context("spawn")  # no fork of a process with GL contexts and torch threads
     n = min(config.workers, len(runs))
     shares = [list(runs[k::n]) for k in range(n)]
     timing = Timing()
-    with ctx.Manager() as manager:
-        events = manager.Queue()
-        with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-            futures = [
-                pool.submit(_worker, factory, config, share, events, torch_threads, os.getpid()) for share in shares
-            ]
-            remaining = len(runs)
-            while remaining:
-                try:
-                    res = events.get(timeout=1.0)
-                except queue_mod.Empty:
-                    failed = [e for e in (f.exception() for f in futures if f.done()) if e is not None]
-                    if failed:
-                        raise failed[0] from None
-                    continue
-                on_result(res)
-                remaining -= 1
-            for f in futures:
-                part = Timing(**f.result())
-                timing.add(part)
+    # a plain queue handed over at start-up (no Manager process that a killed parent would orphan)
+    events = ctx.Queue()
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(events, os.getpid()))
+    try:
+        futures = [pool.submit(_worker, factory, config, share, torch_threads) for share in shares]
+        remaining = len(runs)
+        while remaining:
+            try:
+                res = events.get(timeout=1.0)
+            except queue_mod.Empty:
+                failed = [e for e in (f.exception() for f in futures if f.done()) if e is not None]
+                if failed:
+                    _drain(events, on_result)
+                    raise failed[0] from None
+                continue
+            on_result(res)
+            remaining -= 1
+        for f in futures:
+            timing.add(Timing(**f.result()))
+    except BaseException:
+        for proc in list(getattr(pool, "_processes", {}).values()):  # do not wait for the others' shares
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return timing
+
+
+def _drain(events, on_result) -> None:
+    """Episodes the other workers finished before the failure was noticed."""
+    while True:
+        try:
+            on_result(events.get(timeout=0.2))
+        except queue_mod.Empty:
+            return
