@@ -141,6 +141,16 @@ def test_an_interrupted_collection_resumes_to_the_uninterrupted_result(tmp_path)
             seed=0,
             config=CollectConfig(image_size=(32, 18), perturbation="height", cameras=("head",)),
         )
+    with pytest.raises(ValueError, match="other settings .*--overwrite"):  # cameras are a setting too
+        collect_demos(
+            "cube_to_bowl", 1, tmp_path / "b", seed=0, config=CollectConfig(image_size=(32, 18), settle_s=0.2)
+        )
+    # a complete episode file that no log line lists (an older collection, someone's own) is not replaced
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / half.name).write_bytes((tmp_path / "a" / half.name).read_bytes())
+    with pytest.raises(ValueError, match="does not list .*--overwrite"):
+        collect_demos("cube_to_bowl", 2, tmp_path / "c", seed=0, config=cfg, progress=False)
+    assert (tmp_path / "c" / half.name).read_bytes() == (tmp_path / "a" / half.name).read_bytes()
 
 
 def test_vendor_messages_round_trip_through_the_episode_file(tmp_path) -> None:

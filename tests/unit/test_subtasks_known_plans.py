@@ -56,3 +56,10 @@ def test_wordings_that_fit_no_trained_plan_or_several_are_refused():
     assert match_known_plan("lift the red cube", [CUBE_BOWL, PICK_ONLY]) == PICK_ONLY
     with pytest.raises(NoKnownPlan, match="no trained plans"):
         match_known_plan("put the red cube into the bowl", [])
+
+
+def test_plan_objects_names_each_object_once():
+    from atomvla_core.subtasks.known_plans import plan_objects
+
+    plan = ("Pick up the red cube", "Place the red cube into the bowl", "Pick up the red cube")
+    assert plan_objects(plan) == ("red cube", "bowl")

@@ -188,7 +188,7 @@ def _eval_sim(
         warnings.append(plans_note)
     for w in warnings:
         con.print(f"[yellow]warning:[/yellow] {w}", soft_wrap=True, highlight=False)
-    prepare_report_dir(out, overwrite)
+    prepare_report_dir(out, overwrite, resumable=True)
     episodes_dir = Path(out) / "episodes"
     if overwrite and episodes_dir.exists():
         shutil.rmtree(episodes_dir)

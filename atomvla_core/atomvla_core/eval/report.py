@@ -121,16 +121,16 @@ def _clean(o: Any) -> Any:
     return o
 
 
-def prepare_report_dir(out: str | Path, overwrite: bool) -> Path:
+def prepare_report_dir(out: str | Path, overwrite: bool, resumable: bool = False) -> Path:
     """Create the report folder `out`; refuse (EvalInputError) to replace a report already there
-    unless `overwrite` or the folder holds an episode store (`eval sim` then reuses its episodes,
-    extends them with new seeds and rewrites the report), and a path that is a file."""
+    unless `overwrite` or (`resumable`: eval sim) the folder holds an episode store, whose episodes
+    are then reused, extended with new seeds and reported again; and a path that is a file."""
     from .errors import EvalInputError
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise EvalInputError(f"--out {out} exists and is not a directory")
-    resumable = (out / "episodes" / "run.json").is_file()  # eval sim's episode store: it refuses other settings
+    resumable = resumable and (out / "episodes" / "run.json").is_file()  # the store refuses other settings
     if (out / "metrics.json").exists() and not overwrite and not resumable:
         raise EvalInputError(
             f"--out {out} already holds a report (metrics.json); pass --overwrite or choose another folder"

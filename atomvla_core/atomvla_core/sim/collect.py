@@ -439,10 +439,18 @@ def collect_demos(
                 f"{out} already holds {len(other)} of these episodes collected with other settings "
                 f"({other[0]}); pick another --out or --seed, or pass --overwrite"
             )
+    todo = [s for s in seeds if s not in done]
+    if not config.overwrite:  # a complete episode file no log line covers is someone's data, not a killed run's
+        foreign = [p.name for p in (out / f"{episode_name(task, s, jittered)}.mcap" for s in todo) if _complete_mcap(p)]
+        if foreign:
+            collector.close()
+            raise ValueError(
+                f"{out} already holds {len(foreign)} complete episode file(s) that {CollectLog.NAME} does not list "
+                f"({foreign[0]}): pick another --out or --seed, or pass --overwrite to replace them"
+            )
     summary = CollectSummary(collector.task.name, out)
     from tqdm import tqdm
 
-    todo = [s for s in seeds if s not in done]
     if len(todo) < len(seeds) and progress:
         tqdm.write(
             f"collect: {len(seeds) - len(todo)} of the {len(seeds)} episodes are already in {out}; collecting the rest"
@@ -466,6 +474,16 @@ def collect_demos(
     return summary
 
 
+def _complete_mcap(path: Path) -> bool:
+    """A finished MCAP ends with the format's magic; a killed writer's file does not."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(-8, os.SEEK_END)
+            return f.read(8) == b"\x89MCAP0\r\n"
+    except OSError:  # missing, or shorter than the magic
+        return False
+
+
 class CollectLog:
     """collect_log.jsonl in the output folder: one line per finished episode (kept or not), written
     after its files are complete, so running the same `sim collect` again resumes where it stopped:
@@ -487,7 +505,18 @@ class CollectLog:
             "grasp_jitter_deg": config.grasp_jitter_deg,
             "image_size": list(config.image_size),
             "only_success": config.only_success,
+            "cameras": list(config.cameras),
+            "rate_hz": config.rate_hz,
+            "feedback_rate_hz": config.feedback_rate_hz,
+            "jpeg_quality": config.jpeg_quality,
+            "settle_s": config.settle_s,
+            "planning_hold_s": config.planning_hold_s,
         }
+
+    @staticmethod
+    def _same(line: dict, want: dict) -> bool:
+        # a line written before a setting was recorded is not compared on it
+        return all(line[k] == v for k, v in want.items() if k in line)
 
     def append(self, res: EpisodeResult, task: str, jittered: bool, config: "CollectConfig") -> None:
         doc = {
@@ -518,7 +547,7 @@ class CollectLog:
             except ValueError:
                 continue
             if int(d.get("seed", -1)) in wanted and d.get("task") == task and d.get("jittered") == jittered:
-                if {k: d.get(k) for k in want} != want and (self.path.parent / f"{d['name']}.mcap").is_file():
+                if not self._same(d, want) and (self.path.parent / f"{d['name']}.mcap").is_file():
                     out.append(d["name"])
         return out
 
@@ -533,7 +562,7 @@ class CollectLog:
                 d = json.loads(line)
             except ValueError:
                 continue  # a line cut by a kill: that episode is collected again
-            if {k: d.get(k) for k in want} != want:
+            if not self._same(d, want):
                 continue
             path = self.path.parent / f"{d['name']}.mcap"
             if d["kept"] and not path.is_file():

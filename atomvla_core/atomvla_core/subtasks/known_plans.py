@@ -83,8 +83,9 @@ def plan_objects(plan: Sequence[str]) -> tuple[str, ...]:
         if step is None:
             continue
         for o in (step.obj, step.target if step.verb == PLACE else None):
-            if o and o not in out:
-                out.append(o.removeprefix("the "))
+            name = o.removeprefix("the ") if o else ""
+            if name and name not in out:
+                out.append(name)
     return tuple(out)
 
 
