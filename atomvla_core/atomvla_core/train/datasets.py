@@ -62,11 +62,11 @@ def _from_cache(path: Path, cameras: Sequence[str], where: Path) -> list[Episode
 
     try:
         index = json.loads((where / "index.json").read_text())
+        lengths = [int(n) for n in index["lengths"]]
         frames = {c: np.load(where / f"{c}.npy", mmap_mode="r") for c in cameras}
-    except (OSError, ValueError):
+    except (OSError, ValueError, KeyError, TypeError):
         return None
     episodes = list(read_dataset(path, cameras=list(cameras), load_images=False))
-    lengths = index["lengths"]
     if [len(e) for e in episodes] != lengths or any(len(frames[c]) != sum(lengths) for c in cameras):
         return None  # a cache that does not fit: decode again
     starts = np.concatenate([[0], np.cumsum(lengths)])
@@ -76,19 +76,65 @@ def _from_cache(path: Path, cameras: Sequence[str], where: Path) -> list[Episode
     ]
 
 
-def _write_cache(episodes: Sequence[Episode], cameras: Sequence[str], where: Path) -> None:
+def _build_cache(
+    path: Path, cameras: Sequence[str], image_size: tuple[int, int] | None, where: Path, progress: bool
+) -> None:
+    """Decode the dataset one episode at a time straight into the cache's memory-mapped arrays
+    (memory: one episode, not the dataset: 1100 demos at 96x160 are 10 GB)."""
+    from tqdm import tqdm
+
+    from atomvla_core.data.lerobot import read_dataset
+
+    lengths = [len(e) for e in read_dataset(path, cameras=list(cameras), load_images=False)]
+    if not lengths:
+        raise ValueError(f"dataset {path} holds no episodes")
     where.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{where.name}.", dir=where.parent))
     try:
-        for c in cameras:
-            np.save(tmp / f"{c}.npy", np.concatenate([e.images[c] for e in episodes]))
-        (tmp / "index.json").write_text(json.dumps({"lengths": [len(e) for e in episodes]}))
+        arrays: dict[str, np.ndarray] = {}
+        start = 0
+        lazy = read_dataset(path, cameras=list(cameras), load_images=True, size=image_size)
+        for i, ep in enumerate(
+            tqdm(lazy, total=len(lengths), desc="load dataset", unit="episode", disable=not progress)
+        ):
+            for c in cameras:
+                f = ep.images[c] if image_size is None else _resize_frames(ep.images[c], image_size)
+                if c not in arrays:
+                    arrays[c] = np.lib.format.open_memmap(
+                        tmp / f"{c}.npy", mode="w+", dtype=np.uint8, shape=(sum(lengths), *f.shape[1:])
+                    )
+                if len(f) != lengths[i] or f.shape[1:] != arrays[c].shape[1:]:
+                    raise ValueError(f"{path}: episode {i} camera {c}: frames {f.shape} do not fit the others")
+                arrays[c][start : start + len(f)] = f
+            start += lengths[i]
+        for a in arrays.values():
+            a.flush()
+        del arrays
+        (tmp / "index.json").write_text(json.dumps({"lengths": lengths}))
         try:
             os.rename(tmp, where)  # atomic; another process may have written it first
         except OSError:
             pass
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+class _CacheLock:
+    """One process per machine builds a dataset's cache; the others (DDP ranks) wait and map it."""
+
+    def __init__(self, where: Path) -> None:
+        self.path = where.with_name(where.name + ".lock")
+
+    def __enter__(self) -> "_CacheLock":
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "w")
+        fcntl.flock(self._f, fcntl.LOCK_EX)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._f.close()  # releases the lock
 
 
 def load_dataset_episodes(
@@ -115,10 +161,20 @@ def load_dataset_episodes(
     if not path.is_dir():
         raise FileNotFoundError(f"dataset {path} does not exist (make one with `atomvla dataset export`)")
     where = _cache_dir(path, cameras, image_size) if cache and not stream else None
-    if where is not None and (where / "index.json").is_file():
-        cached = _from_cache(path, cameras, where)
-        if cached:
-            return cached
+    if where is not None:
+        try:
+            with _CacheLock(where):
+                cached = _from_cache(path, cameras, where) if (where / "index.json").is_file() else None
+                if cached is None:
+                    shutil.rmtree(where, ignore_errors=True)  # one that did not fit
+                    _build_cache(path, cameras, image_size, where, progress)
+                    cached = _from_cache(path, cameras, where)
+            if cached:
+                return cached
+        except OSError as e:  # a read-only or full cache folder: decode into memory instead
+            import warnings
+
+            warnings.warn(f"frame cache {where} unusable ({e}); decoding the dataset into memory", stacklevel=2)
     lazy = read_dataset(path, cameras=list(cameras), load_images="lazy" if stream else True, size=image_size)
     out = []
     for ep in tqdm(lazy, total=len(lazy), desc="load dataset", unit="episode", disable=not progress):
@@ -127,6 +183,4 @@ def load_dataset_episodes(
         out.append(ep)
     if not out:
         raise ValueError(f"dataset {path} holds no episodes")
-    if where is not None:
-        _write_cache(out, cameras, where)
     return out
