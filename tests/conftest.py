@@ -32,9 +32,13 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 # Caches the code writes (SFT's frame cache) go to this run's own folder, not the user's ~/.cache.
 if "ATOMVLA_CACHE" not in os.environ:
+    import atexit
+    import shutil
     import tempfile
 
     os.environ["ATOMVLA_CACHE"] = tempfile.mkdtemp(prefix="atomvla_test_cache_")
+    # removed by the process that made it (xdist workers inherit the variable, not this hook)
+    atexit.register(shutil.rmtree, os.environ["ATOMVLA_CACHE"], ignore_errors=True)
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")

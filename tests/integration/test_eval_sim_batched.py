@@ -167,3 +167,15 @@ def test_a_failing_worker_is_raised_and_stops_the_pool(tmp_path):
     while mp.active_children() and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not mp.active_children(), mp.active_children()
+
+
+def test_a_checkpoint_retrained_in_place_is_another_evaluation(tmp_path):
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    (ckpt / "model.safetensors").write_bytes(b"weights v1")
+    cfg = SimEvalConfig(episodes=1, seed=1000, **BASE)
+    EpisodeStore(tmp_path / "episodes", cfg, str(ckpt))
+    EpisodeStore(tmp_path / "episodes", cfg, str(ckpt))  # the same weights: resumes
+    (ckpt / "model.safetensors").write_bytes(b"weights v2")
+    with pytest.raises(EvalInputError, match="another evaluation .*weights"):
+        EpisodeStore(tmp_path / "episodes", cfg, str(ckpt))

@@ -11,6 +11,7 @@ Files are written to a temporary name and renamed, so a kill mid-write leaves no
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -27,9 +28,24 @@ THROUGHPUT_FIELDS = ("envs", "workers")
 SELECTION_FIELDS = ("episodes", "seed", "perturbations")
 
 
+def checkpoint_digest(checkpoint: str) -> str | None:
+    """A hash of the checkpoint's weights: a folder retrained in place is another policy."""
+    folder = Path(checkpoint.removeprefix("privileged:"))  # the label eval sim gives the privileged head
+    files = sorted(folder.glob("*.safetensors")) + sorted(folder.glob("*.pt")) if folder.is_dir() else []
+    if not files:
+        return None  # the oracle, or a label that names no folder
+    h = hashlib.blake2b(digest_size=16)
+    for weights in files:
+        with open(weights, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
 def run_identity(config, checkpoint: str) -> dict:
     cfg = {k: v for k, v in dataclasses.asdict(config).items() if k not in THROUGHPUT_FIELDS + SELECTION_FIELDS}
-    return json.loads(json.dumps({"checkpoint": checkpoint, "config": cfg}, default=list))
+    doc = {"checkpoint": checkpoint, "weights": checkpoint_digest(checkpoint), "config": cfg}
+    return json.loads(json.dumps(doc, default=list))
 
 
 class EpisodeStore:
@@ -45,7 +61,7 @@ class EpisodeStore:
                     k
                     for k in set(saved["config"]) | set(self.identity["config"])
                     if saved["config"].get(k) != self.identity["config"].get(k)
-                ) + (["checkpoint"] if saved["checkpoint"] != self.identity["checkpoint"] else [])
+                ) + [k for k in ("checkpoint", "weights") if saved.get(k) != self.identity.get(k)]
                 raise EvalInputError(
                     f"{self.dir} holds the episodes of another evaluation (differs in {', '.join(changed)}); "
                     "rerun it with the same options to resume, or pass --overwrite to start over"
