@@ -65,7 +65,7 @@ def evaluate_in_sim(
     `policy_factory` (needed then; `policy` may be None). `store`: finished episodes are saved there
     as they end, and episodes already in it are not run again (resume after an interruption)."""
     runs: list[tuple[str, int]] = [(p, config.seed + i) for p in config.perturbations for i in range(config.episodes)]
-    stored = store.load_all() if store is not None else {}
+    stored: dict = store.load_all() if store is not None else {}
     done: dict[tuple[str, int], SimEpisodeResult] = {r: stored[r] for r in runs if r in stored}
     todo = [r for r in runs if r not in done]
     bar = None

@@ -9,6 +9,7 @@ import multiprocessing as mp
 import os
 import queue as queue_mod
 from collections.abc import Callable, Sequence
+from typing import Any
 from concurrent.futures import ProcessPoolExecutor
 
 from .sim_rollout import Timing
@@ -29,7 +30,7 @@ def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
-_EVENTS = None  # this worker's queue to the parent (set by the pool's initializer)
+_EVENTS: Any = None  # this worker's queue to the parent (set by the pool's initializer)
 
 
 def _init_worker(events, parent_pid: int) -> None:

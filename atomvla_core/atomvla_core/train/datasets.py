@@ -91,7 +91,7 @@ def _build_cache(
     where.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{where.name}.", dir=where.parent))
     try:
-        arrays: dict[str, np.ndarray] = {}
+        arrays: dict[str, np.memmap] = {}
         start = 0
         lazy = read_dataset(path, cameras=list(cameras), load_images=True, size=image_size)
         for i, ep in enumerate(
