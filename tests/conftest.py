@@ -66,28 +66,3 @@ def _ros_tests_keep_their_cpu(request):
         yield
     finally:
         os.setpriority(os.PRIO_PROCESS, 0, old)
-
-
-# The longest test files (CPU seconds of a sequential run, most first) go to the xdist workers
-# first: with --dist loadfile a long file handed out last would run alone at the end while the
-# other workers idle. Longest-first is the classic makespan heuristic; an unlisted file keeps its
-# place after these. Update the list when `--durations` shows another file at the top.
-LONG_FILES = (
-    "test_control_streamer_invariants.py",
-    "test_demo_checkpoint_success.py",
-    "test_train_ddp.py",
-    "test_train_sft.py",
-    "test_teleop_jogger.py",
-    "test_teleop_tmux.py",
-    "test_world_model_train.py",
-    "test_runtime_e2e.py",
-    "test_eval_ros.py",
-    "test_eval_sim_batched.py",
-    "test_eval_bag.py",
-    "test_eval_oracle.py",
-)
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONG_FILES)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(LONG_FILES)))  # stable: files stay contiguous
