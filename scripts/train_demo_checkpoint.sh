@@ -25,13 +25,14 @@
 # variations (sim/perturbations.py, pools the evaluation never draws from): 2-3 training
 # distractors, the bowl raised 1.5-4 or 11-13 cm, training wordings of the instruction, and the
 # three at once; with a share of the earlier kinds (nominal, position, jittered grasps) so nothing
-# is forgotten; warm start from stage 5, GEN_STEPS cosine steps at MORE_LR with the object loss.
+# is forgotten; warm start from stage 5, GEN_STOP of GEN_STEPS cosine steps at MORE_LR with the
+# object loss (the session that built it ran out of time at step 1500: that save was evaluated).
 # SKIP_TO_STAGE6=1 STAGE5=DIR: start there from an existing stage-5 checkpoint (checkpoints/demo
 # before issue 26). Every collection resumes where it stopped (collect_log.jsonl), SFT stages run
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), NPROC (2), WORK (runs/demo_data).
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (1500), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -59,6 +60,7 @@ if [ $(( TRAIN_START + NONE + MORE_NONE )) -gt "$POS_SEED" ] || [ $(( POS_SEED +
   echo "NONE+MORE_NONE and POS+MORE_POS must each fit in half the training seeds ($TRAIN_START..$((TRAIN_STOP - 1)))" >&2; exit 2
 fi
 GEN_STEPS=${GEN_STEPS:-2000}
+GEN_STOP=${GEN_STOP:-1500}
 STAGE5=${STAGE5:-$WORK/checkpoint_jitter}
 if [ -z "${SKIP_TO_STAGE6:-}" ]; then
 half=$(( NONE / 2 ))
@@ -124,7 +126,7 @@ collect() { .venv/bin/atomvla sim collect --task cube_to_bowl --cameras head --o
 wait
 .venv/bin/atomvla dataset export "$G" --cameras head --out "$WORK/dataset_gen" --overwrite
 .venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
-  --dataset "$WORK/dataset_gen" --steps "$GEN_STEPS" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
+  --dataset "$WORK/dataset_gen" --steps "$GEN_STEPS" --stop-after "$GEN_STOP" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$STAGE5" \
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" --overwrite
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
