@@ -9,7 +9,7 @@ import time
 
 PARENT = textwrap.dedent(
     """
-    import multiprocessing as mp, sys, time
+    import multiprocessing as mp, sys, threading
     from concurrent.futures import ProcessPoolExecutor
     from atomvla_core.eval.sim_workers import _exit_with_parent
 
@@ -17,13 +17,13 @@ PARENT = textwrap.dedent(
         import os
         _exit_with_parent(parent, period_s=0.1)
         open(path, "w").write(str(os.getpid()))
-        time.sleep(600)  # an episode that would outlive the parent
+        threading.Event().wait()  # an episode that would outlive the parent: never returns
 
     if __name__ == "__main__":
         import os
         with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
             pool.submit(work, sys.argv[1], os.getpid())
-            time.sleep(600)
+            threading.Event().wait()  # killed by the test
     """
 )
 
