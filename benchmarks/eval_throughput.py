@@ -3,7 +3,13 @@ single-episode path) against batched envs and worker processes, on the same seed
 in one run; where each configuration's time goes; and whether the outcomes agree episode by episode.
 
     .venv/bin/python benchmarks/eval_throughput.py [--quick] [--episodes 16] [--seed 1000]
-        [--envs 1,4,8] [--workers 1,2]
+        [--envs 1,4,8] [--workers 1,2] [--before REV]
+
+--before REV adds the row "before": `eval sim` as the tree at git revision REV ran it (e.g. the
+commit before issue 25: 40f06b3), in a subprocess with that tree's atomvla_core first on the
+path, its own demo checkpoint, the same seeds, delay and camera size. Its flow noise was seeded
+per run, not per episode, so its outcomes (and so its episode lengths) may differ; sim s per
+wall s is printed beside episodes/h for that reason.
 
 Every configuration evaluates the same episodes (seeds SEED.., perturbation none) with a fixed
 inference delay (default 0.05 s), so an outcome does not depend on machine load. The first row is
@@ -33,6 +39,7 @@ def main() -> None:
     ap.add_argument("--delay", type=float, default=0.05, help="fixed inference delay (s of sim time)")
     ap.add_argument("--max-duration", type=float, default=25.0)
     ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--before", default="", help="git revision whose eval sim is the 'before' row (see above)")
     a = ap.parse_args()
     if a.quick:
         a.episodes, a.envs, a.workers, a.repeats, a.max_duration = 2, "1,2", "1", 1, 3.0
@@ -61,9 +68,16 @@ def main() -> None:
         f"{torch.get_num_threads()}; no training ran beside it unless said"
     )
     print(
-        f"{'config':<22}{'episodes/h':>11}{'ratio':>7}{'ep wall s':>10}   split of time: physics / render / policy / bookkeeping   flips"
+        f"{'config':<22}{'episodes/h':>11}{'ratio':>7}{'ep wall s':>10}{'sim s/s':>8}   split of time: physics / render / policy / bookkeeping   flips"
     )
     base_rate, base_out = None, None
+    before_rate = None
+    if a.before:
+        before_rate, before_sim, before_out = run_before(a)
+        print(
+            f"{'before (' + a.before[:9] + ')':<22}{before_rate:>11.0f}{'':>7}{'':>10}{before_sim:>8.2f}   "
+            f"(its own code; {sum(before_out)}/{a.episodes} succeed)"
+        )
     default_threads = torch.get_num_threads()
     for e, w, threads in configs:
         cfg = SimEvalConfig(**base, envs=e, workers=w)
@@ -86,11 +100,53 @@ def main() -> None:
         split = " / ".join(f"{100 * t[k] / total:4.1f} %" for k in ("physics", "rendering", "inference", "bookkeeping"))
         name = f"envs {e} workers {w}" + ("" if threads else f" ({default_threads} thr)")
         ep_wall = statistics.mean(ep.wall_s for ep in res.episodes)
+        sim_rate = sum(ep.duration_s for ep in res.episodes) * rate / (3600.0 * a.episodes)
+        vs_before = f"; {rate / before_rate:.2f}x before" if before_rate else ""
         print(
-            f"{name:<22}{rate:>11.0f}{rate / base_rate:>6.2f}x{ep_wall:>10.2f}   {split}   "
-            f"{len(flips)}/{a.episodes}{' ' + str(flips) if flips else ''}  ({sum(outcomes)}/{a.episodes} succeed)"
+            f"{name:<22}{rate:>11.0f}{rate / base_rate:>6.2f}x{ep_wall:>10.2f}{sim_rate:>8.2f}   {split}   "
+            f"{len(flips)}/{a.episodes}{' ' + str(flips) if flips else ''}  ({sum(outcomes)}/{a.episodes} succeed{vs_before})"
         )
     sys.stdout.flush()
+
+
+_BEFORE_CHILD = """
+import json, sys, time
+import atomvla_core
+assert atomvla_core.__file__.startswith(sys.argv[1]), atomvla_core.__file__
+from atomvla_core.eval.policies import load_checkpoint
+from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
+from atomvla_core.paths import demo_checkpoint
+episodes, seed, delay, dur = int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
+policy = load_checkpoint(demo_checkpoint())
+cfg = SimEvalConfig(episodes=episodes, seed=seed, camera_size=(320, 180), inference_delay_s=delay, max_duration_s=dur)
+t0 = time.perf_counter()
+res = evaluate_in_sim(policy, cfg)
+wall = time.perf_counter() - t0
+print(json.dumps({"wall": wall, "sim": sum(e.duration_s for e in res.episodes), "out": [e.success for e in res.episodes]}))
+"""
+
+
+def run_before(a) -> tuple[float, float, list[bool]]:
+    """(episodes/h, sim s per wall s, outcomes) of the tree at --before, run as it was."""
+    import json
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="atomvla_before_") as tmp:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", a.before], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive.stdout, check=True)
+        src = str(Path(tmp) / "atomvla_core")
+        env = dict(os.environ, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        args = [src, str(a.episodes), str(a.seed), str(a.delay), str(a.max_duration)]
+        out = subprocess.run(
+            [sys.executable, "-c", _BEFORE_CHILD, *args], env=env, capture_output=True, text=True, check=False
+        )
+        if out.returncode != 0:
+            raise SystemExit(f"--before {a.before}: the old tree's eval failed:\n{out.stderr[-2000:]}")
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+    return 3600.0 * a.episodes / r["wall"], r["sim"] / r["wall"], r["out"]
 
 
 if __name__ == "__main__":

@@ -398,9 +398,10 @@ class SimRobotNode(Node):
                     continue
                 try:
                     if job.generation != generation:  # new episode, new model
-                        if renderer is not None:
-                            renderer.close()
-                        renderer = SceneRenderer(job.model, cfg)
+                        if renderer is None:
+                            renderer = SceneRenderer(job.model, cfg)
+                        else:
+                            renderer.rebind(job.model)  # keeps the GL render context when it can
                         generation = job.generation
                     img = renderer.render(job.qpos, [camera])[camera]
                     data = simplejpeg.encode_jpeg(img, quality=self._jpeg_quality, colorspace="RGB")

@@ -38,8 +38,8 @@ FIGURES: dict[str, tuple[str, ...]] = {
     "dataloader": (rf"^in RAM\s+{N}\s+{N}", rf"^stream, 0 workers\s+{N}\s+{N}"),
     "eval": (rf"rebuild / rosbags read\+deserialize = {N}; timeline / rosbags read\+deserialize = {N}",),
     "eval_throughput": (
-        rf"^envs 1 workers 1 \(\d+ thr\)\s+{N}\s+1\.00x\s+{N}\s+{N} % /\s*{N} % /\s*{N} % /\s*{N} %\s+0/\d+",
-        rf"^envs 2 workers 1\s+{N}\s+{N}x\s+{N}\s+{N} % /.*\s+\d+/\d+",
+        rf"^envs 1 workers 1 \(\d+ thr\)\s+{N}\s+1\.00x\s+{N}\s+{N}\s+{N} % /\s*{N} % /\s*{N} % /\s*{N} %\s+0/\d+",
+        rf"^envs 2 workers 1\s+{N}\s+{N}x\s+{N}\s+{N}\s+{N} % /.*\s+\d+/\d+",
     ),
     "feedback_intake": (
         rf"^callbacks\s+{N}\s+{N}",

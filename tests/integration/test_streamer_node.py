@@ -158,10 +158,12 @@ def ramp_chunk(
 
 
 def assert_steps_within_limits(commands, rel_tol: float = 1e-6) -> None:
-    """Each published command moves at most max_velocity x the time since the previous one."""
+    """Each published command moves at most max_velocity x the time since the previous one (the
+    streamer advances by the stamp-to-stamp time, at least half a period: ChunkStreamer.step)."""
     stamps = np.array([c[1] for c in commands])
     q = np.array([c[2] for c in commands])
-    gaps = np.maximum(np.round(np.diff(stamps) * RATE), 1.0)[:, None]  # cycles between messages
+    # cycles between messages, not rounded: a timer firing 1.4 periods late moves 1.4 periods' worth
+    gaps = np.maximum(np.diff(stamps) * RATE, 0.5)[:, None]
     step = np.abs(np.diff(q, axis=0))
     assert np.all(step <= LIM.max_velocity / RATE * gaps * (1 + rel_tol) + 1e-9)
 

@@ -43,6 +43,9 @@ def _worker(factory, config, runs, torch_threads: int):
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
+    # Mesa's llvmpipe rasterises in its own threads (one per core): with a worker per core they
+    # only contend; 0 draws in the calling thread (the same pixels; read when GL first starts)
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     import torch
 
     torch.set_num_threads(torch_threads)

@@ -47,6 +47,7 @@ class InferenceScheduler:
         self._busy_since: float | None = None
         self._last_start: float | None = None
         self._chunk_end: float | None = None  # time of the last step of the newest chunk
+        self._estimate: float | None = None  # latency_estimate() of the current _latencies (asked every cycle)
         self.starvations = 0  # chunks that arrived after the previous one had run out
         self.chunks = 0
 
@@ -58,7 +59,9 @@ class InferenceScheduler:
     def latency_estimate(self) -> float:
         if not self._latencies:
             return self.config.initial_latency
-        return float(np.quantile(np.asarray(self._latencies), self.config.latency_quantile))
+        if self._estimate is None:
+            self._estimate = float(np.quantile(np.asarray(self._latencies), self.config.latency_quantile))
+        return self._estimate
 
     def latency_stats(self) -> dict[str, float]:
         if not self._latencies:
@@ -112,6 +115,7 @@ class InferenceScheduler:
         if self._busy_since is None:
             raise RuntimeError("finished() without started()")
         self._latencies.append(max(0.0, now - self._busy_since))
+        self._estimate = None
         self._busy_since = None
         if obs_stamp is None:
             return

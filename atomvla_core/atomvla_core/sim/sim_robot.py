@@ -18,6 +18,7 @@ gripper, so only an object left at rest in the target, released, for SimConfig.s
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,9 +116,6 @@ class SimRobot:
         self.model = compile_scene(spec)
         self.data = mujoco.MjData(self.model)
         self.index = SceneIndex.build(self.model, self.layout)
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
         m, d, ix = self.model, self.data, self.index
         torso = np.asarray(
             self.config.torso_position if self.config.torso_position is not None else default_torso_position()
@@ -287,6 +285,11 @@ class SimRobot:
         self._require_reset()
         if self._renderer is None:
             self._renderer = SceneRenderer(self.model, self.config.render)
+        elif self._renderer.thread != threading.get_ident():  # its GL context belongs to another thread
+            self._renderer.close()
+            self._renderer = SceneRenderer(self.model, self.config.render)
+        elif self._renderer.model is not self.model:  # a reset recompiled the scene
+            self._renderer.rebind(self.model)  # keeps the GL render context when the assets match
         return self._renderer.render(self.data.qpos, cameras)
 
     def observe(self, render: bool = True, cameras: list[str] | None = None) -> Observation:

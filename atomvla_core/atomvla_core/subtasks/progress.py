@@ -199,7 +199,9 @@ def hand_positions(kinematics, q14: np.ndarray) -> np.ndarray:
 
     q = np.asarray(q14, dtype=float)
     finite = np.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)  # grippers do not move the grasp frames
-    out = np.array([kinematics.pose(GRASP_FRAMES[s], finite)[:3, 3] for s in SIDES])
+    frames = [GRASP_FRAMES[s] for s in SIDES]
+    poses = kinematics.fk(finite, frames=frames)  # one forward pass for both hands (asked every cycle)
+    out = np.array([poses[f][:3, 3] for f in frames])
     for i, s in enumerate(SIDES):
         if not np.all(np.isfinite(q[arm_slice(s)])):
             out[i] = np.nan
