@@ -25,7 +25,11 @@ def reference_images(model: mujoco.MjModel, qpos: np.ndarray) -> dict[str, np.nd
         with mujoco.Renderer(model, height=c.height, width=c.width) as r:
             cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAMES[k])
             r.update_scene(data, camera=cam, scene_option=mujoco.MjvOption())
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX):
+            for flag in (
+                mujoco.mjtRndFlag.mjRND_SHADOW,
+                mujoco.mjtRndFlag.mjRND_REFLECTION,
+                mujoco.mjtRndFlag.mjRND_SKYBOX,
+            ):
                 r.scene.flags[flag] = False
             out[k] = r.render()
     return out
