@@ -30,5 +30,9 @@ fi
 # (no __init__.py) never shadow the packages as namespace packages when cwd is the repo root.
 .venv/bin/python -m pip install -q --no-deps --no-build-isolation --config-settings editable_mode=compat \
   -e robot_description -e atomvla_core -e atomvla_ros
+# openpi's published client pins numpy < 2, so the tests talk to `atomvla serve` through it from a
+# venv of its own (requirements/openpi-client.txt; tests/integration/test_policy_server.py)
+if [ ! -x .venv/openpi-client/bin/python ]; then "$PY" -m venv .venv/openpi-client; fi
+.venv/openpi-client/bin/python -m pip install -q -r requirements/openpi-client.txt
 touch .venv/.stamp
 echo "[setup] done: $(.venv/bin/python -c 'import torch, mujoco, rclpy; print("torch", torch.__version__, "mujoco", mujoco.__version__)')"

@@ -51,18 +51,32 @@ class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         p = declare_defaults(self, NODE_NAME)
-        if not p["checkpoint"]:
-            raise ValueError("parameter 'checkpoint' is required: -p checkpoint:=/path/to/checkpoint_dir")
-        import torch
-
-        from atomvla_core.model.checkpoint import load_policy
-
-        if int(p["torch_threads"]) > 0:
-            torch.set_num_threads(int(p["torch_threads"]))
-        dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[str(p["dtype"])]
         t0 = time.perf_counter()
-        self.policy = load_policy(str(p["checkpoint"]), device=str(p["device"]), dtype=dtype)
-        self.get_logger().info(f"loaded {p['checkpoint']} on {p['device']} in {time.perf_counter() - t0:.1f} s")
+        if p["policy_server"]:  # remote mode: a GPU host runs `atomvla serve`, this node only schedules
+            from atomvla_core.serve.client import RemotePolicy
+
+            self.policy = RemotePolicy(str(p["policy_server"]))
+            if self.policy.image_size is None:
+                raise ValueError(f"policy server {p['policy_server']} does not say its cameras' image_size")
+            self._cameras, self._image_size = self.policy.cameras, self.policy.image_size
+            self.get_logger().info(f"policy served by {p['policy_server']}: {self.policy.metadata}")
+        else:
+            if not p["checkpoint"]:
+                raise ValueError(
+                    "parameter 'checkpoint' is required (-p checkpoint:=/path/to/checkpoint_dir), "
+                    "or policy_server (-p policy_server:=ws://HOST:8000)"
+                )
+            import torch
+
+            from atomvla_core.model.checkpoint import load_policy
+
+            if int(p["torch_threads"]) > 0:
+                torch.set_num_threads(int(p["torch_threads"]))
+            dtype = {"float32": torch.float32, "bfloat16": torch.bfloat16}[str(p["dtype"])]
+            self.policy = load_policy(str(p["checkpoint"]), device=str(p["device"]), dtype=dtype)
+            bb = self.policy.config.backbone
+            self._cameras, self._image_size = tuple(bb.cameras), tuple(bb.image_size)
+            self.get_logger().info(f"loaded {p['checkpoint']} on {p['device']} in {time.perf_counter() - t0:.1f} s")
         self.num_steps = int(p["num_steps"]) or None
         self._warm_up()
         self.dt = 1.0 / float(p["policy_rate_hz"])
@@ -115,8 +129,8 @@ class PolicyNode(Node):
         """A few inferences on blank input: the first calls of a torch model are several times
         slower (allocations, kernel selection); without this the scheduler's first latency
         estimates are wrong and the first chunks arrive late."""
-        h, w = self.policy.config.backbone.image_size
-        blank = {c: np.zeros((h, w, 3), np.uint8) for c in self.policy.config.backbone.cameras}
+        h, w = self._image_size
+        blank = {c: np.zeros((h, w, 3), np.uint8) for c in self._cameras}
         t0 = time.perf_counter()
         for _ in range(n):
             self.policy.predict_chunk(blank, np.zeros(14), "warm up", "warm up", num_steps=self.num_steps)

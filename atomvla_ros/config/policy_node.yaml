@@ -3,6 +3,9 @@ policy_node:
   ros__parameters:
     # Checkpoint directory (config.json + model.safetensors + normalisation stats). Required.
     checkpoint: ""
+    # Or a policy server in openpi's protocol (`atomvla serve` on a GPU host): ws://HOST:8000. Set,
+    # it replaces checkpoint/device/dtype/torch_threads; the server's metadata gives cameras and sizes.
+    policy_server: ""
     device: cpu            # cpu | cuda | cuda:N
     dtype: float32         # float32 | bfloat16 (bfloat16 wants a GPU)
     # CPU threads for inference; 0 = torch's default (all cores). On a small shared CPU running the

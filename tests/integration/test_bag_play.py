@@ -136,6 +136,7 @@ def _play(ros_node, spin_until, path: Path, *args: str, clock: bool = False) -> 
     return got, ticks, {"qos": qos, "output": out}
 
 
+@pytest.mark.realtime  # wall-clock pacing: beside the parallel phase it measures the neighbours
 def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_until, recording):
     from rclpy.qos import ReliabilityPolicy
 
@@ -163,6 +164,7 @@ def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_un
     assert info["qos"]["/evt/vendor"].reliability == ReliabilityPolicy.BEST_EFFORT
 
 
+@pytest.mark.realtime  # wall-clock pacing: beside the parallel phase it measures the neighbours
 def test_rate_and_topic_selection(ros_node, spin_until, recording):
     path, t, topics = recording
     got, _, _ = _play(ros_node, spin_until, path, "--rate", "2", "--topics", "/evt/text")

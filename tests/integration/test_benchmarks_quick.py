@@ -61,6 +61,11 @@ FIGURES: dict[str, tuple[str, ...]] = {
         rf"camera stamp -> chunk published: p50 {N} ms, p90 {N} ms",
         rf"control loop with the policy running: period mean {N} ms, p99 {N} ms",
     ),
+    "policy_server": (
+        rf"^in process\s+{N} ms",
+        rf"^served\s+{N} ms\s+added [+-]{N} ms \({N}x\)",
+        rf"^transport only\s+{N} ms",
+    ),
     "sim": (
         r"physics\s+raw mj_step\s+\d+ steps/s",
         rf"^\s+224x224\s+head\s+{N}\s+{N}\s+{N}",

@@ -108,7 +108,7 @@ def _stack(
         "camera_node": start_node(
             "camera_node", width=_input_size(ckpt)[1], height=_input_size(ckpt)[0], **clock, **(camera or {})
         ),
-        "policy_node": start_node("policy_node", checkpoint=str(ckpt), **clock, **(policy or {})),
+        "policy_node": start_node("policy_node", **{"checkpoint": str(ckpt), **clock, **(policy or {})}),
         "subtask_monitor_node": start_node("subtask_monitor_node", **clock, **(monitor or {})),
         "streamer_node": start_node("streamer_node", **clock),
     }
@@ -119,6 +119,36 @@ def _instruct(node) -> None:
     node.create_publisher(String, topics.INSTRUCTION, topics.LATCHED_QOS).publish(
         String(data="put the red cube into the bowl")
     )
+
+
+def test_policy_node_in_remote_mode_gets_its_chunks_from_a_policy_server(
+    ros_node, start_node, spin_until, demo_checkpoint
+):
+    """policy_node with -p policy_server:=ws://...: the model runs behind `atomvla serve` (here in
+    this process), the node schedules, publishes the served chunks, and the streamer follows them."""
+    from atomvla_core.serve.server import checkpoint_server
+
+    server = checkpoint_server(demo_checkpoint, "127.0.0.1", 0)
+    server.start()
+    try:
+        probe = Probe(ros_node)
+        remote = {"policy_server": f"ws://127.0.0.1:{server.port}"}  # set, it takes precedence over checkpoint
+        _stack(start_node, demo_checkpoint, policy=remote)
+        _instruct(ros_node)
+
+        def following() -> bool:
+            pol, st = probe.diag.get("policy_node", {}), probe.diag.get("streamer_node", {})
+            return int(pol.get("chunks", "0")) >= 5 and int(st.get("accepted", "0")) >= 3
+
+        assert spin_until(ros_node, following, 90.0), (probe.diag.get("policy_node"), probe.diag.get("streamer_node"))
+        # 3 warm-up calls + every published chunk went through the server, none failed
+        assert server.counts["requests"] >= 3 + int(probe.value("policy_node", "chunks")), dict(server.counts)
+        assert server.counts["bad_requests"] == 0 and server.counts["errors"] == 0, dict(server.counts)
+        assert int(probe.value("policy_node", "model_errors", "0")) == 0
+        arm = np.array([m[2] for m in probe.cmds[topics.command_arm("left")]])
+        assert len(arm) > 50 and np.ptp(arm, axis=0).max() > 1e-3  # the robot moved on served chunks
+    finally:
+        server.stop()
 
 
 @pytest.mark.parametrize("fault", ["model_error", "missing_cameras", "stale_frames"])

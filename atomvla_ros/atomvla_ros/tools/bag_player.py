@@ -17,6 +17,7 @@ import argparse
 import importlib
 import os
 import sys
+import itertools
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -158,13 +159,17 @@ class BagPlayer:
                 unit="s bag",
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s {postfix}",
             )
-        # A short lead so the first messages are not late from the first /clock publish.
+        # The first item is read before the clock starts (opening the bag and decompressing its
+        # first chunk would otherwise make the first messages late), then a short lead so they are
+        # not late from the first /clock publish either.
+        items = iter(with_clock(self.schedule, self.clock_hz))
+        first = next(items, None)
         t0 = time.monotonic() + 0.05
         last_bar = t0
         try:
             if self.clock_pub is not None:
                 self._publish_clock(0.0)
-            for due, item in with_clock(self.schedule, self.clock_hz):
+            for due, item in itertools.chain([first] if first is not None else [], items):
                 wait = t0 + due - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)
