@@ -19,6 +19,8 @@ reset are ignored), and the node waits for the next instruction on /atomvla/inst
 
 from __future__ import annotations
 
+from typing import Any
+
 import threading
 import time
 import traceback
@@ -52,6 +54,7 @@ class PolicyNode(Node):
         super().__init__(NODE_NAME)
         p = declare_defaults(self, NODE_NAME)
         t0 = time.perf_counter()
+        self.policy: Any  # AtomVLAPolicy, or RemotePolicy (the same predict_chunk / chunk_size)
         if p["policy_server"]:  # remote mode: a GPU host runs `atomvla serve`, this node only schedules
             from atomvla_core.serve.client import RemotePolicy
 

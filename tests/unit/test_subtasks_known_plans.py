@@ -63,3 +63,38 @@ def test_plan_objects_names_each_object_once():
 
     plan = ("Pick up the red cube", "Place the red cube into the bowl", "Pick up the red cube")
     assert plan_objects(plan) == ("red cube", "bowl")
+
+
+def test_instruction_map_hands_the_trained_wording_for_any_wording_of_a_trained_plan():
+    from atomvla_core.subtasks.known_plans import InstructionMap
+
+    m = InstructionMap([CUBE_BOWL, CUBE_PLATE], ["put the red cube into the bowl", "put the red cube on the plate"])
+    task = TASKS["cube_to_bowl"]
+    for wording in (*task.paraphrases, *task.test_wordings, "would you mind getting the ruby brick into the basin"):
+        assert m(wording) == "put the red cube into the bowl", wording
+    assert m("set the scarlet block on the platter") == "put the red cube on the plate"
+    # names no trained plan, or two equally: passed on as worded
+    assert m("put the blue cube in the bowl") == "put the blue cube in the bowl"
+    assert m("pick up the red cube") == "pick up the red cube"
+    with pytest.raises(ValueError, match="2 plans but 1 plan instructions"):
+        InstructionMap([CUBE_BOWL, CUBE_PLATE], ["x"])
+
+
+def test_the_demo_checkpoint_gives_its_policy_the_trained_wording():
+    """load_policy reads the map from the checkpoint; a paraphrase then yields exactly the chunk of
+    the trained wording, and without the map it does not (the case is exercised)."""
+    import numpy as np
+
+    from atomvla_core.model.checkpoint import load_policy
+    from atomvla_core.paths import demo_checkpoint
+
+    policy = load_policy(demo_checkpoint())
+    assert policy.instruction_map is not None
+    img = {"head": np.random.default_rng(0).integers(0, 255, (96, 160, 3), dtype=np.uint8)}
+    q = np.linspace(-0.3, 0.3, 14)
+    trained = policy.predict_chunk(img, q, "put the red cube into the bowl", "Pick up the red cube", seed=1)
+    said = "shift the red cube into the bowl"  # one of Task.test_wordings
+    np.testing.assert_array_equal(policy.predict_chunk(img, q, said, "Pick up the red cube", seed=1), trained)
+    policy.instruction_map = None
+    raw = policy.predict_chunk(img, q, said, "Pick up the red cube", seed=1)
+    assert np.abs(raw - trained).max() > 1e-4

@@ -198,6 +198,9 @@ def test_train_sft_records_the_datasets_seeds_in_the_checkpoint(tmp_path):
     assert r.exit_code == 0, r.output
     td = json.loads((tmp_path / "syn/config.json").read_text())["training_data"]
     # no layouts (nothing for eval sim to refuse), and the subtask plans the runtime planner may use
-    plans = sorted({tuple(s.instruction for s in e.subtasks) for e in synthetic_episodes(2, length=8)})
+    eps = synthetic_episodes(2, length=8)
+    plans = sorted({tuple(s.instruction for s in e.subtasks) for e in eps})
     assert len(plans) == 2 and all(len(p) == 2 for p in plans)
-    assert td == {"episodes": 2, "sources": ["synthetic"], "plans": [list(p) for p in plans]}
+    # and per plan the instruction its episodes were given (the wording the policy is handed)
+    said = [next(e.instruction for e in eps if tuple(s.instruction for s in e.subtasks) == p) for p in plans]
+    assert td == {"episodes": 2, "sources": ["synthetic"], "plans": [list(p) for p in plans], "plan_instructions": said}

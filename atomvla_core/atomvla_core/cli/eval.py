@@ -74,6 +74,12 @@ def eval_sim_cmd(
         help="Map each instruction onto a plan the policy was trained on (default), or read plans off the "
         "wording with the templates alone (the monitor before issue 26: for comparisons).",
     ),
+    trained_wording: bool = typer.Option(
+        True,
+        "--trained-wording/--raw-wording",
+        help="Give the policy the training wording of the plan an instruction names (default, as policy_node "
+        "does), or the instruction as worded (the policy before: for comparisons).",
+    ),
     device: str = typer.Option("cpu", help="torch device (cpu, cuda, cuda:N)."),
     threads: int = typer.Option(0, help="CPU threads for torch (0: torch's default; with --workers: 1 each)."),
     envs: int = typer.Option(
@@ -118,6 +124,7 @@ def eval_sim_cmd(
             plan_file=str(plan_file) if plan_file else None,
             instruction=instruction,
             use_known_plans=known_plans,
+            trained_wording=trained_wording,
             envs=envs,
             workers=workers,
         )

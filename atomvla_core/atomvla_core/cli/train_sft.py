@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections import Counter
+
 from pathlib import Path
 from typing import TYPE_CHECKING, Optional
 
@@ -164,12 +166,19 @@ def training_data(episodes, dataset: Path | None) -> dict:
     # the subtask plans the policy learns: the runtime planner maps a user's wording onto one of
     # them and hands the policy no other subtask text (subtasks/known_plans.py)
     plans = sorted({tuple(s.instruction for s in e.subtasks) for e in episodes if e.subtasks})
+    # per plan, the instruction its demos were most often given: the policy is handed that wording
+    # for any instruction that names the plan (subtasks/known_plans.InstructionMap)
+    wordings: dict[tuple[str, ...], Counter[str]] = {p: Counter() for p in plans}
+    for e in episodes:
+        if e.subtasks:
+            wordings[tuple(s.instruction for s in e.subtasks)][e.instruction] += 1
+    record = {"plans": [list(p) for p in plans], "plan_instructions": [wordings[p].most_common(1)[0][0] for p in plans]}
     if dataset is None:  # generated toy episodes: no sim layouts to overlap with
-        return {"episodes": len(episodes), "sources": ["synthetic"], "plans": [list(p) for p in plans]}
+        return {"episodes": len(episodes), "sources": ["synthetic"], **record}
     return {
         **summarize_training_data(e.meta.get("provenance") for e in episodes),
         "dataset": str(Path(dataset).resolve()),
-        "plans": [list(p) for p in plans],
+        **record,
     }
 
 

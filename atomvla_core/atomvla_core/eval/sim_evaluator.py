@@ -31,6 +31,8 @@ class SimEvaluator:
         from atomvla_core.sim.scene import CAMERA_NAMES as SIM_CAMERAS
 
         self.policy, self.config, self.clock = policy, config, clock
+        if not config.trained_wording and getattr(policy, "instruction_map", None) is not None:
+            policy.instruction_map = None  # type: ignore[attr-defined]
         # ground-truth policies see no images: rendering them would only cost time
         self.cameras = policy_cameras(policy) if getattr(policy, "needs_images", True) else ()
         # policies with per-episode hooks (oracle, privileged) keep episode state: one copy per rollout

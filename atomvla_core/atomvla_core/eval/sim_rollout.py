@@ -60,10 +60,13 @@ class EpisodeRollout:
         self.wall0 = time.perf_counter()
         self.dt, self.cp = 1.0 / cfg.policy_rate_hz, cfg.control_period_s
         obs = sim.reset(cfg.task, seed, perturbation, render=False)
+        self.notes: list[str] = []
         self.start_poses = sim.object_poses()
         self.instruction = cfg.instruction or obs.instruction  # --instruction: the user's own words
+        wording = getattr(evaluator.policy, "instruction_map", None)
+        if wording is not None and wording(self.instruction) != self.instruction:
+            self.notes.append(f"the policy was given the trained wording '{wording(self.instruction)}'")
         self.q = obs.joint_position
-        self.notes: list[str] = []
         hook = getattr(policy, "reset_episode", None)
         if hook is not None:
             note = hook(sim, sim.layout)

@@ -39,6 +39,10 @@ class SimEvalConfig:
     known_plans: tuple[tuple[str, ...], ...] | None = None
     # The instruction every episode is given instead of its layout's (a user's own wording)
     instruction: str | None = None
+    # A checkpoint policy is given the training wording of the plan an instruction names (its
+    # InstructionMap, subtasks/known_plans.py; what policy_node and `atomvla serve` do); False: the
+    # instruction as worded (the policy before issue 26's last step: for comparisons)
+    trained_wording: bool = True
     trace_every: int = 2  # control cycles per recorded trace sample (plots)
     warmup: bool = True  # one predict call before the first episode, outside sim time
     # Throughput, not outcomes: episodes stepped together per process with one batched policy call

@@ -243,4 +243,7 @@ def load_policy(
     del state
     if dtype is not None:
         policy.cast_parameters(dtype)
+    from atomvla_core.subtasks.known_plans import InstructionMap
+
+    policy.instruction_map = InstructionMap.from_checkpoint(path)
     return policy.eval()

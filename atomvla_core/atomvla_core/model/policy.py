@@ -10,7 +10,7 @@ the backbone frozen it never changes); policy.sample(ctx.repeat(K), sampler=...)
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +76,9 @@ class AtomVLAPolicy(nn.Module):
         self.backbone = backbone
         self.head = head
         self.normalizer = normalizer or Normalizer.default()
+        # wording -> the trained wording of the plan it names, at inference (load_policy sets it
+        # from the checkpoint's record; subtasks.known_plans.InstructionMap); None: as given
+        self.instruction_map: Callable[[str], str] | None = None
         self.sampler: Sampler = EulerSampler()
         self.object_probe = ObjectProbe(config.head.width, config.head.num_heads) if config.object_probe else None
 
@@ -268,6 +271,8 @@ class AtomVLAPolicy(nn.Module):
         self.eval()
         try:
             subtasks = list(subtasks) if subtasks is not None else [""] * len(images)
+            if self.instruction_map is not None:
+                instructions = [self.instruction_map(t) for t in instructions]
             ctx = self.encode_observations(images, states, instructions, subtasks)
             scale = self.config.flow.noise_scale if noise_scale is None else noise_scale
             k = self.config.flow.num_samples if num_samples is None else int(num_samples)

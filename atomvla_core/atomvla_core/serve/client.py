@@ -28,9 +28,12 @@ class RemotePolicy:
 
         try:
             self._ws = connect(self.uri, compression=None, max_size=None, open_timeout=self._timeout)
-            self.metadata: dict[str, Any] = unpack(self._ws.recv(timeout=self._timeout))
+            first = self._ws.recv(timeout=self._timeout)
         except (OSError, TimeoutError) as e:
             raise RemotePolicyError(f"cannot connect to the policy server at {self.uri}: {e}") from None
+        if isinstance(first, str):
+            raise RemotePolicyError(f"policy server {self.uri} refused the connection: {first}")
+        self.metadata: dict[str, Any] = unpack(first)
 
     @property
     def chunk_size(self) -> int:

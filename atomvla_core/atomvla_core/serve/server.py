@@ -49,7 +49,7 @@ class PolicyServer:
         self.host, self.port = host, int(port)
         self.counts: Counter[str] = Counter()
         self._lock = threading.Lock()
-        self._server = None
+        self._server: Any = None  # websockets' Server while serving
 
     # ---- one request, transport aside (tests call it directly)
     def answer(self, frame: bytes | str) -> bytes | str:

@@ -130,3 +130,47 @@ def trained_plans(checkpoint: str | Path) -> tuple[tuple[str, ...], ...]:
         return ()
     plans = (doc.get("training_data") or {}).get("plans") or []
     return tuple(tuple(str(s) for s in p) for p in plans if p)
+
+
+def trained_instructions(checkpoint: str | Path) -> tuple[str, ...]:
+    """Per trained plan (trained_plans' order), the instruction its demos were most often given
+    (training_data.plan_instructions, written by `train sft`); () when the checkpoint records none."""
+    import json
+
+    try:
+        doc = json.loads((Path(checkpoint) / "config.json").read_text())
+    except (OSError, ValueError):
+        return ()
+    return tuple(str(s) for s in (doc.get("training_data") or {}).get("plan_instructions") or [])
+
+
+class InstructionMap:
+    """A user's wording -> the wording the policy was trained with for the task it names.
+
+    The tiny backbone trained from scratch has no language prior: an instruction it never saw
+    derails it even when the subtask is right (issue 26). So where `match_known_plan` finds the
+    trained plan an instruction names, the policy is given that plan's training instruction
+    instead (the user's words still drive the plan, the reports and the logs); an instruction
+    that names no trained plan, or several, is passed on unchanged."""
+
+    def __init__(self, plans: Sequence[Sequence[str]], instructions: Sequence[str]) -> None:
+        if len(plans) != len(instructions):
+            raise ValueError(f"{len(plans)} plans but {len(instructions)} plan instructions")
+        self.plans = tuple(tuple(p) for p in plans)
+        self.instructions = tuple(instructions)
+        self._cache: dict[str, str] = {}
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | Path) -> "InstructionMap | None":
+        plans, texts = trained_plans(checkpoint), trained_instructions(checkpoint)
+        return cls(plans, texts) if plans and len(texts) == len(plans) else None
+
+    def __call__(self, instruction: str) -> str:
+        out = self._cache.get(instruction)
+        if out is None:
+            try:
+                out = self.instructions[self.plans.index(match_known_plan(instruction, self.plans))]
+            except NoKnownPlan:
+                out = instruction
+            self._cache[instruction] = out
+        return out
