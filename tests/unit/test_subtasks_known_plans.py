@@ -98,3 +98,20 @@ def test_the_demo_checkpoint_gives_its_policy_the_trained_wording():
     policy.instruction_map = None
     raw = policy.predict_chunk(img, q, said, "Pick up the red cube", seed=1)
     assert np.abs(raw - trained).max() > 1e-4
+
+
+@pytest.mark.parametrize(
+    "plural, singular_",
+    [("cubes", "cube"), ("boxes", "box"), ("dishes", "dish"), ("glasses", "glass"), ("berries", "berry"),
+     ("peaches", "peach"), ("bowls", "bowl"), ("glass", "glass"), ("bus", "bus"), ("basis", "basis"), ("is", "is")],
+)  # fmt: skip
+def test_singular(plural, singular_):
+    from atomvla_core.subtasks.known_plans import singular
+
+    assert singular(plural) == singular_
+
+
+def test_plurals_with_es_name_their_object():
+    assert names("drop the red cubes into the dishes", "bowl")  # "dishes": the bowl group's "dish"
+    assert names("put the red boxes in the bowl", "red cube")  # "boxes": the cube group's "box"
+    assert not names("put the red cube in the glasses", "bowl")

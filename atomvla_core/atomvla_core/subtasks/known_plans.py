@@ -54,13 +54,26 @@ def _words(text: str) -> list[str]:
     return re.findall(r"[a-z]+", text.lower())
 
 
+def singular(word: str) -> str:
+    """English plural -> singular for object nouns: berries -> berry, boxes/dishes/glasses -> box/
+    dish/glass, cubes -> cube; glass, bus, basis stay as they are."""
+    w = word.lower()
+    if len(w) > 4 and w.endswith("ies"):
+        return w[:-3] + "y"
+    if w.endswith(("sses", "xes", "zes", "ches", "shes")):
+        return w[:-2]
+    if w.endswith("s") and not w.endswith(("ss", "us", "is")) and len(w) > 3:
+        return w[:-1]
+    return w
+
+
 def same_word(a: str, b: str) -> bool:
     """One word names what the other does: equal, a plural of it, or in one synonym group."""
-    a, b = a.lower(), b.lower()
-    if a == b or a.rstrip("s") == b.rstrip("s"):
+    a, b = singular(a), singular(b)
+    if a == b:
         return True
-    ga = _GROUP_OF.get(a) or _GROUP_OF.get(a.rstrip("s"))
-    return ga is not None and (b in ga or b.rstrip("s") in ga)
+    ga = _GROUP_OF.get(a)
+    return ga is not None and b in ga
 
 
 def names(instruction: str, phrase: str) -> bool:
