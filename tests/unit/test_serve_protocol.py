@@ -76,6 +76,7 @@ def test_r1_lite_keys_with_subtask_and_seed():
         ({"seed": "x"}, "seed: expected an integer"),
         ({"subtask": 3}, "subtask: expected text"),
         ({"num_steps": -2}, "num_steps: -2 out of 1..1000"),
+        ({"num_steps": np.zeros(3)}, "num_steps: expected an integer"),
     ],
 )
 def test_malformed_requests_say_what_is_wrong(change, message):

@@ -76,3 +76,29 @@ def test_rebind_keeps_the_context_only_for_the_same_render_assets():
         np.testing.assert_array_equal(img, reference_images(c, mujoco.MjData(c).qpos)["head"])
     finally:
         r.close()
+
+
+def test_rendering_from_another_thread_gets_a_renderer_of_its_own():
+    """A SimRobot first rendered in one thread and then in another (EGL contexts belong to the
+    thread that made them) renders there too: the old renderer is let go, a new one is made."""
+    import threading
+
+    sim = SimRobot(SimConfig(render=CFG))
+    sim.reset("cube_to_bowl", 1000, "none", render=False)
+    first = sim.render(["head"])["head"]
+    out: dict = {}
+
+    def other() -> None:
+        try:
+            out["img"] = sim.render(["head"])["head"]
+            out["thread"] = sim._renderer.thread
+        except Exception as e:  # reported below
+            out["error"] = e
+
+    t = threading.Thread(target=other)
+    t.start()
+    t.join(60)
+    assert "error" not in out, out.get("error")
+    np.testing.assert_array_equal(out["img"], first)
+    assert out["thread"] != threading.get_ident()
+    sim.close()  # from the main thread, the renderer's own is gone: let go, no error

@@ -115,3 +115,24 @@ def test_plurals_with_es_name_their_object():
     assert names("drop the red cubes into the dishes", "bowl")  # "dishes": the bowl group's "dish"
     assert names("put the red boxes in the bowl", "red cube")  # "boxes": the cube group's "box"
     assert not names("put the red cube in the glasses", "bowl")
+
+
+@pytest.mark.parametrize(
+    "wording",
+    [
+        "take the red cube out of the bowl",
+        "do not put the red cube in the bowl",
+        "don't put the red cube into the bowl",
+        "put the bowl on the red cube",
+        "put the red cube on the plate next to the bowl",
+        "put the red ball and the green cube in the bowl",
+        "remove the red cube from the bowl",
+    ],
+)
+def test_instruction_map_keeps_wordings_that_could_mean_another_task(wording):
+    """The planner may still pick the plan by its objects, but the policy is not told the trained
+    pick-and-place wording for these: they reach it as said."""
+    from atomvla_core.subtasks.known_plans import InstructionMap
+
+    m = InstructionMap([CUBE_BOWL], ["put the red cube into the bowl"])
+    assert m(wording) == wording

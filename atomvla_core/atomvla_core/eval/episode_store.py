@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +45,12 @@ def checkpoint_digest(checkpoint: str) -> str | None:
 
 def run_identity(config, checkpoint: str) -> dict:
     cfg = {k: v for k, v in dataclasses.asdict(config).items() if k not in THROUGHPUT_FIELDS + SELECTION_FIELDS}
-    doc = {"checkpoint": checkpoint, "weights": checkpoint_digest(checkpoint), "config": cfg}
+    doc: dict[str, Any] = {"checkpoint": checkpoint, "weights": checkpoint_digest(checkpoint), "config": cfg}
+    if checkpoint and getattr(config, "trained_wording", False):
+        from atomvla_core.subtasks.known_plans import trained_instructions, trained_plans
+
+        # what the policy is told is part of the policy: a config.json edit changes it
+        doc["wording"] = [list(trained_plans(checkpoint)), list(trained_instructions(checkpoint))]
     return json.loads(json.dumps(doc, default=list))
 
 
@@ -61,7 +67,7 @@ class EpisodeStore:
                     k
                     for k in set(saved["config"]) | set(self.identity["config"])
                     if saved["config"].get(k) != self.identity["config"].get(k)
-                ) + [k for k in ("checkpoint", "weights") if saved.get(k) != self.identity.get(k)]
+                ) + [k for k in ("checkpoint", "weights", "wording") if saved.get(k) != self.identity.get(k)]
                 raise EvalInputError(
                     f"{self.dir} holds the episodes of another evaluation (differs in {', '.join(changed)}); "
                     "rerun it with the same options to resume, or pass --overwrite to start over"

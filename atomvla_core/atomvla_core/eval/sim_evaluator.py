@@ -31,7 +31,9 @@ class SimEvaluator:
         from atomvla_core.sim.scene import CAMERA_NAMES as SIM_CAMERAS
 
         self.policy, self.config, self.clock = policy, config, clock
-        if not config.trained_wording and getattr(policy, "instruction_map", None) is not None:
+        # --raw-wording: the policy's map is off for this evaluation and restored by close()
+        self._saved_map = getattr(policy, "instruction_map", None)
+        if not config.trained_wording and self._saved_map is not None:
             policy.instruction_map = None  # type: ignore[attr-defined]
         # ground-truth policies see no images: rendering them would only cost time
         self.cameras = policy_cameras(policy) if getattr(policy, "needs_images", True) else ()
@@ -69,6 +71,8 @@ class SimEvaluator:
     def close(self) -> None:
         for sim in self.sims:
             sim.close()
+        if self._saved_map is not None:
+            self.policy.instruction_map = self._saved_map  # type: ignore[attr-defined]
 
     def _predict(self, requests: Sequence[Request]) -> tuple[list[np.ndarray], float]:
         """Chunks for the requests, and the wall time of the call (one batched call when the

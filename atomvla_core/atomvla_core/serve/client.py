@@ -21,19 +21,47 @@ class RemotePolicy:
         self.uri = uri
         self._timeout = timeout_s
         self.reconnects = 0
+        self._ws: Any = None
         self._connect()
 
     def _connect(self) -> None:
+        """Open a connection and read the server's metadata; the socket is kept only once both
+        worked (a late metadata frame must never be read as a reply)."""
+        from websockets.exceptions import WebSocketException
         from websockets.sync.client import connect
 
+        ws = None
         try:
-            self._ws = connect(self.uri, compression=None, max_size=None, open_timeout=self._timeout)
-            first = self._ws.recv(timeout=self._timeout)
-        except (OSError, TimeoutError) as e:
-            raise RemotePolicyError(f"cannot connect to the policy server at {self.uri}: {e}") from None
+            ws = connect(self.uri, compression=None, max_size=None, open_timeout=self._timeout)
+            first = ws.recv(timeout=self._timeout)
+        except (OSError, TimeoutError, WebSocketException) as e:  # refused, 503 while shutting down, ...
+            if ws is not None:
+                ws.close()
+            raise RemotePolicyError(f"cannot connect to the policy server at {self.uri}: {e!r}") from None
         if isinstance(first, str):
+            ws.close()
             raise RemotePolicyError(f"policy server {self.uri} refused the connection: {first}")
         self.metadata: dict[str, Any] = unpack(first)
+        self._ws = ws
+
+    def _drop(self) -> None:
+        """Forget the connection (after a timeout or an error): an answer still on its way must not
+        be taken for the next request's; the next call connects anew."""
+        ws, self._ws = self._ws, None
+        if ws is not None:
+            try:
+                ws.close()
+            except Exception:  # closing a broken socket: nothing more to do
+                pass
+
+    def _round_trip(self, frame: bytes) -> bytes | str:
+        if self._ws is None:
+            self._connect()
+            self.reconnects += 1
+        assert self._ws is not None
+        self._ws.send(frame)
+        reply: bytes | str = self._ws.recv(timeout=self._timeout)
+        return reply
 
     @property
     def chunk_size(self) -> int:
@@ -51,23 +79,24 @@ class RemotePolicy:
 
     def infer(self, request: Mapping[str, Any]) -> dict[str, Any]:
         """One raw request dict -> the server's reply dict (openpi's BasePolicy.infer). A dropped
-        connection is opened again once per call (a restarted server); if that fails too, the
-        call raises RemotePolicyError (policy_node counts it and the streamer holds the robot)."""
-        from websockets.exceptions import ConnectionClosed
+        connection is opened again once per call (a restarted server); if that fails too, or no
+        answer comes within the timeout, the call raises RemotePolicyError and the connection is
+        dropped (policy_node counts it and the streamer holds the robot)."""
+        from websockets.exceptions import ConnectionClosed, WebSocketException
 
         frame = pack(dict(request))
         try:
-            self._ws.send(frame)
-            reply = self._ws.recv(timeout=self._timeout)
-        except ConnectionClosed:
-            self._connect()
-            self.reconnects += 1
-            self._ws.send(frame)
-            reply = self._ws.recv(timeout=self._timeout)
+            try:
+                reply = self._round_trip(frame)
+            except ConnectionClosed:  # the server went away since the last call: once more
+                self._drop()
+                reply = self._round_trip(frame)
         except TimeoutError:
-            self._ws.close()  # a late answer must not be taken for the next request's
-            self._connect()
+            self._drop()
             raise RemotePolicyError(f"policy server {self.uri}: no answer within {self._timeout} s") from None
+        except (OSError, WebSocketException) as e:
+            self._drop()
+            raise RemotePolicyError(f"policy server {self.uri}: {e!r}") from None
         if isinstance(reply, str):
             raise RemotePolicyError(f"policy server {self.uri}: {reply}")
         out: dict[str, Any] = unpack(reply)
@@ -98,7 +127,7 @@ class RemotePolicy:
         return np.asarray(self.infer(req)["actions"], dtype=np.float64)
 
     def close(self) -> None:
-        self._ws.close()
+        self._drop()
 
     def __enter__(self) -> "RemotePolicy":
         return self

@@ -136,12 +136,13 @@ def observation_from_request(
             seed = int(seed)
         except (TypeError, ValueError):
             raise RequestError(f"{SEED_KEY}: expected an integer, got {seed!r}") from None
-    steps = req.get(NUM_STEPS_KEY) or None
+    steps = req.get(NUM_STEPS_KEY)
+    if isinstance(steps, np.generic):
+        steps = steps.item()
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)):
+        raise RequestError(f"{NUM_STEPS_KEY}: expected an integer, got {steps!r}")
+    steps = steps or None  # 0: the checkpoint's
     if steps is not None:
-        try:
-            steps = int(steps)
-        except (TypeError, ValueError):
-            raise RequestError(f"{NUM_STEPS_KEY}: expected an integer, got {steps!r}") from None
         if not 1 <= steps <= 1000:
             raise RequestError(f"{NUM_STEPS_KEY}: {steps} out of 1..1000")
     return Observation(images, state, prompt.strip(), subtask.strip(), seed, steps)

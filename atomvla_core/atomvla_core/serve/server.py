@@ -48,7 +48,8 @@ class PolicyServer:
         self.metadata = dict(metadata or {})
         self.host, self.port = host, int(port)
         self.counts: Counter[str] = Counter()
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # one inference at a time
+        self._count_lock = threading.Lock()
         self._server: Any = None  # websockets' Server while serving
 
     # ---- one request, transport aside (tests call it directly)
@@ -69,26 +70,32 @@ class PolicyServer:
                     obs.images, obs.state, obs.instruction, obs.subtask, seed=obs.seed, num_steps=obs.num_steps
                 )
             t2 = time.perf_counter()
+            reply = pack(
+                {
+                    "actions": np.asarray(chunk, dtype=np.float32),
+                    "server_timing": {"infer_ms": 1e3 * (t2 - t1), "decode_ms": 1e3 * (t1 - t0)},
+                }
+            )
         except RequestError as e:
-            self.counts["bad_requests"] += 1
+            self._count("bad_requests")
             log.warning("bad request: %s", e)
             return f"bad request: {e}"
-        except Exception as e:  # the model failed: say so, keep serving
-            self.counts["errors"] += 1
+        except Exception as e:  # the model failed (or answered something unsendable): say so, keep serving
+            self._count("errors")
             log.exception("inference failed")
             return f"inference failed: {type(e).__name__}: {e}"
-        self.counts["requests"] += 1
-        reply = {
-            "actions": np.asarray(chunk, dtype=np.float32),
-            "server_timing": {"infer_ms": 1e3 * (t2 - t1), "decode_ms": 1e3 * (t1 - t0)},
-        }
-        return pack(reply)
+        self._count("requests")
+        return reply
+
+    def _count(self, key: str) -> None:
+        with self._count_lock:  # connection threads count side by side
+            self.counts[key] += 1
 
     # ---- transport
     def _handle(self, ws) -> None:
         from websockets.exceptions import ConnectionClosed
 
-        self.counts["connections"] += 1
+        self._count("connections")
         log.info("connection from %s", ws.remote_address)
         try:
             ws.send(pack(self.metadata))

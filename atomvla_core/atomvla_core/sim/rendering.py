@@ -191,6 +191,12 @@ class SceneRenderer:
         return out
 
     def close(self) -> None:
+        """Free the GL resources. From a thread other than the one that made them (EGL refuses
+        make_current there) they are only let go of: a leak, never a failed close()."""
+        if threading.get_ident() != self.thread:
+            self._ctx, self._gl = None, None
+            self._scenes.clear()
+            return
         if self._ctx is not None:
             if self._gl is not None:
                 self._gl.make_current()

@@ -164,7 +164,10 @@ class InstructionMap:
     derails it even when the subtask is right (issue 26). So where `match_known_plan` finds the
     trained plan an instruction names, the policy is given that plan's training instruction
     instead (the user's words still drive the plan, the reports and the logs); an instruction
-    that names no trained plan, or several, is passed on unchanged."""
+    that names no trained plan, or several, is passed on unchanged. So is one that could mean
+    another task on the same objects (`plain_wording`): a negation or a removal word, an object
+    or colour word the plan does not name, or the target named before the moved object ("put
+    the bowl on the red cube"): the policy gets those words as they were said."""
 
     def __init__(self, plans: Sequence[Sequence[str]], instructions: Sequence[str]) -> None:
         if len(plans) != len(instructions):
@@ -182,8 +185,36 @@ class InstructionMap:
         out = self._cache.get(instruction)
         if out is None:
             try:
-                out = self.instructions[self.plans.index(match_known_plan(instruction, self.plans))]
+                plan = match_known_plan(instruction, self.plans)
+                out = self.instructions[self.plans.index(plan)] if plain_wording(instruction, plan) else instruction
             except NoKnownPlan:
                 out = instruction
-            self._cache[instruction] = out
+            if len(self._cache) < 4096:  # a server hears many wordings: keep the memory bounded
+                self._cache[instruction] = out
         return out
+
+
+# Words that turn a wording of a pick-and-place into another task on the same objects.
+_OTHER_TASK_WORDS = frozenset(
+    "not dont don't never no without out off remove removing away empty except instead from".split()
+)
+
+
+def plain_wording(instruction: str, plan: Sequence[str]) -> bool:
+    """Is `instruction` plainly the task of `plan`: no negation or removal word, no object or
+    colour word (SYNONYMS) that the plan's objects do not name, and the moved object named first?"""
+    raw = re.findall(r"[a-z']+", instruction.lower())
+    if any(w in _OTHER_TASK_WORDS or w.replace("'", "") in _OTHER_TASK_WORDS for w in raw):
+        return False
+    objects = plan_objects(plan)
+    plan_words = [p for o in objects for p in _words(o)]
+    words = _words(instruction)
+    for w in words:
+        if singular(w) in _GROUP_OF and not any(same_word(w, p) for p in plan_words):
+            return False  # another object or colour: "the red ball and the green cube", "the plate"
+    firsts = []
+    for o in objects:
+        noun = _words(o)[-1]
+        hits = [i for i, w in enumerate(words) if same_word(w, noun)]
+        firsts.append(hits[0] if hits else len(words))
+    return firsts == sorted(firsts)

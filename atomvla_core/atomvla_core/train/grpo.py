@@ -351,6 +351,13 @@ def train_grpo(
                 "world_size": info.world_size,
                 **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")},
             }
+            # the plans and wordings the policy was trained on carry over from its SFT ancestor
+            # (the runtime planner and the policy's InstructionMap read them)
+            ancestor = (init_meta or {}).get("training_data")
+            if isinstance(ancestor, dict):
+                kept = {k: ancestor[k] for k in ("plans", "plan_instructions") if k in ancestor}
+                if kept:
+                    meta["training_data"] = kept
             save_policy(policy, ckpt, include_backbone=inline, extra=extra, metadata=meta)
         if out is not None:
             barrier(info)

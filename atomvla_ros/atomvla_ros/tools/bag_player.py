@@ -149,6 +149,10 @@ class BagPlayer:
         self.stats.clock_ticks += 1
 
     def play(self, progress: bool = False) -> PlaybackStats:
+        # The first item is read before the clock starts (and before a progress bar opens): opening
+        # the bag and decompressing its first chunk would otherwise make the first messages late.
+        items = iter(with_clock(self.schedule, self.clock_hz))
+        first = next(items, None)
         bar = None
         if progress:
             from tqdm import tqdm
@@ -159,11 +163,7 @@ class BagPlayer:
                 unit="s bag",
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s {postfix}",
             )
-        # The first item is read before the clock starts (opening the bag and decompressing its
-        # first chunk would otherwise make the first messages late), then a short lead so they are
-        # not late from the first /clock publish either.
-        items = iter(with_clock(self.schedule, self.clock_hz))
-        first = next(items, None)
+        # a short lead so the first messages are not late from the first /clock publish either
         t0 = time.monotonic() + 0.05
         last_bar = t0
         try:
