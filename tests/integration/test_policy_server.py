@@ -4,6 +4,7 @@ from its own venv: it pins numpy < 2), our RemotePolicy, raw malformed frames, a
 from __future__ import annotations
 
 import json
+import threading
 import time
 import os
 import subprocess
@@ -173,17 +174,17 @@ def test_remote_policy_reconnects_to_a_restarted_server_and_passes_num_steps():
 
 
 class SlowFirst:
-    """Answers num_steps in every cell; the first call takes longer than the client waits."""
+    """Answers num_steps in every cell; the first call is held until the test releases it (after
+    the client has given up on it)."""
 
     def __init__(self) -> None:
         self.calls = 0
+        self.release = threading.Event()
 
     def predict_chunk(self, images, state, instruction, subtask="", *, seed=None, num_steps=None):
-        import time
-
         self.calls += 1
         if self.calls == 1:
-            time.sleep(1.5)
+            assert self.release.wait(30.0)
         return np.full((10, 14), float(num_steps or 0))
 
 
@@ -191,15 +192,21 @@ def test_a_late_answer_is_never_taken_for_the_next_requests():
     from atomvla_core.serve.server import PolicyServer
 
     img = np.zeros((8, 8, 3), np.uint8)
-    s = PolicyServer(SlowFirst(), ("head",), 14, {"server": "slow", "action_horizon": 10}, "127.0.0.1", 0)
+    slow = SlowFirst()
+    s = PolicyServer(slow, ("head",), 14, {"server": "slow", "action_horizon": 10}, "127.0.0.1", 0)
     s.start()
     try:
         remote = RemotePolicy(f"ws://127.0.0.1:{s.port}", timeout_s=0.5)
         with pytest.raises(RemotePolicyError, match="no answer within 0.5 s"):
             remote.predict_chunk({"head": img}, np.zeros(14), "x", num_steps=7)
-        time.sleep(1.5)  # the late answer (7) has arrived on the old connection by now
+        slow.release.set()  # the late answer (7) is produced and sent on the old connection
+        end = time.monotonic() + 30.0
+        while s.counts["requests"] < 1 and time.monotonic() < end:
+            time.sleep(0.01)
+        assert s.counts["requests"] == 1
         assert remote.predict_chunk({"head": img}, np.zeros(14), "x", num_steps=2)[0, 0] == 2.0
         assert remote.reconnects == 1
         remote.close()
     finally:
+        slow.release.set()
         s.stop()
