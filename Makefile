@@ -5,7 +5,7 @@
 SETUP_INPUTS := $(wildcard requirements/*.txt) scripts/setup.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
 STAMP := .venv/.stamp
 
-.PHONY: setup test lint format demo bench colcon clean
+.PHONY: setup test lint format demo bench colcon clean libero
 setup: $(STAMP)
 $(STAMP): $(SETUP_INPUTS)
 	bash scripts/setup.sh
@@ -20,6 +20,10 @@ lint: setup
 format: setup
 	.venv/bin/ruff format .
 	.venv/bin/ruff check --fix-only .
+
+# LIBERO's interpreter alone (.venv/libero; make setup builds it too)
+libero:
+	bash scripts/setup_libero.sh
 
 demo: setup
 	bash scripts/demo.sh

@@ -2,7 +2,7 @@
 single-episode path) against batched envs and worker processes, on the same seeds and checkpoint,
 in one run; where each configuration's time goes; and whether the outcomes agree episode by episode.
 
-    .venv/bin/python benchmarks/eval_throughput.py [--quick] [--episodes 16] [--seed 1000]
+    .venv/bin/python benchmarks/eval_throughput.py [--quick] [--episodes 48] [--seed 1000]
         [--envs 1,4,8] [--workers 1,2] [--before REV]
 
 --before REV adds the row "before": `eval sim` as the tree at git revision REV ran it (e.g. the
@@ -32,7 +32,9 @@ import time
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="2 short episodes; envs 1,2; one process; one repeat")
-    ap.add_argument("--episodes", type=int, default=16)
+    # 48: three episodes per slot of the largest default configuration (8 envs x 2 workers), so the
+    # figure is the steady state of a long evaluation, not the tail of one batch started at once
+    ap.add_argument("--episodes", type=int, default=48)
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--envs", default="1,4,8")
     ap.add_argument("--workers", default="1,2")

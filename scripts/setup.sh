@@ -34,5 +34,7 @@ fi
 # venv of its own (requirements/openpi-client.txt; tests/integration/test_policy_server.py)
 if [ ! -x .venv/openpi-client/bin/python ]; then "$PY" -m venv .venv/openpi-client; fi
 .venv/openpi-client/bin/python -m pip install -q -r requirements/openpi-client.txt
+# LIBERO's own interpreter (robosuite 1.4, mujoco < 4): `atomvla eval libero` and its tests
+bash scripts/setup_libero.sh
 touch .venv/.stamp
 echo "[setup] done: $(.venv/bin/python -c 'import torch, mujoco, rclpy; print("torch", torch.__version__, "mujoco", mujoco.__version__)')"

@@ -21,14 +21,15 @@
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
 # ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3, ~20 min collecting the
 # jittered demos, ~8 min export, ~40 min stage 5.
-# Stage 6 (issue 26, the generalisation recipe; the committed checkpoint): demos with the training
+# Stage 6 (issue 26, the generalisation recipe; GEN=1 runs it; not the committed checkpoint: it was not
+# better on development seeds, docs/results.md): demos with the training
 # variations (sim/perturbations.py, pools the evaluation never draws from): 2-3 training
 # distractors, the bowl raised 1.5-4 or 11-13 cm, training wordings of the instruction, and the
 # three at once; with a share of the earlier kinds (nominal, position, jittered grasps) so nothing
 # is forgotten; warm start from stage 5, GEN_STOP of GEN_STEPS cosine steps at MORE_LR with the
 # object loss (the session that built it ran out of time at step 1500: that save was evaluated).
 # SKIP_TO_STAGE6=1 STAGE5=DIR: start there from an existing stage-5 checkpoint (checkpoints/demo
-# before issue 26). Every collection resumes where it stopped (collect_log.jsonl), SFT stages run
+# before issue 26). INSTALL=0: leave checkpoints/demo as it is (an experiment). Every collection resumes where it stopped (collect_log.jsonl), SFT stages run
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
@@ -112,6 +113,9 @@ for f in "$WORK"/demos/*.mcap "$WORK"/demos/*.subtasks.json "$WORK"/demos_jitter
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$WORK/checkpoint_more" \
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_jitter" --overwrite
 fi  # SKIP_TO_STAGE6
+FINAL=$STAGE5
+if [ "${GEN:-0}" = 1 ]; then
+GEN_MODE=--overwrite; [ -n "${RESUME:-}" ] && GEN_MODE=--resume  # RESUME=1: continue an interrupted stage 6
 # stage 6: the generalisation recipe (seeds: none 0-299, position 500-599, jitter 0-99 as before;
 # train_distractor 300-499, train_height 600-799, train_paraphrase 800-899, train_all 900-999)
 G="$WORK/demos_gen"
@@ -128,8 +132,14 @@ wait
 .venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
   --dataset "$WORK/dataset_gen" --steps "$GEN_STEPS" --stop-after "$GEN_STOP" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "$MORE_LR" \
   --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$STAGE5" \
-  --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" --overwrite
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" "$GEN_MODE"
+FINAL=$WORK/checkpoint_gen
+fi  # GEN
+if [ "${INSTALL:-1}" = 1 ] && [ "$(realpath "$FINAL")" != "$(realpath checkpoints/demo)" ]; then
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer
-cp -r "$WORK/checkpoint_gen"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
+cp -r "$FINAL"/{config.json,model.safetensors,normalization.json,preprocessor_config.json,tokenizer,metrics.jsonl} checkpoints/demo/
 echo "[train_demo_checkpoint] wrote checkpoints/demo; check it: atomvla eval sim --episodes 50 --seed 1000 --out runs/eval_demo"
+else
+echo "[train_demo_checkpoint] checkpoints/demo left as it was; the run's checkpoint: $FINAL"
+fi

@@ -86,6 +86,52 @@ def test_worker_processes_give_the_same_episodes_as_one():
     _same_episodes(one, workers)
 
 
+def test_run_batch_starts_the_episodes_its_source_hands_out_and_only_those():
+    """Worker processes feed run_batch from one shared counter (sim_workers._take): it must start
+    exactly what it is handed, as sims free up, and stop asking once the source is empty."""
+    from atomvla_core.eval.sim_evaluator import SimEvaluator
+
+    cfg = SimEvalConfig(episodes=4, perturbations=("none",), seed=1000, **BASE)
+    runs = [("none", 1000 + k) for k in range(4)]
+    handed = iter([3, 1])
+    asked = []
+
+    def take():
+        asked.append(1)
+        return next(handed, None)
+
+    ev = SimEvaluator(make_policy(), cfg, envs=2)
+    try:
+        res = ev.run_batch(runs, take=take)
+    finally:
+        ev.close()
+    assert [e.seed for e in res] == [1001, 1003]  # results in run order
+    assert len(asked) == 3, asked  # two episodes, one empty answer, then never again
+    alone = evaluate_in_sim(make_policy(), SimEvalConfig(episodes=1, perturbations=("none",), seed=1003, **BASE))
+    np.testing.assert_array_equal(res[1].trace_command, alone.episodes[0].trace_command)
+
+
+def test_worker_processes_take_each_episode_once_from_the_shared_counter(monkeypatch):
+    import multiprocessing as mp
+    import threading
+
+    from atomvla_core.eval import sim_workers
+
+    monkeypatch.setattr(sim_workers, "_NEXT", mp.get_context("spawn").Value("q", 0))
+    taken: list[int] = []
+
+    def drain() -> None:
+        while (i := sim_workers._take(200)) is not None:
+            taken.append(i)
+
+    threads = [threading.Thread(target=drain) for _ in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(taken) == list(range(200))
+
+
 def test_an_episodes_noise_depends_on_its_seed_and_perturbation_only():
     both = evaluate_in_sim(
         make_policy(), SimEvalConfig(episodes=2, perturbations=("paraphrase", "none"), seed=1000, **BASE)

@@ -8,6 +8,7 @@
     train_sft.py train sft
     eval.py      eval sim
     eval_bag.py  eval bag
+    eval_libero.py  eval libero, eval libero-pro
     model.py     model info
     serve.py     serve (a policy in openpi's websocket protocol)
     parsing.py   option values shared by the commands (sizes, delays)
@@ -18,7 +19,7 @@ is the full app, plugins included (loaded on first access).
 
 from __future__ import annotations
 
-from . import annotate, data, eval, eval_bag, model, serve, sim, train, train_sft  # noqa: F401  (each registers its commands)
+from . import annotate, data, eval, eval_bag, eval_libero, model, serve, sim, train, train_sft  # noqa: F401  (each registers its commands)
 from .root import GROUPS, UserError, main
 
 

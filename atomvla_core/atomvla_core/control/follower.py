@@ -153,11 +153,13 @@ class RuckigFollower:
             fine, fine_state = self._fine_step(reference, limits)
             if fine.any():
                 self.counters["fine_steps"] += int(fine.sum())
-        for j, jt in enumerate(self._joints):
-            if fine[j]:
-                jt.target = None  # Ruckig re-plans when it takes this joint over again
-                new_p[j], new_v[j], new_a[j] = (float(x[j]) for x in fine_state)
-                continue
+        if fine.any():
+            new_p, new_v, new_a = (x.tolist() for x in fine_state)  # Ruckig's joints overwrite theirs below
+        joints = self._joints
+        for j in np.flatnonzero(fine).tolist():
+            joints[j].target = None  # Ruckig re-plans when it takes this joint over again
+        for j in np.flatnonzero(~fine).tolist():
+            jt = joints[j]
             inp, out = jt.inp, jt.out
             inp.current_position, inp.current_velocity = [pl[j]], [vl[j]]
             # A joint whose target state did not change keeps its plan's deadline (Ruckig only
@@ -237,9 +239,10 @@ class RuckigFollower:
         # only converge exponentially).
         feasible &= (np.abs(rv0) + np.abs(rv1) + np.abs(ra0) + np.abs(ra1)) > 1e-9
         ok = feasible & (size <= np.where(self._fine, 1.0, FINE_ENTRY) * J)
-        j = np.clip(j_ff + fb, -J, J)
+        # (np.minimum/np.maximum: np.clip's Python wrapper costs more than the arithmetic here)
+        j = np.minimum(np.maximum(j_ff + fb, -J), J)
         # |a| <= A at the end of the step (a is linear in a step, so all through it).
-        j = np.clip(j, (-A - self.a) / dt, (A - self.a) / dt)
+        j = np.minimum(np.maximum(j, (-A - self.a) / dt), (A - self.a) / dt)
         a1 = self.a + j * dt
         v1 = self.v + self.a * dt + 0.5 * j * dt * dt
         p1 = self.p + self.v * dt + 0.5 * self.a * dt * dt + j * dt**3 / 6

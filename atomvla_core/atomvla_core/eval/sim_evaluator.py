@@ -122,17 +122,31 @@ class SimEvaluator:
         return self.run_batch([(perturbation, seed)])[0]
 
     def run_batch(
-        self, runs: Sequence[tuple[str, int]], on_done: Callable[[int, SimEpisodeResult], None] | None = None
+        self,
+        runs: Sequence[tuple[str, int]],
+        on_done: Callable[[int, SimEpisodeResult], None] | None = None,
+        take: Callable[[], int | None] | None = None,
     ) -> list[SimEpisodeResult]:
         """Every (perturbation, seed) of `runs`, up to len(self.sims) at a time; results in run order.
-        on_done(index, result) is called as each episode finishes."""
+        on_done(index, result) is called as each episode finishes.
+
+        take: where the next episode's index into `runs` comes from (None: no more), called as a
+        sim frees up; default: each run in order. Worker processes share one counter through it,
+        so none idles while another still has episodes queued (sim_workers.py)."""
         results: list[SimEpisodeResult | None] = [None] * len(runs)
-        queue = list(enumerate(runs))[::-1]
+        if take is None:
+            order = iter(range(len(runs)))
+            take = lambda: next(order, None)  # noqa: E731
         slots: list[tuple[int, EpisodeRollout] | None] = [None] * len(self.sims)
-        while queue or any(slots):
+        more = True
+        while more or any(slots):
             for k, slot in enumerate(slots):  # a free sim takes the next episode
-                if slot is None and queue:
-                    i, (p, s) = queue.pop()
+                if slot is None and more:
+                    nxt = take()
+                    if nxt is None:
+                        more = False
+                        continue
+                    i, (p, s) = nxt, runs[nxt]
                     r = self._rollout(self.sims[k], p, s)
                     self._warm_up(r)
                     slots[k] = (i, r)

@@ -1,7 +1,9 @@
 """`eval sim --workers W`: the episodes of one evaluation shared by W processes (one per core),
-each with its own policy (built by a picklable factory) and `envs` sims of its own. Episodes are
-dealt round-robin; each process reports every finished episode at once (progress, the episode
-store), so an interruption loses only the episodes in flight."""
+each with its own policy (built by a picklable factory) and `envs` sims of its own. Each process
+takes the next episode from one shared counter whenever one of its sims frees up (dealt in
+advance, a process whose share ran short idled its core while the other finished; an episode's
+outcome does not depend on the process that runs it); each reports every finished episode at
+once (progress, the episode store), so an interruption loses only the episodes in flight."""
 
 from __future__ import annotations
 
@@ -31,12 +33,23 @@ def _exit_with_parent(parent_pid: int, period_s: float = 1.0) -> None:
 
 
 _EVENTS: Any = None  # this worker's queue to the parent (set by the pool's initializer)
+_NEXT: Any = None  # the shared index of the next episode to start (a multiprocessing Value)
 
 
-def _init_worker(events, parent_pid: int) -> None:
-    global _EVENTS
-    _EVENTS = events
+def _init_worker(events, next_index, parent_pid: int) -> None:
+    global _EVENTS, _NEXT
+    _EVENTS, _NEXT = events, next_index
     _exit_with_parent(parent_pid)
+
+
+def _take(n_runs: int) -> int | None:
+    """The next episode nobody has started yet (None once all have been taken)."""
+    with _NEXT.get_lock():
+        i = int(_NEXT.value)
+        if i >= n_runs:
+            return None
+        _NEXT.value = i + 1
+    return i
 
 
 def _worker(factory, config, runs, torch_threads: int):
@@ -54,7 +67,7 @@ def _worker(factory, config, runs, torch_threads: int):
     policy = factory()
     ev = SimEvaluator(policy, config)
     try:
-        ev.run_batch(runs, on_done=lambda i, res: _EVENTS.put(res))
+        ev.run_batch(runs, on_done=lambda i, res: _EVENTS.put(res), take=lambda: _take(len(runs)))
     finally:
         ev.close()
     return ev.timing.as_dict()
@@ -72,13 +85,15 @@ def run_in_workers(
     A failing worker stops the others (what they finished has reached on_result) and is raised."""
     ctx = mp.get_context("spawn")  # no fork of a process with GL contexts and torch threads
     n = min(config.workers, len(runs))
-    shares = [list(runs[k::n]) for k in range(n)]
     timing = Timing()
-    # a plain queue handed over at start-up (no Manager process that a killed parent would orphan)
+    # a plain queue and counter handed over at start-up (no Manager process that a killed parent would orphan)
     events = ctx.Queue()
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(events, os.getpid()))
+    next_index = ctx.Value("q", 0)
+    pool = ProcessPoolExecutor(
+        max_workers=n, mp_context=ctx, initializer=_init_worker, initargs=(events, next_index, os.getpid())
+    )
     try:
-        futures = [pool.submit(_worker, factory, config, share, torch_threads) for share in shares]
+        futures = [pool.submit(_worker, factory, config, list(runs), torch_threads) for _ in range(n)]
         remaining = len(runs)
         while remaining:
             try:

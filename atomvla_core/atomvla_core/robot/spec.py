@@ -50,13 +50,15 @@ FINGER_STROKE_M = 0.05
 
 def gripper_to_finger_m(g: float | np.ndarray) -> float | np.ndarray:
     """Vendor gripper unit (0..100) -> per-finger travel in metres (0..0.05), clipped to range."""
-    m: float | np.ndarray = np.clip(np.asarray(g, dtype=float), 0.0, 100.0) / 100.0 * FINGER_STROKE_M
+    m: float | np.ndarray = np.minimum(np.maximum(np.asarray(g, dtype=float), 0.0), 100.0) / 100.0 * FINGER_STROKE_M
     return m
 
 
 def finger_m_to_gripper(m: float | np.ndarray) -> float | np.ndarray:
     """Per-finger travel in metres (0..0.05) -> vendor gripper unit (0..100), clipped to range."""
-    g: float | np.ndarray = np.clip(np.asarray(m, dtype=float), 0.0, FINGER_STROKE_M) / FINGER_STROKE_M * 100.0
+    g: float | np.ndarray = (
+        np.minimum(np.maximum(np.asarray(m, dtype=float), 0.0), FINGER_STROKE_M) / FINGER_STROKE_M * 100.0
+    )
     return g
 
 
@@ -72,7 +74,8 @@ class JointLimits:
     max_jerk: np.ndarray
 
     def clip(self, q: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:
-        clipped: np.ndarray = np.clip(q, self.lower + margin, self.upper - margin)
+        # np.minimum/np.maximum: what np.clip computes, without its wrapper's cost (every control cycle)
+        clipped: np.ndarray = np.minimum(np.maximum(q, self.lower + margin), self.upper - margin)
         return clipped
 
     def within(self, q: np.ndarray, margin: float | np.ndarray = 0.0) -> np.ndarray:

@@ -178,12 +178,14 @@ class SimRobot:
         m, d, act = self.model, self.data, self.index.actuators14
         max_step = self._vmax * m.opt.timestep
         every = self.config.success_check_every
+        limited = self.config.tracker_velocity_scale > 0
+        ctrl, target, neg_step = self._ctrl, self._target, -max_step
         for i in range(1, n_steps + 1):
-            if self.config.tracker_velocity_scale > 0:
-                self._ctrl += np.clip(self._target - self._ctrl, -max_step, max_step)
+            if limited:
+                ctrl += np.minimum(np.maximum(target - ctrl, neg_step), max_step)  # np.clip, without its wrapper
             else:
-                self._ctrl[:] = self._target
-            d.ctrl[act] = self._ctrl
+                ctrl[:] = target
+            d.ctrl[act] = ctrl
             mujoco.mj_step(m, d)
             if (self._steps + i) % every == 0:  # on the physics clock, whatever the callers' chunking
                 self._update_success()

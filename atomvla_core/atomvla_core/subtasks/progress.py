@@ -198,7 +198,7 @@ def hand_positions(kinematics, q14: np.ndarray) -> np.ndarray:
     from atomvla_core.robot.kinematics import GRASP_FRAMES
 
     q = np.asarray(q14, dtype=float)
-    finite = np.nan_to_num(q, nan=0.0, posinf=0.0, neginf=0.0)  # grippers do not move the grasp frames
+    finite = np.where(np.isfinite(q), q, 0.0)  # grippers do not move the grasp frames
     frames = [GRASP_FRAMES[s] for s in SIDES]
     poses = kinematics.fk(finite, frames=frames)  # one forward pass for both hands (asked every cycle)
     out = np.array([poses[f][:3, 3] for f in frames])

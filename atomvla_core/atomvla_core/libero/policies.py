@@ -1,0 +1,64 @@
+"""What the LIBERO harness asks for actions (run in .venv/libero).
+
+ServerPolicy: any policy served with openpi's websocket protocol (`atomvla serve`, openpi's
+serve_policy.py), through openpi-client's own WebsocketClientPolicy, so the harness sends exactly
+what openpi's LIBERO client sends.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+from urllib.parse import urlparse
+
+import numpy as np
+
+from .protocol import ProtocolError, check_actions
+
+
+class ServerPolicy:
+    needs_images = True
+
+    def __init__(self, url: str, connect_timeout_s: float = 120.0) -> None:
+        u = urlparse(url if "://" in url else f"ws://{url}")
+        if u.scheme not in ("ws", "wss") or not u.hostname:
+            raise ProtocolError(f"--server: expected ws://HOST:PORT, got {url!r}")
+        from openpi_client.websocket_client_policy import WebsocketClientPolicy
+
+        self.url = url
+        deadline = time.monotonic() + connect_timeout_s
+        # openpi's client waits for the server itself, but forever: bound it so a wrong URL fails
+        import socket
+
+        while True:
+            try:
+                socket.create_connection((u.hostname, u.port or 80), timeout=2.0).close()
+                break
+            except OSError as e:
+                if time.monotonic() > deadline:
+                    raise ProtocolError(f"--server {url}: nothing answers there ({e})") from None
+                time.sleep(0.5)
+        self._client = WebsocketClientPolicy(host=f"{u.scheme}://{u.hostname}", port=u.port)
+        self.metadata: dict[str, Any] = dict(self._client.get_server_metadata() or {})
+
+    @property
+    def image_size(self) -> int | None:
+        """The square input size the server asks for, when its metadata says one (else None)."""
+        size = self.metadata.get("image_size")
+        if isinstance(size, (list, tuple)) and len(size) == 2 and int(size[0]) == int(size[1]):
+            return int(size[0])
+        if isinstance(size, int):
+            return size
+        return None
+
+    def reset(self, env: Any) -> None:
+        """A new episode (a server keeps no episode state)."""
+
+    def infer(self, element: dict) -> np.ndarray:
+        try:
+            out = self._client.infer(element)
+        except Exception as e:  # openpi's client raises RuntimeError with the server's error text
+            raise ProtocolError(f"the policy server at {self.url} failed: {e}") from None
+        if not isinstance(out, dict) or "actions" not in out:
+            raise ProtocolError(f"the policy server answered {type(out).__name__} without 'actions'")
+        return check_actions(out["actions"])

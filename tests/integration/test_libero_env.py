@@ -1,0 +1,108 @@
+"""LIBERO in its own interpreter (.venv/libero, `make libero`; make setup builds it): real episodes
+of the harness, rendering only what the policy consumes against rendering every step, and
+`atomvla eval libero` against a policy served with openpi's protocol."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from atomvla_core.paths import demo_checkpoint
+from atomvla_core.serve.server import PolicyServer
+
+REPO = Path(__file__).resolve().parents[2]
+LIBERO_PY = REPO / ".venv" / "libero" / "bin" / "python"
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not LIBERO_PY.exists(), reason="LIBERO's venv .venv/libero is not built (make libero)"),
+]
+
+
+def _libero_env() -> dict:
+    return dict(os.environ, PYTHONPATH=str(REPO / "atomvla_core"), MUJOCO_GL="egl")
+
+
+def test_rendering_only_the_consumed_steps_gives_the_policy_the_same_observations():
+    out = subprocess.run(
+        [str(LIBERO_PY), str(REPO / "tests" / "integration" / "libero_venv_checks.py"), "--episodes"],
+        env=_libero_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    lines = [x for x in out.stdout.splitlines() if x.startswith("RESULT ")]
+    assert out.returncode == 0 and lines, out.stderr[-3000:]
+    r = json.loads(lines[-1][len("RESULT ") :])
+    assert r["resize_matches_openpi"], "resize_with_pad differs from openpi-client's image_tools"
+    c, e = r["consumed"], r["every"]
+    # the case was exercised: the policy was asked 6 times (24 steps, re-planning every 4), the arm
+    # moved and the images changed between requests
+    assert c["requests"] == e["requests"] == 6 and c["eef_moved"] > 0.05
+    assert r["distinct_agentview_images"] == 6
+    assert r["same_images"] and r["same_states"]
+    assert c["render_steps"] == 1 + 6 and e["render_steps"] == 10 + 24  # the last wait step + one per request
+    assert c["env_s"] < e["env_s"]
+
+
+class PandaDown:
+    """A Panda policy behind the server: the EEF down, the gripper open; counts its calls."""
+
+    def __init__(self) -> None:
+        self.calls, self.prompts = 0, []
+
+    def predict_chunk(self, images, state, instruction, subtask="", *, seed=None, num_steps=None):
+        self.calls += 1
+        self.prompts.append(instruction)
+        assert images["agentview"].shape == (96, 96, 3) and state.shape == (8,)
+        a = np.zeros((8, 7))
+        a[:, 2], a[:, 6] = -0.5, -1.0
+        return a
+
+
+def _eval(out: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "atomvla_core.cli", "eval", "libero", "--out", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+
+
+def test_eval_libero_runs_a_served_policy_and_resumes(tmp_path):
+    pol = PandaDown()
+    meta = {"server": "test", "image_size": [96, 96], "action_horizon": 8}
+    srv = PolicyServer(pol, ("agentview", "wrist"), 8, meta, port=0)
+    srv.start()
+    try:
+        args = ("--suite", "libero_object_lan", "--tasks", "2", "--trials", "1", "--max-steps", "8", "--videos", "1")
+        run = _eval(tmp_path / "ev", "--server", f"ws://127.0.0.1:{srv.port}", *args)
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+        assert pol.calls == 2  # 8 steps, a chunk executed 4 actions at a time
+        m = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+        s = m["suites"]["libero_object_lan"]
+        assert s["overall"]["trials"] == 1 and s["tasks"]["2"]["instruction"] == pol.prompts[0]
+        assert m["run"]["protocol"]["image_size"] == 96 and m["run"]["protocol"]["prompt"] == "env"
+        assert (tmp_path / "ev" / "index.html").exists()
+        assert len(list((tmp_path / "ev" / "videos").glob("*.mp4"))) == 1
+        (ep,) = [json.loads(x) for x in (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()]
+        assert ep["steps"] == 8 and ep["inferences"] == 2 and not ep["success"]
+        again = _eval(tmp_path / "ev", "--server", f"ws://127.0.0.1:{srv.port}", *args)
+        assert again.returncode == 0 and pol.calls == 2, "the rerun redid a finished episode"
+    finally:
+        srv.stop()
+
+
+def test_eval_libero_refuses_a_checkpoint_of_another_embodiment(tmp_path):
+    run = _eval(tmp_path / "ev", "--suite", "libero_spatial", "--checkpoint", str(demo_checkpoint()))
+    assert run.returncode != 0
+    assert "LIBERO's Panda needs 8-D state and 7-D OSC_POSE actions" in run.stdout + run.stderr
+    bad = _eval(tmp_path / "ev", "--suite", "libero_91", "--server", "ws://127.0.0.1:9")
+    assert bad.returncode != 0 and "unknown LIBERO suite 'libero_91'" in bad.stdout + bad.stderr
