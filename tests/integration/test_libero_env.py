@@ -106,3 +106,16 @@ def test_eval_libero_refuses_a_checkpoint_of_another_embodiment(tmp_path):
     assert "LIBERO's Panda needs 8-D state and 7-D OSC_POSE actions" in run.stdout + run.stderr
     bad = _eval(tmp_path / "ev", "--suite", "libero_91", "--server", "ws://127.0.0.1:9")
     assert bad.returncode != 0 and "unknown LIBERO suite 'libero_91'" in bad.stdout + bad.stderr
+
+
+def test_the_scripted_expert_solves_a_spatial_and_an_object_task_through_the_cli(tmp_path):
+    """The harness validated end to end: the expert (from the sim's state, OSC_POSE actions) puts the
+    bowl on the plate and the soup in the basket; the env's done flag says so."""
+    for suite in ("libero_spatial", "libero_object"):
+        out = tmp_path / suite
+        run = _eval(out, "--suite", suite, "--policy", "expert", "--tasks", "0", "--trials", "1", "--videos", "0")
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+        (ep,) = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+        assert ep["success"], ep
+        assert ep["render_steps"] == 0  # the expert reads the sim, never the cameras
+        assert json.loads((out / "run.json").read_text())["policy"] == "expert"

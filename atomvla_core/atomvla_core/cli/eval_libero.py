@@ -22,7 +22,7 @@ def libero_python() -> Path:
     return Path(os.environ.get("ATOMVLA_LIBERO_PYTHON", REPO_ROOT / ".venv" / "libero" / "bin" / "python"))
 
 
-def _harness(suite: str, server: str, out: Path, opts: list[str]) -> None:
+def _harness(suite: str, who: list[str], out: Path, opts: list[str]) -> None:
     """Run the episodes of one suite in .venv/libero (progress on this terminal)."""
     from atomvla_core.paths import REPO_ROOT
 
@@ -30,7 +30,7 @@ def _harness(suite: str, server: str, out: Path, opts: list[str]) -> None:
     if not py.exists():
         raise UserError(f"no LIBERO interpreter at {py}: run `make libero` (or set ATOMVLA_LIBERO_PYTHON)")
     env = dict(os.environ, PYTHONPATH=str(REPO_ROOT / "atomvla_core"), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    cmd = [str(py), "-m", "atomvla_core.libero", "--suite", suite, "--server", server, "--out", str(out), *opts]
+    cmd = [str(py), "-m", "atomvla_core.libero", "--suite", suite, *who, "--out", str(out), *opts]
     rc = subprocess.run(cmd, env=env, check=False).returncode
     if rc == 2:
         raise UserError(f"eval libero {suite}: the harness refused (its message is above)")
@@ -41,12 +41,17 @@ def _harness(suite: str, server: str, out: Path, opts: list[str]) -> None:
 class _Served:
     """The policy the harness talks to: a checkpoint served here on a free loopback port, or --server."""
 
-    def __init__(self, checkpoint: Optional[Path], server: Optional[str], device: str) -> None:
-        if (checkpoint is None) == (server is None):
-            raise UserError("give one of --checkpoint CKPT (served here) or --server ws://HOST:PORT")
+    def __init__(self, checkpoint: Optional[Path], server: Optional[str], device: str, policy: str = "") -> None:
+        if sum(x is not None and x != "" for x in (checkpoint, server, policy)) != 1:
+            raise UserError("give one of --checkpoint CKPT (served here), --server ws://HOST:PORT or --policy expert")
         self.server = None
+        if policy:
+            if policy != "expert":
+                raise UserError(f"--policy {policy!r}: the harness knows 'expert' (or give --checkpoint / --server)")
+            self.who, self.name = ["--policy", "expert"], "expert"
+            return
         if server is not None:
-            self.url, self.name = server, server
+            self.who, self.name = ["--server", server], server
             return
         from atomvla_core.model.checkpoint import CheckpointError
         from atomvla_core.serve.server import checkpoint_server
@@ -63,7 +68,7 @@ class _Served:
                 "and 7-D OSC_POSE actions: train a checkpoint on LIBERO data"
             )
         self.server.start()
-        self.url, self.name = f"ws://127.0.0.1:{self.server.port}", str(checkpoint)
+        self.who, self.name = ["--server", f"ws://127.0.0.1:{self.server.port}"], str(checkpoint)
 
     def close(self) -> None:
         if self.server is not None:
@@ -117,6 +122,9 @@ def eval_libero_cmd(
     server: Optional[str] = typer.Option(
         None, help="ws://HOST:PORT of any policy served with openpi's protocol (ours or openpi's)."
     ),
+    policy: str = typer.Option(
+        "", help="expert: the scripted pick-and-place expert, from the sim's state (validates the harness)."
+    ),
     tasks: Optional[str] = typer.Option(None, help="Comma-separated task indices, e.g. 0,3 (default: all)."),
     trials: int = typer.Option(50, min=1, max=50, help="Episodes per task: official initial states 0..N-1."),
     replan: int = typer.Option(4, min=1, help="Actions executed from each answered chunk (the paper's chunk: 4)."),
@@ -146,11 +154,11 @@ def eval_libero_cmd(
         prompt_source(suite, prompt)
     except ProtocolError as e:
         raise UserError(str(e)) from None
-    served = _Served(checkpoint, server, device)
+    served = _Served(checkpoint, server, device, policy)
     try:
         _harness(
             suite,
-            served.url,
+            served.who,
             out,
             _options(tasks, trials, replan, image_size, max_steps, render_every_step, videos, prompt),
         )
@@ -171,6 +179,7 @@ def eval_libero_pro_cmd(
         None, help="An AtomVLA checkpoint for LIBERO's Panda (served here on loopback)."
     ),
     server: Optional[str] = typer.Option(None, help="ws://HOST:PORT of any policy served with openpi's protocol."),
+    policy: str = typer.Option("", help="expert: the scripted pick-and-place expert."),
     tasks: Optional[str] = typer.Option(None, help="Comma-separated task indices (default: all)."),
     trials: int = typer.Option(50, min=1, max=50, help="Episodes per task."),
     replan: int = typer.Option(4, min=1, help="Actions executed from each answered chunk."),
@@ -190,11 +199,11 @@ def eval_libero_pro_cmd(
     if unknown:
         raise UserError(f"--suites {unknown}: LIBERO-PRO perturbs {', '.join(PRO_BASES)}")
     names = [b + sfx for b in bases for sfx in ([""] if original else []) + list(PRO_SUFFIXES)]
-    served = _Served(checkpoint, server, device)
+    served = _Served(checkpoint, server, device, policy)
     opts = _options(tasks, trials, replan, image_size, None, False, videos, "auto")
     try:
         for name in names:
-            _harness(name, served.url, out / name, opts)
+            _harness(name, served.who, out / name, opts)
     finally:
         served.close()
     _report(out, [out / n for n in names], served.name)

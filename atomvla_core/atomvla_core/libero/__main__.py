@@ -11,6 +11,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from .protocol import (
     DEFAULT_IMAGE_SIZE,
@@ -42,7 +43,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--tasks", default=None, help="comma-separated task indices (default: all)")
     ap.add_argument("--trials", type=int, default=50, help="episodes per task, from init states 0..N-1 (default 50)")
-    ap.add_argument("--server", required=True, help="ws://HOST:PORT of a policy speaking openpi's protocol")
+    who = ap.add_mutually_exclusive_group(required=True)
+    who.add_argument("--server", help="ws://HOST:PORT of a policy speaking openpi's protocol")
+    who.add_argument(
+        "--policy",
+        choices=("expert",),
+        help="expert: the scripted pick-and-place expert (libero/expert.py), from the sim's state",
+    )
     ap.add_argument(
         "--replan", type=int, default=DEFAULT_REPLAN, help="actions executed per answered chunk (default 4)"
     )
@@ -73,13 +80,21 @@ def main(argv: list[str] | None = None) -> int:
         if a.replan < 1 or a.trials < 1:
             raise ProtocolError("--replan and --trials must be >= 1")
         budget = a.max_steps or max_steps(a.suite)
-        policy = ServerPolicy(a.server)
-        size = a.image_size or policy.image_size or DEFAULT_IMAGE_SIZE
+        if a.policy == "expert":
+            from .expert import LiberoExpert
+
+            policy: Any = LiberoExpert()
+            size = a.image_size or DEFAULT_IMAGE_SIZE
+            replan = 1  # closed loop on the sim state: one action per step
+        else:
+            policy = ServerPolicy(a.server)
+            size = a.image_size or policy.image_size or DEFAULT_IMAGE_SIZE
+            replan = a.replan
         cfg = HarnessConfig(
             suite=a.suite,
             tasks=parse_tasks(a.tasks),
             trials=a.trials,
-            replan=a.replan,
+            replan=replan,
             image_size=size,
             render_every_step=a.render_every_step,
             videos=a.videos,
@@ -99,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
                 "env_seed": ENV_SEED,
                 "wait_steps": WAIT_STEPS,
                 "max_steps": budget,
-                "replan": a.replan,
+                "replan": replan,
                 "image_size": size,
                 "camera_resolution": 256,
                 "render_every_step": a.render_every_step,
