@@ -2,7 +2,7 @@
 # make test : set up (first time), then run the test suite
 # make lint : ruff check, ruff format --check, mypy (pyproject.toml); make format: rewrite the formatting
 # The venv is rebuilt only when one of SETUP_INPUTS changed (.venv/.stamp).
-SETUP_INPUTS := $(wildcard requirements/*.txt) scripts/setup.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
+SETUP_INPUTS := $(wildcard requirements/*.txt) scripts/setup.sh scripts/setup_libero.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
 STAMP := .venv/.stamp
 
 .PHONY: setup test lint format demo bench colcon clean libero

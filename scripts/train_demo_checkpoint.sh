@@ -21,19 +21,18 @@
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
 # ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3, ~20 min collecting the
 # jittered demos, ~8 min export, ~40 min stage 5.
-# Stage 6 (issue 26, the generalisation recipe; GEN=1 runs it; not the committed checkpoint: it was not
-# better on development seeds, docs/results.md): demos with the training
+# Stage 6 (issue 26, the generalisation recipe; the committed checkpoint; GEN=0 stops at stage 5): demos with the training
 # variations (sim/perturbations.py, pools the evaluation never draws from): 2-3 training
 # distractors, the bowl raised 1.5-4 or 11-13 cm, training wordings of the instruction, and the
 # three at once; with a share of the earlier kinds (nominal, position, jittered grasps) so nothing
-# is forgotten; warm start from stage 5, GEN_STOP of GEN_STEPS cosine steps at MORE_LR with the
-# object loss (the session that built it ran out of time at step 1500: that save was evaluated).
+# is forgotten; warm start from stage 5, GEN_STEPS cosine steps at MORE_LR with the object loss
+# (2000, the committed run: ~65 min collecting, ~10 min export, ~27 min training on 2 cores).
 # SKIP_TO_STAGE6=1 STAGE5=DIR: start there from an existing stage-5 checkpoint (checkpoints/demo
 # before issue 26). INSTALL=0: leave checkpoints/demo as it is (an experiment). Every collection resumes where it stopped (collect_log.jsonl), SFT stages run
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (1500), NPROC (2), WORK (runs/demo_data).
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (2000), GEN (1), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -61,7 +60,7 @@ if [ $(( TRAIN_START + NONE + MORE_NONE )) -gt "$POS_SEED" ] || [ $(( POS_SEED +
   echo "NONE+MORE_NONE and POS+MORE_POS must each fit in half the training seeds ($TRAIN_START..$((TRAIN_STOP - 1)))" >&2; exit 2
 fi
 GEN_STEPS=${GEN_STEPS:-2000}
-GEN_STOP=${GEN_STOP:-1500}
+GEN_STOP=${GEN_STOP:-2000}
 STAGE5=${STAGE5:-$WORK/checkpoint_jitter}
 if [ -z "${SKIP_TO_STAGE6:-}" ]; then
 half=$(( NONE / 2 ))
@@ -114,7 +113,7 @@ for f in "$WORK"/demos/*.mcap "$WORK"/demos/*.subtasks.json "$WORK"/demos_jitter
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_jitter" --overwrite
 fi  # SKIP_TO_STAGE6
 FINAL=$STAGE5
-if [ "${GEN:-0}" = 1 ]; then
+if [ "${GEN:-1}" = 1 ]; then
 GEN_MODE=--overwrite; [ -n "${RESUME:-}" ] && GEN_MODE=--resume  # RESUME=1: continue an interrupted stage 6
 # stage 6: the generalisation recipe (seeds: none 0-299, position 500-599, jitter 0-99 as before;
 # train_distractor 300-499, train_height 600-799, train_paraphrase 800-899, train_all 900-999)

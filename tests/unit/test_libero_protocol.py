@@ -156,3 +156,31 @@ def test_summary_counts_per_task_and_suite_with_wilson_intervals_and_the_pro_tab
     (row,) = pro_table(s)
     assert row["suite"] == "libero_spatial" and row["Sem"]["successes"] == 3 and row["Obj"] is None
     assert "LIBERO-PRO" in text_report(s) and "3/10 = 30.0 %" in text_report(s)
+
+
+def test_eval_libero_needs_exactly_one_policy_and_a_known_suite(tmp_path):
+    from typer.testing import CliRunner
+
+    from atomvla_core.cli import app
+
+    runner = CliRunner()
+
+    class Run:
+        def __init__(self, *args):
+            r = runner.invoke(app, ["eval", *args, "--out", str(tmp_path / "o")])
+            self.exit_code = r.exit_code
+            self.output = r.output + (str(r.exception) if r.exception else "")  # UserError: main() prints it
+
+    run = Run
+
+    r = run("libero", "--suite", "libero_spatial")
+    assert r.exit_code != 0 and "give one of --checkpoint" in r.output
+    r = run("libero", "--suite", "libero_spatial", "--policy", "expert", "--server", "ws://127.0.0.1:9")
+    assert r.exit_code != 0 and "give one of --checkpoint" in r.output
+    r = run("libero", "--suite", "libero_spatial", "--policy", "oracle")
+    assert r.exit_code != 0 and "the harness knows 'expert'" in r.output
+    r = run("libero-pro", "--suite", "libero_90", "--policy", "expert")
+    assert r.exit_code != 0 and "LIBERO-PRO perturbs libero_goal" in r.output
+    r = run("libero", "--suite", "libero_spatial", "--policy", "expert", "--prompt", "file")
+    assert r.exit_code != 0 and "--prompt" in r.output
+    assert not (tmp_path / "o").exists()  # nothing ran

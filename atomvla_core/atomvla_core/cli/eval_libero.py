@@ -170,7 +170,10 @@ def eval_libero_cmd(
 @eval_app.command("libero-pro")
 def eval_libero_pro_cmd(
     suites: str = typer.Option(
-        "libero_spatial", help="Comma-separated base suites: libero_goal, libero_spatial, libero_10, libero_object."
+        "libero_spatial",
+        "--suite",
+        "--suites",
+        help="Base suite(s), comma-separated: libero_goal, libero_spatial, libero_10, libero_object.",
     ),
     out: Path = typer.Option(
         ..., "--out", help="Report folder: one sub-folder per suite, metrics.json with the PRO table, index.html."
@@ -197,7 +200,7 @@ def eval_libero_pro_cmd(
     bases = [s.strip() for s in suites.split(",") if s.strip()]
     unknown = [b for b in bases if b not in PRO_BASES]
     if unknown:
-        raise UserError(f"--suites {unknown}: LIBERO-PRO perturbs {', '.join(PRO_BASES)}")
+        raise UserError(f"--suite {unknown}: LIBERO-PRO perturbs {', '.join(PRO_BASES)}")
     names = [b + sfx for b in bases for sfx in ([""] if original else []) + list(PRO_SUFFIXES)]
     served = _Served(checkpoint, server, device, policy)
     opts = _options(tasks, trials, replan, image_size, None, False, videos, "auto")

@@ -106,9 +106,10 @@ def main(argv: list[str] | None = None) -> int:
             "suite": a.suite,
             "tasks": cfg.tasks,
             "trials": a.trials,
-            "server": a.server,
+            "server": a.server or "",
+            "policy": a.policy or "server",
             "server_metadata": {
-                k: v for k, v in policy.metadata.items() if isinstance(v, (str, int, float, list, bool))
+                k: v for k, v in getattr(policy, "metadata", {}).items() if isinstance(v, (str, int, float, list, bool))
             },
             "protocol": {
                 "env_seed": ENV_SEED,
