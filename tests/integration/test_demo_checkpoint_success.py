@@ -32,4 +32,6 @@ def test_demo_checkpoint_succeeds_on_held_out_layouts():
     assert all(e.chunks_accepted > 0 for e in result.episodes)  # the runs exercised the policy
     successes = sum(e.success for e in result.episodes)
     print(f"demo checkpoint: {successes}/10 held-out layouts (seeds 1000-1009) succeeded")
-    assert successes >= 7, f"{successes}/10 held-out layouts succeeded; the committed checkpoints reached 8/10 (stage 5) and >= 7/10 (stage 6)"
+    assert successes >= 7, (
+        f"{successes}/10 held-out layouts succeeded; the committed checkpoints reached 8/10 (stage 5) and >= 7/10 (stage 6)"
+    )
