@@ -22,6 +22,8 @@ REPO = Path(__file__).resolve().parents[2]
 BENCHMARKS = sorted((REPO / "benchmarks").glob("*.py"))
 TIMEOUT_S = 180
 USES_ROS = re.compile(r"\b(rclpy|atomvla_ros)\b")
+USES_LIBERO = re.compile(r"^\s*from libero\.libero import", flags=re.MULTILINE)  # runs in .venv/libero
+LIBERO_PY = REPO / ".venv" / "libero" / "bin" / "python"
 N = r"\d+(?:\.\d+)?"  # a number
 # Per benchmark, the figure lines its --quick run must print (regex, searched line by line).
 FIGURES: dict[str, tuple[str, ...]] = {
@@ -37,6 +39,11 @@ FIGURES: dict[str, tuple[str, ...]] = {
     ),
     "dataloader": (rf"^in RAM\s+{N}\s+{N}", rf"^stream, 0 workers\s+{N}\s+{N}"),
     "eval": (rf"rebuild / rosbags read\+deserialize = {N}; timeline / rosbags read\+deserialize = {N}",),
+    "libero_throughput": (
+        rf"every step \(published clients\)\s+{N} episodes/h",
+        rf"consumed steps only \(harness\)\s+{N} episodes/h",
+        rf"ratio: {N}x episodes per hour",
+    ),
     "eval_throughput": (
         rf"^envs 1 workers 1 \(\d+ thr\)\s+{N}\s+1\.00x\s+{N}\s+{N}\s+{N} % /\s*{N} % /\s*{N} % /\s*{N} %\s+0/\d+",
         rf"^envs 2 workers 1\s+{N}\s+{N}x\s+{N}\s+{N}\s+{N} % /.*\s+\d+/\d+",
@@ -131,13 +138,16 @@ def _run_in_process(path: Path) -> str:
     return buf.getvalue()
 
 
-def _run_in_session(path: Path) -> str:
-    """Run the benchmark in a process session of its own, so a hang kills the nodes it started too."""
+def _run_in_session(path: Path, python: Path | None = None) -> str:
+    """Run the benchmark in a process session of its own, so a hang kills the nodes it started too
+    (`python`: another interpreter, e.g. LIBERO's, with the repo's atomvla_core on its path)."""
     # tests/conftest.py put this run's ROS_DOMAIN_ID (and MUJOCO_GL, offline HF) in os.environ
     env = {"MUJOCO_GL": "egl", **os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "PYTHONUNBUFFERED": "1"}
+    if python is not None:
+        env["PYTHONPATH"] = str(REPO / "atomvla_core")
     # -P: the repo root never goes on sys.path ahead of the installed packages
     proc = subprocess.Popen(
-        [sys.executable, "-P", str(path), "--quick"],
+        [str(python or sys.executable), "-P", str(path), "--quick"],
         cwd=REPO,
         env=env,
         stdout=subprocess.PIPE,
@@ -166,7 +176,13 @@ def _run_in_session(path: Path) -> str:
 def test_benchmark_quick(path: Path) -> None:
     # a benchmark that starts ROS nodes runs in its own session (a hang must not leave nodes
     # behind); the others in this process (pytest-timeout ends a hang there)
-    out = _run_in_session(path) if USES_ROS.search(path.read_text()) else _run_in_process(path)
+    text = path.read_text()
+    if USES_LIBERO.search(text):
+        if not LIBERO_PY.exists():
+            pytest.skip("LIBERO's venv .venv/libero is not built (make libero)")
+        out = _run_in_session(path, LIBERO_PY)
+    else:
+        out = _run_in_session(path) if USES_ROS.search(text) else _run_in_process(path)
     tail = out[-4000:]
     missing = [rx for rx in FIGURES[path.stem] if not re.search(rx, out, flags=re.MULTILINE)]
     assert not missing, f"{path.name} --quick did not print these figures: {missing}; output tail:\n{tail}"

@@ -48,7 +48,7 @@ def test_rendering_only_the_consumed_steps_gives_the_policy_the_same_observation
     assert r["distinct_agentview_images"] == 6
     assert r["same_images"] and r["same_states"]
     assert c["render_steps"] == 1 + 6 and e["render_steps"] == 10 + 24  # the last wait step + one per request
-    assert c["env_s"] < e["env_s"]
+    # (what the saved renders are worth in time: benchmarks/libero_throughput.py, not a timed test)
 
 
 class PandaDown:

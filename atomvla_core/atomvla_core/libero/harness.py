@@ -147,11 +147,12 @@ def run_episode(
     success = False
     t = 0
     for w in range(WAIT_STEPS):
-        gate.on = every or w == WAIT_STEPS - 1  # the last wait step's observation is the first request's
+        # the last wait step's observation is the first request's
+        gate.on = every or (w == WAIT_STEPS - 1 and policy.needs_images)
         t0 = time.perf_counter()
         obs, _, _, _ = env.step(list(DUMMY_ACTION))
         env_s += time.perf_counter() - t0
-        render_steps += int(every or w == WAIT_STEPS - 1)
+        render_steps += int(gate.on)
     while t < steps_budget:
         if not plan:
             element = policy_input(obs, prompt, image_size) if policy.needs_images else {"env": env, "prompt": prompt}
