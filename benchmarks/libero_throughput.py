@@ -5,8 +5,8 @@ goes (reset, env steps, policy). Runs in LIBERO's interpreter:
 
     PYTHONPATH=atomvla_core .venv/libero/bin/python benchmarks/libero_throughput.py [--episodes 2] [--suite libero_spatial]
 
-The policy is a deterministic sweep that asks for images at every re-plan (every 4 steps) and never
-succeeds, so every episode runs the suite's full step budget (spatial: 220 steps + 10 settling
+The policy is libero.policies.SweepPolicy: a deterministic sweep that asks for images at every
+re-plan (every 4 steps) and never succeeds, so every episode runs the suite's full step budget (spatial: 220 steps + 10 settling
 steps): the worst case, and the same length in both loops. The policy's own time is ~0 here;
 with a model add its inference time per request (55 requests per spatial episode). Prints, does
 not assert. No training runs beside it unless said.
@@ -20,29 +20,9 @@ import statistics
 import sys
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "atomvla_core"))
 os.environ.setdefault("MUJOCO_GL", "egl")
-
-
-class Sweep:
-    needs_images = True
-
-    def __init__(self) -> None:
-        self.calls = 0
-
-    def reset(self, env) -> None:
-        self.calls = 0
-
-    def infer(self, element: dict) -> np.ndarray:
-        assert element["observation/image"].shape == (224, 224, 3)
-        self.calls += 1
-        a = np.zeros((8, 7))
-        a[:, 0] = 0.3 * np.sin(0.3 * self.calls)
-        a[:, 1] = 0.3 * np.cos(0.3 * self.calls)
-        a[:, 6] = -1.0
-        return a
 
 
 def main() -> None:
@@ -54,6 +34,7 @@ def main() -> None:
     from libero.libero import benchmark
 
     from atomvla_core.libero.harness import make_env, run_episode
+    from atomvla_core.libero.policies import SweepPolicy
     from atomvla_core.libero.protocol import max_steps
 
     steps = 20 if a.quick else max_steps(a.suite)
@@ -70,7 +51,14 @@ def main() -> None:
         try:
             for i in range(n):
                 r = run_episode(
-                    env, suite.get_task_init_states(0)[i], Sweep(), steps, 4, 224, render_every_step=every, prompt="x"
+                    env,
+                    suite.get_task_init_states(0)[i],
+                    SweepPolicy(),
+                    steps,
+                    4,
+                    224,
+                    render_every_step=every,
+                    prompt="x",
                 )
                 walls.append(r["wall_s"])
                 parts.append(r)

@@ -12,27 +12,6 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-class Scripted:
-    """A deterministic Panda policy: sweeps the arm down and sideways, opening and closing the gripper,
-    so the observations change from one request to the next; counts its requests."""
-
-    needs_images = True
-
-    def __init__(self) -> None:
-        self.calls = 0
-
-    def reset(self, env) -> None:
-        self.calls = 0
-
-    def infer(self, element: dict) -> np.ndarray:
-        self.calls += 1
-        a = np.zeros((8, 7))
-        a[:, 1] = 0.4 * np.sin(self.calls)
-        a[:, 2] = -0.5
-        a[:, 6] = 1.0 if self.calls % 2 else -1.0
-        return a
-
-
 def resize_matches_openpi() -> bool:
     from openpi_client import image_tools
 
@@ -51,6 +30,7 @@ def episodes() -> dict:
     from libero.libero import benchmark
 
     from atomvla_core.libero.harness import make_env, run_episode
+    from atomvla_core.libero.policies import SweepPolicy
 
     suite = benchmark.get_benchmark_dict()["libero_spatial"]()
     init = suite.get_task_init_states(0)[0]
@@ -60,7 +40,7 @@ def episodes() -> dict:
     for mode in ("consumed", "every"):
         env = make_env(suite.get_task(0))
         try:
-            pol, seen = Scripted(), []
+            pol, seen = SweepPolicy(), []
             r = run_episode(env, init, pol, 24, 4, 224, render_every_step=(mode == "every"), consumed=seen, prompt="p")
             eef = [s["observation/state"][:3] for s in seen]
             runs[mode] = dict(

@@ -3,6 +3,9 @@
 ServerPolicy: any policy served with openpi's websocket protocol (`atomvla serve`, openpi's
 serve_policy.py), through openpi-client's own WebsocketClientPolicy, so the harness sends exactly
 what openpi's LIBERO client sends.
+SweepPolicy: a fixed, deterministic motion that reads the cameras at every re-plan and never
+solves a task: the harness's own checks and benchmarks/libero_throughput.py (full-length episodes).
+(The scripted expert is expert.py.)
 """
 
 from __future__ import annotations
@@ -62,3 +65,26 @@ class ServerPolicy:
         if not isinstance(out, dict) or "actions" not in out:
             raise ProtocolError(f"the policy server answered {type(out).__name__} without 'actions'")
         return check_actions(out["actions"])
+
+
+class SweepPolicy:
+    """Sweeps the arm down and sideways, opening and closing the gripper, so the observations change
+    from one request to the next; counts its requests."""
+
+    needs_images = True
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def reset(self, env: Any) -> None:
+        self.calls = 0
+
+    def infer(self, element: dict) -> np.ndarray:
+        if "observation/image" not in element:
+            raise ProtocolError("SweepPolicy reads the cameras: give it the protocol's request")
+        self.calls += 1
+        a = np.zeros((8, 7))
+        a[:, 1] = 0.4 * np.sin(self.calls)
+        a[:, 2] = -0.5
+        a[:, 6] = 1.0 if self.calls % 2 else -1.0
+        return a
