@@ -43,7 +43,7 @@ def test_registry_returns_independent_copies():
     a = get_policy_config("tiny")
     a.backbone.vlm_config["text_config"]["hidden_size"] = 1
     assert get_policy_config("tiny").backbone.hidden_size == 64
-    with pytest.raises(ValueError, match="unknown policy config 'nope'; known: demo, qwen3vl-4b, tiny"):
+    with pytest.raises(ValueError, match="unknown policy config 'nope'; known: demo, libero, qwen3vl-4b, tiny"):
         get_policy_config("nope")
 
 

@@ -107,3 +107,28 @@ def dataset_export(
     for i, line in enumerate(report.lines()):
         console.print(("[bold]" if i == 0 else "") + line, highlight=False, markup=False if i else True)
     raise typer.Exit(0 if not report.skipped else 1)
+
+
+@dataset_app.command("import-libero")
+def dataset_import_libero(
+    src: Path = typer.Argument(
+        ...,
+        help="A LIBERO demo file (<task>_demo.hdf5) or a folder of them (LIBERO's download, or libero.record's output).",
+    ),
+    out: Path = typer.Option(..., "--out", help="LeRobot v3 dataset folder to create (embodiment libero_panda)."),
+    crf: int = typer.Option(18, help="Video quality (lower = better, larger)."),
+    overwrite: bool = typer.Option(False, help="Replace an existing dataset folder."),
+    progress: bool = typer.Option(True, help="Show a progress bar."),
+) -> None:
+    """LIBERO's HDF5 demos -> one LeRobot v3 dataset for `train sft --config libero`: cameras image and
+    wrist_image turned upright, 8-D state (EEF position, axis-angle, fingers), 7-D OSC_POSE actions,
+    20 fps, subtasks from the recorder or the heuristic annotation (libero/subtasks.py)."""
+    from atomvla_core.data.libero_import import import_libero
+
+    try:
+        report = import_libero(src, out, overwrite=overwrite, progress=progress, crf=crf)
+    except (ValueError, OSError) as e:  # LiberoImportError, DatasetError, unreadable HDF5
+        raise UserError(str(e)) from None
+    typer.echo(
+        f"{report['episodes']} episodes ({report['frames']} frames) from {report['files']} files -> {report['out']}"
+    )

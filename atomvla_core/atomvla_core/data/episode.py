@@ -1,8 +1,9 @@
 """The in-memory episode every stage exchanges: extraction, datasets, SFT, world model, eval.
 
 Frame-level and already at the policy rate: frame t holds the synchronised camera images, the
-proprioceptive state s_t and the commanded action a_t, all in the 14-D order of
-atomvla_core.robot.JOINT_NAMES (arm radians, gripper 0..100).
+proprioceptive state s_t and the commanded action a_t, in the layout of the episode's embodiment
+(robot/embodiment.py): for the R1 Lite the 14-D order of atomvla_core.robot.JOINT_NAMES (arm
+radians, gripper 0..100), for LIBERO's Panda the 8-D EEF state and 7-D OSC_POSE action.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from atomvla_core.robot.embodiment import R1_LITE, get_embodiment
 from atomvla_core.subtasks.schema import Subtask
 
 CAMERA_NAMES = ("head", "wrist_left", "wrist_right")
@@ -21,18 +23,21 @@ class Episode:
     instruction: str
     fps: float
     timestamps: np.ndarray  # (T,) seconds since the episode start
-    state: np.ndarray  # (T, 14) measured joint state
-    action: np.ndarray  # (T, 14) commanded joint targets
+    state: np.ndarray  # (T, state_dim) measured state (R1 Lite: 14 joints)
+    action: np.ndarray  # (T, action_dim) commanded action (R1 Lite: 14 joint targets)
     images: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (T, H, W, 3) uint8
     subtasks: list[Subtask] = field(default_factory=list)
     success: bool | None = None
     meta: dict = field(default_factory=dict)
+    embodiment: str = R1_LITE.name
 
     def __post_init__(self) -> None:
         T = len(self.timestamps)
-        if self.state.shape != (T, 14) or self.action.shape != (T, 14):
+        e = get_embodiment(self.embodiment)
+        if self.state.shape != (T, e.state_dim) or self.action.shape != (T, e.action_dim):
             raise ValueError(
-                f"episode arrays disagree: {T} timestamps, state {self.state.shape}, action {self.action.shape}"
+                f"episode arrays disagree: {T} timestamps, state {self.state.shape}, action {self.action.shape} "
+                f"({e.name} has {e.state_dim}-D state and {e.action_dim}-D actions)"
             )
         for name, img in self.images.items():
             if img.ndim != 4 or img.shape[0] != T or img.shape[3] != 3 or img.dtype != np.uint8:

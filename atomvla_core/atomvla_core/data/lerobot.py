@@ -39,7 +39,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from atomvla_core.robot import JOINT_NAMES
+from atomvla_core.robot.embodiment import EMBODIMENTS, R1_LITE, get_embodiment
 from atomvla_core.subtasks.schema import Subtask
 
 from .episode import Episode
@@ -52,7 +52,7 @@ VIDEO_PATH = "videos/{video_key}/" + CHUNK_FILE_PATTERN + ".mp4"
 EPISODES_PATH = "meta/episodes/" + CHUNK_FILE_PATTERN + ".parquet"
 STATE_KEY = "observation.state"
 ACTION_KEY = "action"
-ROBOT_TYPE = "galaxea_r1_lite"
+ROBOT_TYPE = R1_LITE.name  # info.json robot_type: the embodiment (robot/embodiment.py)
 QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
 
 
@@ -275,7 +275,7 @@ class LeRobotDatasetWriter:
         self.fps = float(fps)
         self.cameras = tuple(cameras)
         self.video = video
-        self.robot_type = robot_type
+        self.robot_type = get_embodiment(robot_type).name
         self.chunks_size = chunks_size
         self.data_mb = data_files_size_in_mb
         self.video_mb = video_files_size_in_mb
@@ -297,6 +297,13 @@ class LeRobotDatasetWriter:
         """Episode (images in memory) or EpisodePlan (images streamed from the MCAP). Returns its index."""
         ep = self._adapt(episode)
         T = len(ep.timestamps)
+        emb = get_embodiment(self.robot_type)
+        ds, da = emb.state_dim, emb.action_dim
+        if ep.state.shape[1:] != (ds,) or ep.action.shape[1:] != (da,):
+            raise DatasetError(
+                f"{ep.source}: state {ep.state.shape} / action {ep.action.shape} do not fit the dataset's "
+                f"embodiment {emb.name} ({ds}-D state, {da}-D action)"
+            )
         if T == 0:
             raise DatasetError(f"{ep.source}: episode has no frames")
         idx = len(self.episode_rows)
@@ -333,8 +340,8 @@ class LeRobotDatasetWriter:
         index0 = self.total_frames
         table = pa.table(
             {
-                STATE_KEY: pa.FixedSizeListArray.from_arrays(pa.array(ep.state.astype(np.float32).ravel()), 14),
-                ACTION_KEY: pa.FixedSizeListArray.from_arrays(pa.array(ep.action.astype(np.float32).ravel()), 14),
+                STATE_KEY: pa.FixedSizeListArray.from_arrays(pa.array(ep.state.astype(np.float32).ravel()), ds),
+                ACTION_KEY: pa.FixedSizeListArray.from_arrays(pa.array(ep.action.astype(np.float32).ravel()), da),
                 "timestamp": pa.array(ep.timestamps.astype(np.float32)),
                 "frame_index": pa.array(np.arange(T, dtype=np.int64)),
                 "episode_index": pa.array(np.full(T, idx, dtype=np.int64)),
@@ -485,8 +492,11 @@ class LeRobotDatasetWriter:
         return self.root
 
     def info(self) -> dict:
-        vec = {"dtype": "float32", "shape": [14], "names": list(JOINT_NAMES)}
-        features: dict = {STATE_KEY: dict(vec), ACTION_KEY: dict(vec)}
+        emb = get_embodiment(self.robot_type)
+        features: dict = {
+            STATE_KEY: {"dtype": "float32", "shape": [emb.state_dim], "names": list(emb.state_names)},
+            ACTION_KEY: {"dtype": "float32", "shape": [emb.action_dim], "names": list(emb.action_names)},
+        }
         codec_name = {"libx264": "h264", "libx265": "hevc", "libsvtav1": "av1"}.get(self.video.codec, self.video.codec)
         for cam in self.cameras:
             h, w, c = self._video_shapes[cam]
@@ -551,7 +561,9 @@ def write_dataset(
     writer = None
     for ep in episodes:
         if writer is None:
-            writer = LeRobotDatasetWriter(root, fps or ep.fps, tuple(ep.images), video=video, overwrite=overwrite)
+            writer = LeRobotDatasetWriter(
+                root, fps or ep.fps, tuple(ep.images), video=video, robot_type=ep.embodiment, overwrite=overwrite
+            )
         writer.add_episode(ep)
     if writer is None:
         raise DatasetError("no episodes to write")
@@ -581,6 +593,9 @@ class LeRobotEpisodes(Sequence):
         if not version.startswith("v3"):
             raise DatasetError(f"{self.root}: codebase_version {version!r}; this reader reads v3.x datasets")
         self.fps = float(self.info["fps"])
+        robot = str(self.info.get("robot_type", ROBOT_TYPE))
+        # datasets written before embodiments existed (or by other tools) hold the R1 Lite's 14 joints
+        self.embodiment = robot if robot in EMBODIMENTS else ROBOT_TYPE
         feats = self.info["features"]
         all_cams = [camera_of(k) for k, v in feats.items() if v.get("dtype") == "video"]
         if cameras is not None:
@@ -670,6 +685,7 @@ class LeRobotEpisodes(Sequence):
                 "source": row.get("source", ""),
                 "provenance": provenance_from_row(row),
             },
+            embodiment=self.embodiment,
         )
 
     def _subtasks(self, row: dict, per_frame: np.ndarray | None) -> list[Subtask]:

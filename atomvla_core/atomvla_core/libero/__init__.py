@@ -8,6 +8,9 @@ interpreter:
   harness.py   the episode loop, run in .venv/libero (`python -m atomvla_core.libero`)
   policies.py  what the harness asks for actions: a policy server speaking openpi's protocol
   summary.py   per task / per suite success with Wilson intervals, the PRO table (main interpreter)
+  subtasks.py  LIBERO instructions as atomic subtasks, and the runtime tracker (both interpreters)
+  expert.py    the scripted pick-and-place expert (.venv/libero)
+  record.py    the expert's demos in LIBERO's HDF5 layout (`python -m atomvla_core.libero.record`)
 The CLI (`atomvla eval libero`, cli/eval_libero.py) starts the policy server when given a
 checkpoint, runs the harness in .venv/libero and writes the report. Nothing here imports torch.
 """

@@ -141,6 +141,7 @@ def run_episode(
     obs = env.set_init_state(init_state)
     policy.reset(env)
     prompt = str(env.language_instruction) if prompt is None else prompt
+    observe = getattr(policy, "observe", None)  # policies that track the subtask from executed actions
     plan: deque = deque()
     policy_s = env_s = 0.0
     render_steps = inferences = 0
@@ -166,6 +167,8 @@ def run_episode(
         if frame_sink is not None:
             frame_sink(camera_image(obs, CAMERA_OBSERVABLES[0], CAMERA_RESOLUTION))
         action = plan.popleft()
+        if observe is not None:
+            observe(action)
         render_next = every or (not plan and policy.needs_images)  # the next request reads this step's cameras
         gate.on = render_next
         t0 = time.perf_counter()

@@ -16,6 +16,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from .subtasks import SubtaskTracker
 from .protocol import ProtocolError, check_actions
 
 
@@ -43,6 +44,7 @@ class ServerPolicy:
                 time.sleep(0.5)
         self._client = WebsocketClientPolicy(host=f"{u.scheme}://{u.hostname}", port=u.port)
         self.metadata: dict[str, Any] = dict(self._client.get_server_metadata() or {})
+        self._tracker: SubtaskTracker | None = None
 
     @property
     def image_size(self) -> int | None:
@@ -54,10 +56,25 @@ class ServerPolicy:
             return size
         return None
 
+    @property
+    def wants_subtask(self) -> bool:
+        """An AtomVLA server conditioned on the subtask says so in its metadata (input_mode)."""
+        return self.metadata.get("input_mode") == "instruction_subtask"
+
     def reset(self, env: Any) -> None:
-        """A new episode (a server keeps no episode state)."""
+        """A new episode: the server keeps no episode state; the subtask tracker starts over."""
+        self._tracker = None
+
+    def observe(self, action: np.ndarray) -> None:
+        """The harness executed `action` (the tracker moves on from the pick once it has grasped)."""
+        if self._tracker is not None:
+            self._tracker.observe(action)
 
     def infer(self, element: dict) -> np.ndarray:
+        if self.wants_subtask:
+            if self._tracker is None:
+                self._tracker = SubtaskTracker(str(element.get("prompt", "")))
+            element = {**element, "subtask": self._tracker.current}
         try:
             out = self._client.infer(element)
         except Exception as e:  # openpi's client raises RuntimeError with the server's error text

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal
 
 from atomvla_core.data.episode import CAMERA_NAMES
+from atomvla_core.robot.embodiment import LIBERO_PANDA, R1_LITE, Embodiment, get_embodiment
 from atomvla_core.robot.spec import ACTION_DIM
 
 InputMode = Literal["image_only", "instruction", "instruction_subtask"]
@@ -142,8 +143,23 @@ class PolicyConfig:
     # What the head's chunk means: "absolute" joint targets, or "delta" (arm targets relative to
     # the state s_t the chunk was computed from; model/action_space.py).
     action_mode: str = "absolute"
+    # What the state and action vectors hold (robot/embodiment.py): the R1 Lite's 14 joints, or
+    # LIBERO's Panda (8-D EEF state, 7-D OSC_POSE actions).
+    embodiment: str = R1_LITE.name
+
+    @property
+    def spec(self) -> Embodiment:
+        return get_embodiment(self.embodiment)
 
     def __post_init__(self) -> None:
+        e = get_embodiment(self.embodiment)
+        if (self.head.state_dim, self.head.action_dim) != (e.state_dim, e.action_dim):
+            raise ValueError(
+                f"head.state_dim/action_dim {self.head.state_dim}/{self.head.action_dim} do not fit the embodiment "
+                f"{e.name} ({e.state_dim}/{e.action_dim})"
+            )
+        if self.action_mode == "delta" and not e.relative:
+            raise ValueError(f"action_mode delta: {e.name}'s actions have no dims relative to the state")
         if self.head.object_inputs and not self.object_probe:
             raise ValueError("head.object_inputs needs object_probe: the head is fed the probe's readout")
         if self.action_mode not in ("absolute", "delta"):
@@ -180,6 +196,7 @@ class PolicyConfig:
                 normalization=d.get("normalization", "mean_std"),
                 object_probe=bool(d.get("object_probe", False)),
                 action_mode=d.get("action_mode", "absolute"),
+                embodiment=d.get("embodiment", R1_LITE.name),
             )
         except (KeyError, TypeError) as e:
             raise ValueError(f"not a valid policy config ({e}); was it written by another version?") from e
@@ -295,6 +312,32 @@ def _demo() -> PolicyConfig:
     )
 
 
+def _libero() -> PolicyConfig:
+    """LIBERO's Panda (robot/embodiment.py): the demo's tiny backbone on both LIBERO cameras at
+    128x128 (the size `eval libero` then asks for), 16x16 patches without a merge (8x8 tokens a
+    camera: a LIBERO object at 128 px spans about one patch), and the demo's head with learned
+    positions on the 128 image tokens; chunks of 8 for the protocol's re-plan of 4."""
+    vlm = tiny_vlm_config()
+    vlm["vision_config"].update(hidden_size=64, intermediate_size=128, spatial_merge_size=1, patch_size=16)
+    e = LIBERO_PANDA
+    return PolicyConfig(
+        name="libero",
+        backbone=BackboneConfig(vlm_config=vlm, image_size=(128, 128), cameras=e.cameras),
+        head=ActionHeadConfig(
+            width=128,
+            depth=3,
+            num_heads=4,
+            chunk_size=8,
+            action_dim=e.action_dim,
+            state_dim=e.state_dim,
+            time_embed_dim=64,
+            context_positions=128,
+        ),
+        flow=FlowConfig(num_steps=10),
+        embodiment=e.name,
+    )
+
+
 def _qwen3vl_4b() -> PolicyConfig:
     return PolicyConfig(
         name="qwen3vl-4b",
@@ -304,7 +347,12 @@ def _qwen3vl_4b() -> PolicyConfig:
     )
 
 
-POLICY_CONFIGS: dict[str, Callable[[], PolicyConfig]] = {"tiny": _tiny, "demo": _demo, "qwen3vl-4b": _qwen3vl_4b}
+POLICY_CONFIGS: dict[str, Callable[[], PolicyConfig]] = {
+    "tiny": _tiny,
+    "demo": _demo,
+    "libero": _libero,
+    "qwen3vl-4b": _qwen3vl_4b,
+}
 
 
 def get_policy_config(name: str) -> PolicyConfig:

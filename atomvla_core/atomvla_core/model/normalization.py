@@ -1,9 +1,12 @@
 """Per-dimension normalisation of state and action (robot units <-> the units the head works in).
 
-x_norm = (x - offset) / scale. Arm joints: mean/std or the 1st/99th percentiles mapped to -1..1,
-fitted on the training data. Grippers always use the fixed vendor range 0..100 -> -1..1, so an
-episode set where a gripper never moved still normalises sensibly; unnormalised gripper outputs
-are clipped to 0..100. Stored in the checkpoint as normalization.json.
+x_norm = (x - offset) / scale, per dimension of the embodiment's state and action
+(robot/embodiment.py). Free dimensions (the R1 Lite's arm joints, every Panda state): mean/std or
+the 1st/99th percentiles mapped to -1..1, fitted on the training data. Dimensions with a fixed
+range (the grippers' commands: R1 Lite 0..100, Panda -1..1) map that range to -1..1, so an episode
+set where a gripper never moved still normalises sensibly; unnormalised outputs are clipped to it.
+Stored in the checkpoint as normalization.json (with its embodiment; files without one are the
+R1 Lite's).
 """
 
 from __future__ import annotations
@@ -15,13 +18,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from atomvla_core.robot.spec import ACTION_DIM, GRIPPER_CLOSED, GRIPPER_INDICES, GRIPPER_OPEN
+from atomvla_core.robot.embodiment import R1_LITE, Embodiment, get_embodiment
 
 NORMALIZATION_FILE = "normalization.json"
 _MIN_SCALE = 1e-3  # a joint that never moved is not blown up by 1/std
 
 
-def _stats(x: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
+def _fix(offset: np.ndarray, scale: np.ndarray, fixed: dict[int, tuple[float, float]]) -> None:
+    for i, (lo, hi) in fixed.items():
+        offset[i], scale[i] = (hi + lo) / 2, (hi - lo) / 2
+
+
+def _stats(x: np.ndarray, kind: str, fixed: dict[int, tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
     if kind == "mean_std":
         offset, scale = x.mean(axis=0), x.std(axis=0)
     elif kind == "quantile":
@@ -30,9 +38,7 @@ def _stats(x: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
     else:
         raise ValueError(f"normalization must be 'mean_std' or 'quantile', got {kind!r}")
     offset, scale = offset.astype(np.float64), np.maximum(scale, _MIN_SCALE).astype(np.float64)
-    gi = list(GRIPPER_INDICES)
-    offset[gi] = (GRIPPER_OPEN + GRIPPER_CLOSED) / 2
-    scale[gi] = (GRIPPER_OPEN - GRIPPER_CLOSED) / 2
+    _fix(offset, scale, fixed)
     return offset, scale
 
 
@@ -43,20 +49,36 @@ class Normalizer:
     state_scale: np.ndarray
     action_offset: np.ndarray
     action_scale: np.ndarray
+    embodiment: str = R1_LITE.name
+
+    @property
+    def spec(self) -> Embodiment:
+        return get_embodiment(self.embodiment)
 
     @classmethod
-    def fit(cls, states: np.ndarray, actions: np.ndarray, kind: str = "mean_std") -> "Normalizer":
+    def fit(
+        cls, states: np.ndarray, actions: np.ndarray, kind: str = "mean_std", embodiment: str = R1_LITE.name
+    ) -> "Normalizer":
+        e = get_embodiment(embodiment)
         states, actions = np.asarray(states, np.float64), np.asarray(actions, np.float64)
-        if states.ndim != 2 or states.shape[1] != ACTION_DIM or actions.shape[1:] != (ACTION_DIM,) or not len(states):
-            raise ValueError(f"fit needs (M, {ACTION_DIM}) states and actions, got {states.shape} and {actions.shape}")
-        so, ss = _stats(states, kind)
-        ao, as_ = _stats(actions, kind)
-        return cls(kind, so, ss, ao, as_)
+        if (
+            states.ndim != 2
+            or states.shape[1] != e.state_dim
+            or actions.shape[1:] != (e.action_dim,)
+            or not len(states)
+        ):
+            raise ValueError(
+                f"fit needs (M, {e.state_dim}) states and (M, {e.action_dim}) actions for {e.name}, "
+                f"got {states.shape} and {actions.shape}"
+            )
+        so, ss = _stats(states, kind, e.fixed_state)
+        ao, as_ = _stats(actions, kind, e.fixed_action)
+        return cls(kind, so, ss, ao, as_, e.name)
 
     @classmethod
-    def default(cls) -> "Normalizer":
-        """No statistics yet: arms pass through, grippers 0..100 -> -1..1 (fresh, untrained policies)."""
-        return cls("mean_std", *_default_arrays())
+    def default(cls, embodiment: str = R1_LITE.name) -> "Normalizer":
+        """No statistics yet: free dims pass through, fixed ranges -> -1..1 (fresh, untrained policies)."""
+        return cls("mean_std", *_default_arrays(get_embodiment(embodiment)), embodiment)
 
     # -- conversions (numpy or torch in, same kind out)
     def normalize_state(self, x):
@@ -67,11 +89,11 @@ class Normalizer:
 
     def unnormalize_action(self, a):
         out = _apply(a, self.action_offset, self.action_scale, forward=False)
-        gi = list(GRIPPER_INDICES)
-        if isinstance(out, torch.Tensor):
-            out[..., gi] = out[..., gi].clamp(GRIPPER_CLOSED, GRIPPER_OPEN)
-        else:
-            out[..., gi] = np.clip(out[..., gi], GRIPPER_CLOSED, GRIPPER_OPEN)
+        for i, (lo, hi) in self.spec.fixed_action.items():
+            if isinstance(out, torch.Tensor):
+                out[..., i] = out[..., i].clamp(lo, hi)
+            else:
+                out[..., i] = np.clip(out[..., i], lo, hi)
         return out
 
     # -- persistence (JSON floats round-trip float64 exactly)
@@ -80,7 +102,8 @@ class Normalizer:
             "kind": self.kind,
             "state": {"offset": self.state_offset.tolist(), "scale": self.state_scale.tolist()},
             "action": {"offset": self.action_offset.tolist(), "scale": self.action_scale.tolist()},
-            "gripper_indices": list(GRIPPER_INDICES),
+            "embodiment": self.embodiment,
+            "fixed_action": {str(i): list(r) for i, r in self.spec.fixed_action.items()},
         }
 
     @classmethod
@@ -92,10 +115,17 @@ class Normalizer:
             arr(d["state"]["scale"]),
             arr(d["action"]["offset"]),
             arr(d["action"]["scale"]),
+            str(d.get("embodiment", R1_LITE.name)),
         )
-        for name in ("state_offset", "state_scale", "action_offset", "action_scale"):
-            if getattr(n, name).shape != (ACTION_DIM,):
-                raise ValueError(f"normalization {name}: expected {ACTION_DIM} values, got {getattr(n, name).shape}")
+        e = n.spec
+        for name, dim in (("state_offset", e.state_dim), ("state_scale", e.state_dim)) + (
+            ("action_offset", e.action_dim),
+            ("action_scale", e.action_dim),
+        ):
+            if getattr(n, name).shape != (dim,):
+                raise ValueError(
+                    f"normalization {name}: expected {dim} values for {e.name}, got {getattr(n, name).shape}"
+                )
         if np.any(n.state_scale <= 0) or np.any(n.action_scale <= 0):
             raise ValueError("normalization scales must be > 0")
         return n
@@ -111,11 +141,12 @@ class Normalizer:
         return cls.from_json(json.loads(path.read_text()))
 
 
-def _default_arrays() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    offset, scale = np.zeros(ACTION_DIM), np.ones(ACTION_DIM)
-    gi = list(GRIPPER_INDICES)
-    offset[gi], scale[gi] = (GRIPPER_OPEN + GRIPPER_CLOSED) / 2, (GRIPPER_OPEN - GRIPPER_CLOSED) / 2
-    return offset, scale, offset.copy(), scale.copy()
+def _default_arrays(e: Embodiment) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    so, ss = np.zeros(e.state_dim), np.ones(e.state_dim)
+    ao, as_ = np.zeros(e.action_dim), np.ones(e.action_dim)
+    _fix(so, ss, e.fixed_state)
+    _fix(ao, as_, e.fixed_action)
+    return so, ss, ao, as_
 
 
 def _apply(x, offset: np.ndarray, scale: np.ndarray, forward: bool):

@@ -25,7 +25,6 @@ from atomvla_core.model.flow import EulerSampler, Sampler, SampleResult, Velocit
 from atomvla_core.model.normalization import Normalizer
 from atomvla_core.model.object_probe import ObjectProbe
 from atomvla_core.model.processor import PolicyProcessor
-from atomvla_core.robot.spec import ACTION_DIM
 
 
 @dataclass
@@ -75,7 +74,11 @@ class AtomVLAPolicy(nn.Module):
         self.processor = processor
         self.backbone = backbone
         self.head = head
-        self.normalizer = normalizer or Normalizer.default()
+        self.normalizer = normalizer or Normalizer.default(config.embodiment)
+        if self.normalizer.embodiment != config.embodiment:
+            raise ValueError(
+                f"the normalization statistics are for {self.normalizer.embodiment}, the policy for {config.embodiment}"
+            )
         # wording -> the trained wording of the plan it names, at inference (load_policy sets it
         # from the checkpoint's record; subtasks.known_plans.InstructionMap); None: as given
         self.instruction_map: Callable[[str], str] | None = None
@@ -163,7 +166,7 @@ class AtomVLAPolicy(nn.Module):
         subtasks: Sequence[str],
     ) -> PolicyContext:
         """Robot-unit observations -> cached backbone features (run the backbone once per observation)."""
-        states = np.asarray(states, dtype=np.float64).reshape(-1, ACTION_DIM)
+        states = np.asarray(states, dtype=np.float64).reshape(-1, self.config.head.state_dim)
         if len(states) != len(images):
             raise ValueError(f"{len(images)} image sets but {len(states)} states")
         state_n = torch.as_tensor(self.normalizer.normalize_state(states), dtype=torch.float32)
@@ -293,7 +296,7 @@ class AtomVLAPolicy(nn.Module):
             out = self.sample(ctx.repeat(k) if k > 1 else ctx, num_steps=num_steps, noise=noise, generator=gen)
             actions = out.actions.reshape(B, k, *out.actions.shape[1:]).mean(dim=1)
             chunks = self.normalizer.unnormalize_action(actions.double().cpu().numpy())
-            states = np.asarray(states, dtype=np.float64).reshape(-1, ACTION_DIM)
+            states = np.asarray(states, dtype=np.float64).reshape(-1, self.config.head.state_dim)
             return from_model_actions(chunks, states, self.config.action_mode)
         finally:
             self.train(was_training)

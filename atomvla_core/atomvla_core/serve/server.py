@@ -140,20 +140,25 @@ class PolicyServer:
 def checkpoint_server(checkpoint, host: str = "127.0.0.1", port: int = 8000, device: str = "cpu") -> PolicyServer:
     """A PolicyServer for an AtomVLA checkpoint, with metadata describing what it expects."""
     from atomvla_core.eval.policies import load_checkpoint
-    from atomvla_core.robot import ACTION_DIM
+    from atomvla_core.robot.embodiment import LIBERO_PANDA
+
+    from .protocol import IMAGE_PREFIX, LIBERO_IMAGE_KEYS
 
     policy = load_checkpoint(checkpoint, device=device)
     cfg = policy.config
     cameras = tuple(cfg.backbone.cameras)
+    libero = cfg.embodiment == LIBERO_PANDA.name
     meta = {
         "server": "atomvla",
         "checkpoint": str(checkpoint),
         "cameras": list(cameras),
-        "state_dim": ACTION_DIM,
+        "state_dim": int(cfg.head.state_dim),
         "action_dim": int(cfg.head.action_dim),
         "action_horizon": int(cfg.head.chunk_size),
-        "image_keys": [f"observation/images/{c}" for c in cameras],
+        "image_keys": list(LIBERO_IMAGE_KEYS[: len(cameras)]) if libero else [IMAGE_PREFIX + c for c in cameras],
         "image_size": [int(x) for x in cfg.backbone.image_size],  # (height, width) the model reads
-        "embodiment": "galaxea_r1_lite",
+        "embodiment": cfg.embodiment,
+        # instruction_subtask: send the current atomic subtask as "subtask" (the LIBERO harness does)
+        "input_mode": cfg.backbone.input_mode,
     }
-    return PolicyServer(policy, cameras, ACTION_DIM, meta, host, port)
+    return PolicyServer(policy, cameras, int(cfg.head.state_dim), meta, host, port)

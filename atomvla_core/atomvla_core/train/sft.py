@@ -261,9 +261,18 @@ def _train(
             else "--object-loss needs a policy config with object_probe (train sft --object-loss W sets it)"
         )
     mode = (policy.config if resume else policy_config).action_mode
+    embodiment = (policy.config if resume else policy_config).embodiment
+    other = sorted({ep.embodiment for ep in episodes} - {embodiment})
+    if other:
+        raise ValueError(
+            f"the dataset's episodes are for {', '.join(other)}, the policy config for {embodiment}: "
+            "choose the config of the dataset's embodiment (e.g. --config libero for LIBERO demos)"
+        )
     dataset = EpisodeSampleDataset(episodes, head.chunk_size, bb.cameras, object_targets=has_probe, action_mode=mode)
     if not resume:
-        normalizer = Normalizer.fit(*dataset.states_and_actions(), kind=policy_config.normalization)
+        normalizer = Normalizer.fit(
+            *dataset.states_and_actions(), kind=policy_config.normalization, embodiment=policy_config.embodiment
+        )
         with torch.device(device):
             policy = AtomVLAPolicy.build(policy_config, normalizer=normalizer)
         if cfg.init_from:
