@@ -119,3 +119,77 @@ def test_the_scripted_expert_solves_a_spatial_and_an_object_task_through_the_cli
         assert ep["success"], ep
         assert ep["render_steps"] == 0  # the expert reads the sim, never the cameras
         assert json.loads((out / "run.json").read_text())["policy"] == "expert"
+
+
+class GraspingPanda(PandaDown):
+    """Closes the gripper from its first answer on and records the subtask each request carried."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.subtasks: list[str] = []
+
+    def predict_chunk(self, images, state, instruction, subtask="", *, seed=None, num_steps=None):
+        self.subtasks.append(subtask)
+        a = super().predict_chunk(images, state, instruction, subtask, seed=seed, num_steps=num_steps)
+        a[:, 6] = 1.0
+        return a
+
+
+def test_a_subtask_conditioned_server_is_sent_the_tracked_subtask(tmp_path):
+    from atomvla_core.libero.subtasks import GRASP_STEPS
+
+    pol = GraspingPanda()
+    meta = {"server": "test", "image_size": [96, 96], "action_horizon": 8, "input_mode": "instruction_subtask"}
+    srv = PolicyServer(pol, ("agentview", "wrist"), 8, meta, port=0)
+    srv.start()
+    try:
+        run = _eval(
+            tmp_path / "ev",
+            *("--server", f"ws://127.0.0.1:{srv.port}", "--suite", "libero_object", "--tasks", "0"),
+            *("--trials", "1", "--max-steps", "16", "--videos", "0"),
+        )
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    finally:
+        srv.stop()
+    # 4 requests of 4 executed closing actions: the pick subtask until GRASP_STEPS closes were executed
+    switch = GRASP_STEPS // 4
+    assert pol.subtasks == ["pick up the alphabet soup"] * switch + ["place the alphabet soup in the basket"] * (
+        4 - switch
+    )
+
+
+def test_recorded_expert_demos_import_as_a_panda_dataset_and_the_recorder_resumes(tmp_path):
+    """One expert demo on a training layout (seed 3), in LIBERO's HDF5 layout, imported for SFT."""
+    rec = [str(LIBERO_PY), "-m", "atomvla_core.libero.record", "--suite", "libero_object", "--tasks", "0"]
+    args = ["--seeds", "3", "--out", str(tmp_path / "demos"), "--no-progress"]
+    first = subprocess.run(rec + args, env=_libero_env(), capture_output=True, text=True, timeout=600, check=False)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert json.loads(first.stdout.splitlines()[-1])["recorded"] == 1
+    again = subprocess.run(rec + args, env=_libero_env(), capture_output=True, text=True, timeout=600, check=False)
+    assert json.loads(again.stdout.splitlines()[-1]) == {
+        "task": "pick_up_the_alphabet_soup_and_place_it_in_the_basket",
+        "recorded": 0,
+        "failed": 0,
+        "skipped": 1,
+    }
+    test = subprocess.run(
+        [str(LIBERO_PY), "-m", "atomvla_core.libero.record", "--suite", "libero_object", "--seeds", "5000", "--out", "x"],
+        env=_libero_env(),
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert test.returncode == 2 and "training layouts use seeds 0..999" in test.stderr
+    from atomvla_core.data.lerobot import read_dataset
+    from atomvla_core.data.libero_import import import_libero
+
+    import_libero(tmp_path / "demos", tmp_path / "ds", progress=False)
+    (ep,) = list(read_dataset(tmp_path / "ds"))
+    assert ep.embodiment == "libero_panda" and ep.instruction == "pick up the alphabet soup and place it in the basket"
+    assert [s.instruction for s in ep.subtasks] == ["pick up the alphabet soup", "place the alphabet soup in the basket"]
+    assert 0 < ep.subtasks[1].start_frame < len(ep) - 1
+    assert ep.images["image"].shape[1:] == (128, 128, 3) and ep.meta["provenance"]["seed"] == 3
+    assert np.all(np.abs(ep.action) <= 1.0)  # OSC_POSE's range (the expert pre-shapes the fingers: -1..1, not only the ends)
+    closed = np.flatnonzero(ep.action[:, 6] > 0)
+    assert len(closed) > 0 and ep.state[closed[-1], 2] > ep.state[closed[0], 2] + 0.05  # it lifted what it grasped
