@@ -32,10 +32,30 @@ def test_allowed_overlap_and_low_seeds_are_warnings():
     assert check_eval_seeds(TRAINED, range(1010, 1030)) == []  # held out and untouched: silent
 
 
-def test_teleop_only_or_unrecorded_training_data_cannot_refuse():
+def test_teleop_only_data_cannot_refuse_but_an_unrecorded_checkpoint_is_refused_unless_allowed():
     assert check_eval_seeds({"episodes": 3, "sources": ["teleop"]}, range(1000, 1003)) == []
-    w = check_eval_seeds(None, range(1000, 1003))
+    with pytest.raises(EvalInputError, match="records no training data.*--allow-train-seeds"):
+        check_eval_seeds(None, range(1000, 1003))
+    w = check_eval_seeds(None, range(1000, 1003), allow_train_seeds=True)
     assert len(w) == 1 and "records no training data" in w[0]
+
+
+def test_an_ancestors_seeds_are_refused_too():
+    from atomvla_core.data.provenance import with_lineage
+
+    sft = {"episodes": 4, "seeds": [0, 1, 2, 3]}
+    wm = {"episodes": 2, "seeds": [1200, 1201]}  # a world model trained on layouts in the dev range
+    grpo = with_lineage(with_lineage({"episodes": 2, "seeds": [5]}, sft, "ck/sft", "grpo --init"), wm, "wm", "grpo --world-model")
+    assert grpo["lineage_seeds"] == [0, 1, 2, 3, 5, 1200, 1201]
+    assert [a["role"] for a in grpo["ancestors"]] == ["grpo --init", "grpo --world-model"]
+    with pytest.raises(EvalInputError, match="1200-1201"):
+        check_eval_seeds(grpo, range(1195, 1205))
+    assert check_eval_seeds(grpo, range(1300, 1310)) == []
+    # a chain: the grandchild still knows the grandparent's seeds, and an unrecorded ancestor is named
+    child = with_lineage({"episodes": 1, "seeds": [9]}, grpo, "ck/grpo", "sft --init")
+    assert {0, 1200, 9} <= set(child["lineage_seeds"]) and len(child["ancestors"]) == 3
+    orphan = with_lineage({"episodes": 1}, None, "old/ck", "sft --init")
+    assert orphan["ancestors"] == [{"path": "old/ck", "role": "sft --init", "recorded": False}]
 
 
 @pytest.fixture(scope="module")

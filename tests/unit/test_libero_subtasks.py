@@ -156,3 +156,115 @@ def test_import_libero_says_what_is_missing(tmp_path):
         g.create_group("obs").create_dataset("gripper_states", data=np.zeros((4, 2)))
     with pytest.raises(LiberoImportError, match="neither ee_states nor ee_pos"):
         list(read_libero_hdf5(tmp_path))
+
+
+# ---- the LeRobot-format LIBERO datasets users download (v2.1 with PNG images, v3.0 with videos)
+def _libero_frames(T: int, seed: int):
+    rng = np.random.default_rng(seed)
+    action = np.zeros((T, 7))
+    action[:, :6] = rng.uniform(-1, 1, (T, 6))
+    action[:, 6] = np.where(np.arange(T) >= 4, 1.0, -1.0)
+    return rng.normal(size=(T, 8)), action
+
+
+def test_import_libero_reads_a_lerobot_v21_dataset_with_png_images(tmp_path):
+    import io
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    from atomvla_core.data.lerobot import read_dataset
+    from atomvla_core.data.libero_import import import_libero
+
+    root = tmp_path / "libero_v21"
+    (root / "meta").mkdir(parents=True)
+    (root / "data" / "chunk-000").mkdir(parents=True)
+    img = {"dtype": "image", "shape": [16, 16, 3], "names": ["height", "width", "channel"]}
+    info = {
+        "codebase_version": "v2.1",
+        "robot_type": "panda",
+        "fps": 10,
+        "chunks_size": 1000,
+        "data_path": "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+        "features": {
+            "observation.images.image": img,
+            "observation.images.wrist_image": img,
+            "observation.state": {"dtype": "float32", "shape": [8]},
+            "action": {"dtype": "float32", "shape": [7]},
+        },
+    }
+    (root / "meta" / "info.json").write_text(json.dumps(info))
+    (root / "meta" / "tasks.jsonl").write_text(
+        json.dumps({"task_index": 0, "task": "pick up the ketchup and place it in the basket"}) + "\n"
+    )
+    T = 6 + GRASP_STEPS
+
+    def png(v: int) -> dict:
+        buf = io.BytesIO()
+        Image.fromarray(np.full((16, 16, 3), v, np.uint8)).save(buf, format="PNG")
+        return {"bytes": buf.getvalue(), "path": None}
+
+    states = {}
+    for e in range(2):
+        state, action = _libero_frames(T, e)
+        states[e] = state
+        pq.write_table(
+            pa.table(
+                {
+                    "observation.images.image": [png(10 * t) for t in range(T)],
+                    "observation.images.wrist_image": [png(200) for _ in range(T)],
+                    "observation.state": state.astype(np.float32).tolist(),
+                    "action": action.astype(np.float32).tolist(),
+                    "timestamp": (np.arange(T) / 10).astype(np.float32),
+                    "frame_index": np.arange(T)[::-1].copy(),  # out of order on disk: the reader sorts
+                    "episode_index": np.full(T, e),
+                    "index": np.arange(T) + e * T,
+                    "task_index": np.zeros(T, np.int64),
+                }
+            ),
+            root / "data" / "chunk-000" / f"episode_{e:06d}.parquet",
+        )
+    report = import_libero(root, tmp_path / "ds", progress=False)
+    assert report["episodes"] == 2
+    back = read_dataset(tmp_path / "ds")
+    ep = back[1]
+    assert ep.embodiment == "libero_panda" and ep.fps == 10.0 and len(ep) == T
+    np.testing.assert_allclose(ep.state, states[1][::-1], atol=1e-6)  # frame_index order
+    assert [s.instruction for s in ep.subtasks] == ["pick up the ketchup", "place the ketchup in the basket"]
+    assert abs(int(ep.images["wrist_image"][0].mean()) - 200) <= 3  # video round trip
+
+
+def test_import_libero_reads_a_lerobot_v30_dataset_with_videos_and_image2(tmp_path):
+    from atomvla_core.data.episode import Episode
+    from atomvla_core.data.lerobot import read_dataset, write_dataset
+    from atomvla_core.data.libero_import import import_libero
+
+    T = 12
+    eps = []
+    for e in range(2):
+        state, action = _libero_frames(T, e)
+        frames = np.zeros((T, 32, 32, 3), np.uint8)
+        frames[:, :16] = 255  # upright already: the top half bright stays on top
+        eps.append(
+            Episode(
+                "pick up the milk and place it in the basket",
+                10.0,
+                np.arange(T) / 10,
+                state,
+                action,
+                images={"image": frames, "image2": np.zeros_like(frames)},
+                embodiment="libero_panda",
+            )
+        )
+    write_dataset(tmp_path / "hf", eps)  # the v3.0 layout, with HuggingFace's camera names
+    info_path = tmp_path / "hf" / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["robot_type"] = "panda"
+    info_path.write_text(json.dumps(info))
+    import_libero(tmp_path / "hf", tmp_path / "ds", progress=False)
+    back = read_dataset(tmp_path / "ds")
+    assert len(back) == 2 and set(back[0].images) == {"image", "wrist_image"}
+    top, bottom = back[0].images["image"][0, :12].mean(), back[0].images["image"][0, 20:].mean()
+    assert top > 200 and bottom < 50
+    np.testing.assert_allclose(back[1].action, eps[1].action, atol=1e-6)

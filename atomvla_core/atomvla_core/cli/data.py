@@ -113,16 +113,18 @@ def dataset_export(
 def dataset_import_libero(
     src: Path = typer.Argument(
         ...,
-        help="A LIBERO demo file (<task>_demo.hdf5) or a folder of them (LIBERO's download, or libero.record's output).",
+        help="LIBERO demos: a <task>_demo.hdf5 file or a folder of them (LIBERO's download, or libero.record's "
+        "output), or a LeRobot-format LIBERO dataset folder (v2.1 or v3.0).",
     ),
     out: Path = typer.Option(..., "--out", help="LeRobot v3 dataset folder to create (embodiment libero_panda)."),
     crf: int = typer.Option(18, help="Video quality (lower = better, larger)."),
     overwrite: bool = typer.Option(False, help="Replace an existing dataset folder."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
 ) -> None:
-    """LIBERO's HDF5 demos -> one LeRobot v3 dataset for `train sft --config libero`: cameras image and
-    wrist_image turned upright, 8-D state (EEF position, axis-angle, fingers), 7-D OSC_POSE actions,
-    20 fps, subtasks from the recorder or the heuristic annotation (libero/subtasks.py)."""
+    """LIBERO demos -> one LeRobot v3 dataset for `train sft --config libero`: cameras image and
+    wrist_image upright, 8-D state (EEF position, axis-angle, fingers), 7-D OSC_POSE actions (HDF5:
+    20 fps; LeRobot sets keep theirs), subtasks from the recorder or the heuristic annotation
+    (libero/subtasks.py)."""
     from atomvla_core.data.libero_import import import_libero
 
     try:

@@ -27,7 +27,9 @@ def eval_sim_cmd(
         help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py).",
     ),
     allow_train_seeds: bool = typer.Option(
-        False, help="Evaluate even on layout seeds the checkpoint records as training data."
+        False,
+        help="Evaluate even on layout seeds the checkpoint (or an ancestor) records as training data, "
+        "or a checkpoint that records no training data.",
     ),
     oracle_chunk_size: int = typer.Option(10, min=1, help="--policy oracle: steps per chunk."),
     task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),

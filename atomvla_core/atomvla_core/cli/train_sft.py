@@ -254,15 +254,13 @@ def run_sft(
         from atomvla_core.train.datasets import load_dataset_episodes
 
         episodes = load_dataset_episodes(dataset, cams, image_size=hw, progress=cfg.progress, stream=cfg.stream)
-    result = train_sft(
-        policy_config,
-        episodes,
-        out,
-        cfg,
-        resume=resume,
-        overwrite=overwrite,
-        provenance=training_data(episodes, dataset),
-    )
+    record = training_data(episodes, dataset)
+    if cfg.init_from:  # the warm start's training data (and its ancestors') carries over
+        from atomvla_core.data.provenance import with_lineage
+        from atomvla_core.model.checkpoint import read_training_data
+
+        record = with_lineage(record, read_training_data(cfg.init_from), cfg.init_from, "sft --init")
+    result = train_sft(policy_config, episodes, out, cfg, resume=resume, overwrite=overwrite, provenance=record)
     if not result.losses:
         return result, f"sft: {out} is already at step {result.end_step}; nothing trained"
     frames = sum(len(e) for e in episodes)

@@ -717,34 +717,37 @@ class LeRobotEpisodes(Sequence):
         )
 
     def _frames(self, row: dict, cam: str, T: int) -> np.ndarray:
-        import av
-
         key = video_key(cam)
-        path = self.root / self.info.get("video_path", VIDEO_PATH).format(
-            video_key=key, chunk_index=row[f"videos/{key}/chunk_index"], file_index=row[f"videos/{key}/file_index"]
-        )
-        t0 = float(row[f"videos/{key}/from_timestamp"])
-        half = 0.5 / self.fps
+        path = self._video_path(row, key)
         h, w, _ = self.info["features"][key]["shape"]
-        out = np.empty((T, h, w, 3), dtype=np.uint8)
-        n = 0
-        with av.open(str(path)) as c:
-            s = c.streams.video[0]
-            s.thread_type = "AUTO"
-            c.seek(max(0, int((t0 - half) / s.time_base)), stream=s, backward=True, any_frame=False)
-            for f in c.decode(s):
-                t = float(f.pts * s.time_base)
-                if t < t0 - half:
-                    continue
-                if n >= T:
-                    break
-                out[n] = f.to_ndarray(format="rgb24")
-                n += 1
-        if n != T:
-            raise DatasetError(
-                f"{path}: decoded {n} frames for episode {row['episode_index']} (expected {T} from {t0:.3f} s)"
-            )
-        return out
+        try:
+            return decode_video_frames(path, float(row[f"videos/{key}/from_timestamp"]), self.fps, T, (h, w))
+        except DatasetError as e:
+            raise DatasetError(f"{e} (episode {row['episode_index']})") from None
+
+
+def decode_video_frames(path: Path, t0: float, fps: float, T: int, hw: tuple[int, int]) -> np.ndarray:
+    """T frames of the video at `path` from time t0 (s), as (T, H, W, 3) uint8."""
+    import av
+
+    half = 0.5 / fps
+    out = np.empty((T, *hw, 3), dtype=np.uint8)
+    n = 0
+    with av.open(str(path)) as c:
+        s = c.streams.video[0]
+        s.thread_type = "AUTO"
+        c.seek(max(0, int((t0 - half) / s.time_base)), stream=s, backward=True, any_frame=False)
+        for f in c.decode(s):
+            t = float(f.pts * s.time_base)
+            if t < t0 - half:
+                continue
+            if n >= T:
+                break
+            out[n] = f.to_ndarray(format="rgb24")
+            n += 1
+    if n != T:
+        raise DatasetError(f"{path}: decoded {n} frames (expected {T} from {t0:.3f} s)")
+    return out
 
 
 def read_dataset(

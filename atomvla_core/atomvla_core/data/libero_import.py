@@ -1,6 +1,7 @@
 """LIBERO demonstrations -> `Episode`s for the libero_panda embodiment (`atomvla dataset import-libero`).
 
-Reads LIBERO's original HDF5 layout, one file per task (what LIBERO's download script fetches,
+Two forms: the LeRobot-format LIBERO datasets (v2.1 and v3.0, read_libero_lerobot below), and
+LIBERO's original HDF5 layout, one file per task (what LIBERO's download script fetches,
 and what `python -m atomvla_core.libero.record` writes from the scripted expert):
 
     data (attrs: problem_info JSON with language_instruction)
@@ -138,11 +139,147 @@ def read_libero_hdf5(src: Path, cameras: bool = True) -> Iterator[Episode]:
                 )
 
 
+# ---------------------------------------------------------------- LeRobot-format LIBERO datasets
+# The conversions users download (HuggingFace's LIBERO sets, v2.1 and v3.0): 8-D observation.state,
+# 7-D action, the agent view as observation.images.image and the wrist as .wrist_image or .image2,
+# already upright; stored as videos (mp4) or as PNG images in the parquet files. openpi's own
+# conversion names them image / wrist_image / state / actions; both are read.
+_CAMERA_KEYS = {
+    "image": ("observation.images.image", "image"),
+    "wrist_image": ("observation.images.wrist_image", "observation.images.image2", "wrist_image"),
+}
+_STATE_KEYS = ("observation.state", "state")
+_ACTION_KEYS = ("action", "actions")
+
+
+def is_lerobot_dataset(src: Path) -> bool:
+    return (Path(src) / "meta" / "info.json").is_file()
+
+
+def _pick(names, options: tuple[str, ...], what: str, root: Path) -> str:
+    for k in options:
+        if k in names:
+            return k
+    raise LiberoImportError(f"{root}: no {what} feature (looked for {', '.join(options)}; it has {sorted(names)})")
+
+
+def _tasks(root: Path, version: str) -> dict[int, str]:
+    from .lerobot import _read_indexed_table
+
+    if (root / "meta" / "tasks.parquet").is_file():  # v3
+        return _read_indexed_table(root / "meta" / "tasks.parquet", "task", "task_index")
+    path = root / "meta" / "tasks.jsonl"  # v2.x
+    if not path.is_file():
+        raise LiberoImportError(f"{root}: no meta/tasks.parquet or meta/tasks.jsonl ({version})")
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return {int(r["task_index"]): str(r["task"]) for r in rows}
+
+
+def _png_frames(column) -> np.ndarray:
+    import io
+
+    from PIL import Image
+
+    frames = []
+    for cell in column:
+        data = cell["bytes"] if isinstance(cell, dict) else cell
+        frames.append(np.asarray(Image.open(io.BytesIO(data)).convert("RGB")))
+    return np.stack(frames)
+
+
+def read_libero_lerobot(src: Path) -> Iterator[Episode]:
+    """The episodes of a LeRobot-format LIBERO dataset (v2.1 or v3.0), in episode order."""
+    import pyarrow.parquet as pq
+
+    from .lerobot import decode_video_frames
+
+    root = Path(src)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    version = str(info.get("codebase_version", ""))
+    if not (version.startswith("v2") or version.startswith("v3")):
+        raise LiberoImportError(f"{root}: codebase_version {version!r}; LeRobot v2.x and v3.x are read")
+    feats = info.get("features", {})
+    fps = float(info.get("fps", 10))
+    state_key, action_key = _pick(feats, _STATE_KEYS, "state", root), _pick(feats, _ACTION_KEYS, "action", root)
+    cams = {name: _pick(feats, keys, f"{name} camera", root) for name, keys in _CAMERA_KEYS.items()}
+    if feats[state_key].get("shape") != [8] or feats[action_key].get("shape") != [7]:
+        raise LiberoImportError(
+            f"{root}: {state_key} {feats[state_key].get('shape')} / {action_key} {feats[action_key].get('shape')}; "
+            "LIBERO's Panda has 8-D state and 7-D actions"
+        )
+    tasks = _tasks(root, version)
+    files = sorted((root / "data").rglob("*.parquet"))
+    if not files:
+        raise LiberoImportError(f"{root}: data/ holds no parquet files")
+    v3_rows: dict[int, dict] = {}
+    if version.startswith("v3"):
+        for p in sorted((root / "meta" / "episodes").rglob("*.parquet")):
+            for r in pq.read_table(p).to_pylist():
+                v3_rows[int(r["episode_index"])] = r
+    for path in files:
+        table = pq.read_table(path)
+        ep_index = np.asarray(table.column("episode_index").to_numpy(zero_copy_only=False))
+        for e in sorted(set(ep_index.tolist())):
+            sel = np.flatnonzero(ep_index == e)
+            part = table.take(sel)
+            order = np.argsort(np.asarray(part.column("frame_index").to_numpy(zero_copy_only=False)), kind="stable")
+            part = part.take(order)
+            T = part.num_rows
+            state = np.asarray(part.column(state_key).to_pylist(), np.float64)
+            action = np.asarray(part.column(action_key).to_pylist(), np.float64)
+            task_index = int(part.column("task_index")[0].as_py()) if "task_index" in part.column_names else 0
+            instruction = " ".join(tasks.get(task_index, "").split())
+            images = {}
+            for name, key in cams.items():
+                if feats[key].get("dtype") == "video":
+                    h, w = feats[key]["shape"][:2]
+                    if version.startswith("v3"):
+                        r = v3_rows[e]
+                        vpath = root / info["video_path"].format(
+                            video_key=key,
+                            chunk_index=r[f"videos/{key}/chunk_index"],
+                            file_index=r[f"videos/{key}/file_index"],
+                        )
+                        t0 = float(r[f"videos/{key}/from_timestamp"])
+                    else:
+                        chunk = e // int(info.get("chunks_size", 1000))
+                        vpath = root / info["video_path"].format(episode_chunk=chunk, video_key=key, episode_index=e)
+                        t0 = 0.0
+                    images[name] = decode_video_frames(vpath, t0, fps, T, (h, w))
+                else:
+                    images[name] = _png_frames(part.column(key).to_pylist())
+            yield Episode(
+                instruction=instruction,
+                fps=fps,
+                timestamps=np.arange(T) / fps,
+                state=state,
+                action=action,
+                images=images,
+                subtasks=[
+                    Subtask(s["instruction"], int(s["start_frame"]), int(s["end_frame"]))
+                    for s in subtask_segments(instruction, action)
+                ],
+                success=True,
+                meta={
+                    "source": f"{root.name}:episode_{e}",
+                    "provenance": {"source": "libero_lerobot", "task": instruction, "seed": None, "perturbation": None},
+                },
+                embodiment=LIBERO_PANDA.name,
+            )
+
+
+def read_libero(src: Path) -> Iterator[Episode]:
+    """LIBERO demos in either form: a LeRobot dataset folder, or HDF5 files."""
+    return read_libero_lerobot(src) if is_lerobot_dataset(src) else read_libero_hdf5(src)
+
+
 def import_libero(src: Path, out: Path, overwrite: bool = False, progress: bool = True, crf: int = 18) -> dict:
     """Write the demos under `src` as one LeRobot v3 dataset at `out`; returns counts."""
     from atomvla_core.data.lerobot import LeRobotDatasetWriter, VideoConfig
 
-    files = hdf5_files(src)
+    lerobot = is_lerobot_dataset(src)
+    files = [src] if lerobot else hdf5_files(src)
+    fps = float(json.loads((Path(src) / "meta" / "info.json").read_text()).get("fps", 10)) if lerobot else LIBERO_FPS
     bar = None
     if progress:
         from tqdm import tqdm
@@ -150,10 +287,10 @@ def import_libero(src: Path, out: Path, overwrite: bool = False, progress: bool 
         bar = tqdm(desc="import-libero", unit="demo")
     n = frames = 0
     writer = LeRobotDatasetWriter(
-        out, LIBERO_FPS, LIBERO_PANDA.cameras, VideoConfig(crf=crf), robot_type=LIBERO_PANDA.name, overwrite=overwrite
+        out, fps, LIBERO_PANDA.cameras, VideoConfig(crf=crf), robot_type=LIBERO_PANDA.name, overwrite=overwrite
     )
     with writer:
-        for ep in read_libero_hdf5(src):
+        for ep in read_libero(src):
             writer.add_episode(ep)
             n += 1
             frames += len(ep)

@@ -10,6 +10,11 @@ Per checkpoint (config.json "training_data", summarize_training_data):
     {"task": "cube_to_bowl", "seeds": [0, 1, ...], "perturbations": ["none"], "episodes": 20}
 "seeds" is absent when no episode had one (teleop only): then there is nothing to check against;
 "unseeded_episodes" counts the episodes without a seed when seeded and unseeded ones are mixed.
+
+A checkpoint made from another (`train sft --init`, `train grpo`) and one scored by a world model
+also saw their data: with_lineage adds "lineage_seeds", the union of the layout seeds of the
+checkpoint and every ancestor (world models included), and "ancestors", one line per ancestor.
+`eval sim` checks its seeds against lineage_seeds (all_training_seeds).
 """
 
 from __future__ import annotations
@@ -70,3 +75,37 @@ def summarize_training_data(provenances: Iterable[Mapping | None]) -> dict:
     if seeds and unseeded:
         out["unseeded_episodes"] = unseeded
     return out
+
+
+def all_training_seeds(record: Mapping | None) -> set[int]:
+    """Every layout seed a checkpoint or any of its ancestors trained on."""
+    if not record:
+        return set()
+    return {int(v) for v in record.get("seeds", ())} | {int(v) for v in record.get("lineage_seeds", ())}
+
+
+def with_lineage(record: Mapping, ancestor: Mapping | None, path: str, role: str) -> dict:
+    """`record` plus what an ancestor (a checkpoint it started from, or a world model it was
+    scored by) trained on: its seeds join lineage_seeds, and it is listed under ancestors. An
+    ancestor without a record is listed as such (eval then cannot rule its seeds out)."""
+    out = dict(record)
+    seeds = all_training_seeds(out) | all_training_seeds(ancestor)
+    if seeds:
+        out["lineage_seeds"] = sorted(seeds)
+    entry: dict = {"path": str(path), "role": role}
+    if ancestor is None:
+        entry["recorded"] = False
+    else:
+        entry["seeds"] = len(all_training_seeds(ancestor))
+    out["ancestors"] = [*out.get("ancestors", ()), entry, *(ancestor or {}).get("ancestors", ())]
+    return out
+
+
+def dataset_training_data(dataset) -> dict:
+    """summarize_training_data of a LeRobot dataset's episodes, read without their images."""
+    from pathlib import Path
+
+    from .lerobot import read_dataset
+
+    eps = read_dataset(dataset, load_images=False)
+    return {**summarize_training_data(e.meta.get("provenance") for e in eps), "dataset": str(Path(dataset).resolve())}

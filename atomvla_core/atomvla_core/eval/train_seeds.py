@@ -1,11 +1,12 @@
 """`eval sim` against the checkpoint's training data: layouts a policy trained on do not measure
 generalisation, so an overlap of eval seeds with the recorded training seeds is refused unless
-the user says so (--allow-train-seeds). Project rule (atomvla_core/seeds.py): seeds >= HELD_OUT_SEED are held out."""
+the user says so (--allow-train-seeds); so is a checkpoint that records no training data at all. Project rule (atomvla_core/seeds.py): seeds >= HELD_OUT_SEED are held out."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from atomvla_core.data.provenance import all_training_seeds
 from atomvla_core.seeds import HELD_OUT_SEED
 
 from .errors import EvalInputError
@@ -42,12 +43,18 @@ def check_eval_seeds(
             f"held-out layouts are --seed {HELD_OUT_SEED} and up"
         )
     if training_data is None:
-        warnings.append(
-            f"{checkpoint} records no training data (config.json has no training_data); "
-            "the eval seeds cannot be checked against its training seeds"
+        what = (
+            f"{checkpoint} records no training data (config.json has no training_data), so the eval seeds "
+            "cannot be checked against the layouts it trained on"
         )
+        if not allow_train_seeds:
+            raise EvalInputError(
+                f"{what}. Retrain it with this version (train sft records its data), or pass "
+                "--allow-train-seeds to evaluate anyway"
+            )
+        warnings.append(f"{what}; evaluating anyway (--allow-train-seeds)")
         return warnings
-    trained = set(int(s) for s in training_data.get("seeds", ()))
+    trained = all_training_seeds(training_data)  # the checkpoint's and its ancestors' (with_lineage)
     overlap = sorted(trained.intersection(seeds))
     if overlap:
         what = (

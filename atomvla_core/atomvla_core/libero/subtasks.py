@@ -78,5 +78,6 @@ def subtask_segments(instruction: str, actions: np.ndarray) -> list[dict]:
             starts.append(t + 1)  # frame t+1 is the first observed after the switch
     ends = [s - 1 for s in starts[1:]] + [n - 1]
     return [
-        {"instruction": tracker.plan[i], "start_frame": s, "end_frame": e} for i, (s, e) in enumerate(zip(starts, ends, strict=True))
+        {"instruction": tracker.plan[i], "start_frame": s, "end_frame": e}
+        for i, (s, e) in enumerate(zip(starts, ends, strict=True))
     ]

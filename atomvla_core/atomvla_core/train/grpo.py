@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from atomvla_core.data.episode import Episode
+from atomvla_core.data.provenance import with_lineage
 from atomvla_core.model.checkpoint import TRAIN_STATE_DIR, load_policy, read_checkpoint_config, save_policy
 from atomvla_core.model.action_space import from_model_actions
 from atomvla_core.model.policy import AtomVLAPolicy, PolicyContext
@@ -349,15 +350,28 @@ def train_grpo(
                 **run_info,
                 "trained_steps": step_done,
                 "world_size": info.world_size,
-                **{k: v for k, v in (init_meta or {}).items() if k.startswith("grpo_")},
+                **{
+                    k: v
+                    for k, v in (init_meta or {}).items()
+                    if k.startswith("grpo_") and k not in ("grpo_training_data", "grpo_lineage")
+                },
             }
             # the plans and wordings the policy was trained on carry over from its SFT ancestor
             # (the runtime planner and the policy's InstructionMap read them)
             ancestor = (init_meta or {}).get("training_data")
-            if isinstance(ancestor, dict):
-                kept = {k: ancestor[k] for k in ("plans", "plan_instructions") if k in ancestor}
-                if kept:
-                    meta["training_data"] = kept
+            kept = (
+                {k: ancestor[k] for k in ("plans", "plan_instructions") if k in ancestor}
+                if isinstance(ancestor, dict)
+                else {}
+            )
+            # and what it and every ancestor trained on: the GRPO data, the SFT policy, the world model
+            record = (init_meta or {}).get("grpo_training_data")
+            if isinstance(record, dict):
+                kept = {**record, **kept}
+                for path, anc, role in (init_meta or {}).get("grpo_lineage", ()):
+                    kept = with_lineage(kept, anc, path, role)
+            if kept:
+                meta["training_data"] = kept
             save_policy(policy, ckpt, include_backbone=inline, extra=extra, metadata=meta)
         if out is not None:
             barrier(info)
@@ -461,6 +475,18 @@ def _jsonable(d: Any) -> Any:
     return d
 
 
+def wm_training_data(path: str | Path) -> dict | None:
+    """The world model's record of its data (config.json "train"."training_data"), if it has one."""
+    import json
+
+    try:
+        doc = json.loads((Path(path) / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    rec = doc.get("train", {}).get("training_data") if isinstance(doc, dict) else None
+    return rec if isinstance(rec, dict) else None
+
+
 def run_grpo_training(
     init: str | Path,
     world_model: str | Path,
@@ -498,7 +524,18 @@ def run_grpo_training(
             from atomvla_core.train.world_model import open_dataset
 
             episodes = open_dataset(dataset)
-        meta = dict(meta, grpo_init=str(init), grpo_world_model=str(world_model))
+        from atomvla_core.data.provenance import dataset_training_data
+
+        meta = dict(
+            meta,
+            grpo_init=str(init),
+            grpo_world_model=str(world_model),
+            grpo_training_data=({"sources": ["synthetic"]} if synthetic else dataset_training_data(dataset)),
+            grpo_lineage=[
+                (str(init), meta.get("training_data"), "grpo --init"),
+                (str(world_model), wm_training_data(world_model), "grpo --world-model"),
+            ],
+        )
         if resume:  # the same pi_ref and world model as the run being continued
             if not (Path(out) / "config.json").is_file():
                 raise FileNotFoundError(f"--resume: {out} holds no checkpoint to continue; drop --resume to start")

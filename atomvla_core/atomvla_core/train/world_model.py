@@ -88,6 +88,7 @@ def train_world_model(
     cfg: WorldModelTrainConfig,
     out: str | Path | None = None,
     resume: bool = False,
+    training_data: dict | None = None,
 ) -> tuple[LatentWorldModel, dict[str, Any]]:
     """Train W_theta; returns the model and its final diagnostics (also saved under `out`).
     resume: continue the run saved in `out` (cfg.save_every checkpoints) up to cfg.steps."""
@@ -144,7 +145,9 @@ def train_world_model(
 
     def checkpoint(step_done: int) -> None:
         assert out is not None
-        wm.save(out, train_info={"train_config": asdict(cfg), "trained_steps": step_done})
+        wm.save(
+            out, train_info={"train_config": asdict(cfg), "trained_steps": step_done, "training_data": training_data}
+        )
         save_train_state(
             out / TRAIN_STATE_DIR, opt, names, step_done, extra={"trainer": "world_model", "train_config": asdict(cfg)}
         )
@@ -224,7 +227,7 @@ def train_world_model(
     if metrics_f is not None:
         metrics_f.close()
     if out is not None:
-        wm.save(out, train_info={"train_config": asdict(cfg), "diagnostics": final})
+        wm.save(out, train_info={"train_config": asdict(cfg), "diagnostics": final, "training_data": training_data})
         if cfg.save_every:
             save_train_state(
                 out / TRAIN_STATE_DIR,
@@ -280,5 +283,8 @@ def run_world_model_training(
     else:
         episodes = open_dataset(dataset, wm_cfg.encoder.cameras)
     cfg = WorldModelTrainConfig(steps=steps, **{k: v for k, v in train_overrides.items() if v is not None})
-    _, final = train_world_model(wm_cfg, episodes, cfg, out, resume=resume)
+    from atomvla_core.data.provenance import dataset_training_data
+
+    record = {"sources": ["synthetic"]} if synthetic else dataset_training_data(dataset)
+    _, final = train_world_model(wm_cfg, episodes, cfg, out, resume=resume, training_data=record)
     return final
