@@ -193,3 +193,21 @@ def test_recorded_expert_demos_import_as_a_panda_dataset_and_the_recorder_resume
     assert np.all(np.abs(ep.action) <= 1.0)  # OSC_POSE's range (the expert pre-shapes the fingers: -1..1, not only the ends)
     closed = np.flatnonzero(ep.action[:, 6] > 0)
     assert len(closed) > 0 and ep.state[closed[-1], 2] > ep.state[closed[0], 2] + 0.05  # it lifted what it grasped
+
+
+def test_two_harness_workers_share_the_episodes_and_one_served_policy(tmp_path):
+    pol = PandaDown()
+    meta = {"server": "test", "image_size": [96, 96], "action_horizon": 8}
+    srv = PolicyServer(pol, ("agentview", "wrist"), 8, meta, port=0)
+    srv.start()
+    try:
+        args = ("--suite", "libero_object", "--tasks", "1,2", "--trials", "2", "--max-steps", "8", "--videos", "1")
+        run = _eval(tmp_path / "ev", "--server", f"ws://127.0.0.1:{srv.port}", "--workers", "2", *args)
+        assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    finally:
+        srv.stop()
+    eps = [json.loads(x) for x in (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()]
+    # each (task, init state) exactly once across the two processes, each asked for 2 chunks
+    assert sorted((e["task_id"], e["init_state"]) for e in eps) == [(1, 0), (1, 1), (2, 0), (2, 1)]
+    assert pol.calls == 8 and srv.counts["connections"] == 2
+    assert len(list((tmp_path / "ev" / "videos").glob("*.mp4"))) == 1

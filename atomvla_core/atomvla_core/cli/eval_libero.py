@@ -22,8 +22,9 @@ def libero_python() -> Path:
     return Path(os.environ.get("ATOMVLA_LIBERO_PYTHON", REPO_ROOT / ".venv" / "libero" / "bin" / "python"))
 
 
-def _harness(suite: str, who: list[str], out: Path, opts: list[str]) -> None:
-    """Run the episodes of one suite in .venv/libero (progress on this terminal)."""
+def _harness(suite: str, who: list[str], out: Path, opts: list[str], workers: int = 1) -> None:
+    """Run the episodes of one suite in .venv/libero: `workers` harness processes side by side, each
+    every workers-th episode (one served policy answers them all; shard 0 shows progress)."""
     from atomvla_core.paths import REPO_ROOT
 
     py = libero_python()
@@ -31,7 +32,12 @@ def _harness(suite: str, who: list[str], out: Path, opts: list[str]) -> None:
         raise UserError(f"no LIBERO interpreter at {py}: run `make libero` (or set ATOMVLA_LIBERO_PYTHON)")
     env = dict(os.environ, PYTHONPATH=str(REPO_ROOT / "atomvla_core"), MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     cmd = [str(py), "-m", "atomvla_core.libero", "--suite", suite, *who, "--out", str(out), *opts]
-    rc = subprocess.run(cmd, env=env, check=False).returncode
+    procs = [
+        subprocess.Popen([*cmd, "--shard", f"{k}/{workers}", *(["--no-progress"] if k else [])], env=env)
+        for k in range(workers)
+    ]
+    codes = [p.wait() for p in procs]
+    rc = next((c for c in codes if c == 2), next((c for c in codes if c != 0), 0))
     if rc == 2:
         raise UserError(f"eval libero {suite}: the harness refused (its message is above)")
     if rc != 0:
@@ -143,6 +149,9 @@ def eval_libero_cmd(
         help="Instruction wording: task (task.language, openpi's), env (the BDDL's), auto (env for PRO _lan/_task, else task).",
     ),
     device: str = typer.Option("cpu", help="torch device of a --checkpoint."),
+    workers: int = typer.Option(
+        1, min=1, help="LIBERO harness processes side by side (one per core; a --checkpoint is served to all)."
+    ),
 ) -> None:
     """LIBERO's protocol as openpi, OpenVLA-OFT and starVLA run it: per task, episode i from official
     init state i, env seed 7, 256x256 cameras, 10 settle steps, the suite's step budget, re-plan
@@ -161,6 +170,7 @@ def eval_libero_cmd(
             served.who,
             out,
             _options(tasks, trials, replan, image_size, max_steps, render_every_step, videos, prompt),
+            workers,
         )
     finally:
         served.close()
@@ -192,6 +202,7 @@ def eval_libero_pro_cmd(
     videos: int = typer.Option(1, min=0, help="Episodes recorded as MP4 per suite."),
     original: bool = typer.Option(True, help="Also run each base suite itself (the table's 'original' column)."),
     device: str = typer.Option("cpu", help="torch device of a --checkpoint."),
+    workers: int = typer.Option(1, min=1, help="LIBERO harness processes side by side (one per core)."),
 ) -> None:
     """The LIBERO-PRO table in the paper's layout: for each base suite, its _object (Obj), _swap (Pos),
     _lan (Sem) and _task (Task) variants, the same policy and protocol as `eval libero`."""
@@ -206,7 +217,7 @@ def eval_libero_pro_cmd(
     opts = _options(tasks, trials, replan, image_size, None, False, videos, "auto")
     try:
         for name in names:
-            _harness(name, served.who, out / name, opts)
+            _harness(name, served.who, out / name, opts, workers)
     finally:
         served.close()
     _report(out, [out / n for n in names], served.name)

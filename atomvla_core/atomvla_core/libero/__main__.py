@@ -69,6 +69,11 @@ def main(argv: list[str] | None = None) -> int:
         choices=PROMPT_SOURCES,
         help="the instruction's wording: task (task.language, openpi's), env (the BDDL's), auto (env for the PRO _lan/_task suites, else task)",
     )
+    ap.add_argument(
+        "--shard",
+        default="0/1",
+        help="K/N: run every N-th episode not yet done, from the K-th (N processes side by side; default 0/1)",
+    )
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -79,6 +84,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if a.replan < 1 or a.trials < 1:
             raise ProtocolError("--replan and --trials must be >= 1")
+        try:
+            shard = tuple(int(x) for x in a.shard.split("/"))
+        except ValueError:
+            shard = ()
+        if len(shard) != 2 or not 0 <= shard[0] < shard[1]:
+            raise ProtocolError(f"--shard: expected K/N with 0 <= K < N, got {a.shard!r}")
         budget = a.max_steps or max_steps(a.suite)
         if a.policy == "expert":
             from .expert import LiberoExpert
@@ -100,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             videos=a.videos,
             max_steps=budget,
             prompt=a.prompt,
+            shard=(shard[0], shard[1]),
         )
         a.out.mkdir(parents=True, exist_ok=True)
         run = {
@@ -122,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
                 "prompt": prompt_source(a.suite, a.prompt),
             },
         }
-        (a.out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
+        if shard[0] == 0:  # every shard would write the same
+            (a.out / "run.json").write_text(json.dumps(run, indent=1) + "\n")
         run_suite(cfg, policy, a.out, progress=not a.no_progress)
     except ProtocolError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -71,6 +71,7 @@ class HarnessConfig:
     max_steps: int | None = None  # None: the protocol's for the suite
     prompt: str = "auto"  # protocol.prompt_source
     extra: dict[str, Any] = field(default_factory=dict)  # recorded in run.json as given
+    shard: tuple[int, int] = (0, 1)  # (k, n): this process runs every n-th episode not yet done, from the k-th
 
 
 class _CameraGate:
@@ -247,8 +248,10 @@ def run_suite(
         if cfg.trials > n_init:
             raise ProtocolError(f"--trials {cfg.trials}: task {k} of {cfg.suite} has {n_init} initial states")
         todo += [(k, i) for i in range(cfg.trials) if (cfg.suite, k, i) not in done]
+    shard, shards = cfg.shard
+    todo = todo[shard::shards]  # interleaved: every shard sees every task, in task order
     (out / "videos").mkdir(exist_ok=True)
-    videos_left = max(cfg.videos - len(list((out / "videos").glob("*.mp4"))), 0)
+    videos_left = max(cfg.videos - len(list((out / "videos").glob("*.mp4"))), 0) if shard == 0 else 0
     bar = _progress(len(todo), cfg.suite, progress)
     env: Any = None
     env_task: int | None = None
@@ -282,8 +285,7 @@ def run_suite(
                 video=str(writer.path.relative_to(out)) if writer is not None else "",
                 **r,
             )
-            with log.open("a") as f:
-                f.write(json.dumps(asdict(rec)) + "\n")
+            _append(log, json.dumps(asdict(rec)) + "\n")
             if on_episode is not None:
                 on_episode(rec)
             bar(rec)
@@ -292,6 +294,19 @@ def run_suite(
             env.close()
         bar(None)
     return [EpisodeRecord(**json.loads(line)) for line in log.read_text().splitlines() if line.strip()]
+
+
+def _append(path: Path, line: str) -> None:
+    """One whole line at the end of the log, also with other shards appending beside this one."""
+    import fcntl
+
+    with path.open("a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            f.write(line)
+            f.flush()
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def _progress(total: int, name: str, enabled: bool) -> Callable[[EpisodeRecord | None], None]:
