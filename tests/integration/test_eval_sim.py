@@ -154,7 +154,9 @@ def tiny_checkpoint(tmp_path_factory) -> Path:
 
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "tiny"
-    save_policy(AtomVLAPolicy.build(get_policy_config("tiny")), path, metadata={"training_data": {"episodes": 0}})  # untrained
+    save_policy(
+        AtomVLAPolicy.build(get_policy_config("tiny")), path, metadata={"training_data": {"episodes": 0}}
+    )  # untrained
     return path
 
 

@@ -173,7 +173,17 @@ def test_recorded_expert_demos_import_as_a_panda_dataset_and_the_recorder_resume
         "skipped": 1,
     }
     test = subprocess.run(
-        [str(LIBERO_PY), "-m", "atomvla_core.libero.record", "--suite", "libero_object", "--seeds", "5000", "--out", "x"],
+        [
+            str(LIBERO_PY),
+            "-m",
+            "atomvla_core.libero.record",
+            "--suite",
+            "libero_object",
+            "--seeds",
+            "5000",
+            "--out",
+            "x",
+        ],
         env=_libero_env(),
         capture_output=True,
         text=True,
@@ -187,10 +197,15 @@ def test_recorded_expert_demos_import_as_a_panda_dataset_and_the_recorder_resume
     import_libero(tmp_path / "demos", tmp_path / "ds", progress=False)
     (ep,) = list(read_dataset(tmp_path / "ds"))
     assert ep.embodiment == "libero_panda" and ep.instruction == "pick up the alphabet soup and place it in the basket"
-    assert [s.instruction for s in ep.subtasks] == ["pick up the alphabet soup", "place the alphabet soup in the basket"]
+    assert [s.instruction for s in ep.subtasks] == [
+        "pick up the alphabet soup",
+        "place the alphabet soup in the basket",
+    ]
     assert 0 < ep.subtasks[1].start_frame < len(ep) - 1
     assert ep.images["image"].shape[1:] == (128, 128, 3) and ep.meta["provenance"]["seed"] == 3
-    assert np.all(np.abs(ep.action) <= 1.0)  # OSC_POSE's range (the expert pre-shapes the fingers: -1..1, not only the ends)
+    assert np.all(
+        np.abs(ep.action) <= 1.0
+    )  # OSC_POSE's range (the expert pre-shapes the fingers: -1..1, not only the ends)
     closed = np.flatnonzero(ep.action[:, 6] > 0)
     assert len(closed) > 0 and ep.state[closed[-1], 2] > ep.state[closed[0], 2] + 0.05  # it lifted what it grasped
 

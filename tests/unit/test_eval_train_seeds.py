@@ -45,7 +45,9 @@ def test_an_ancestors_seeds_are_refused_too():
 
     sft = {"episodes": 4, "seeds": [0, 1, 2, 3]}
     wm = {"episodes": 2, "seeds": [1200, 1201]}  # a world model trained on layouts in the dev range
-    grpo = with_lineage(with_lineage({"episodes": 2, "seeds": [5]}, sft, "ck/sft", "grpo --init"), wm, "wm", "grpo --world-model")
+    grpo = with_lineage(
+        with_lineage({"episodes": 2, "seeds": [5]}, sft, "ck/sft", "grpo --init"), wm, "wm", "grpo --world-model"
+    )
     assert grpo["lineage_seeds"] == [0, 1, 2, 3, 5, 1200, 1201]
     assert [a["role"] for a in grpo["ancestors"]] == ["grpo --init", "grpo --world-model"]
     with pytest.raises(EvalInputError, match="1200-1201"):

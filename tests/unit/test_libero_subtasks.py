@@ -89,7 +89,9 @@ def _write_libero_file(path, demos: int = 2, T: int = 20, stages: bool = False, 
     rng = np.random.default_rng(0)
     with h5py.File(path, "w") as f:
         data = f.create_group("data")
-        data.attrs["problem_info"] = json.dumps({"language_instruction": "pick up the ketchup and place it in the basket"})
+        data.attrs["problem_info"] = json.dumps(
+            {"language_instruction": "pick up the ketchup and place it in the basket"}
+        )
         for i in range(demos):
             g = data.create_group(f"demo_{i}")
             a = _actions(list(range(5, 5 + GRASP_STEPS + 3)), T)

@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""Tables of docs/results.md from the per-cell JSON (results/cells.json), tests included.
+
+    python scripts/results_tables.py add RUN [RUN ...] --row NAME [--setting S] [--checkpoint C]
+        cells from `eval sim` report folders (their metrics.json): one per perturbation plus the
+        seed-clustered GE cell; several RUNs with --setting are combined into one cell
+    python scripts/results_tables.py render            print every table of results/tables.json
+    python scripts/results_tables.py check             exit 1 unless docs/results.md holds them as rendered
+    python scripts/results_tables.py write             put them into docs/results.md between their markers
+
+A table sits in docs/results.md between `<!-- table:NAME -->` and `<!-- /table -->`; results/tables.json
+says, per NAME, the task, the two rows compared, the settings and labels (atomvla_core/eval/cells.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "atomvla_core"))
+
+from atomvla_core.eval.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
+from atomvla_core.eval.errors import EvalInputError  # noqa: E402
+
+CELLS = REPO / "results" / "cells.json"
+TABLES = REPO / "results" / "tables.json"
+DOC = REPO / "docs" / "results.md"
+
+
+def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
+    cells = load_cells(cells_path)
+    specs = json.loads(tables_path.read_text())
+    return {
+        name: comparison_table(
+            cells, t["task"], tuple(t["rows"]), t["settings"], t["title"], t.get("labels", {}), t.get("range", "test")
+        )
+        for name, t in specs.items()
+    }
+
+
+def _block(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- table:{re.escape(name)} -->\n)(.*?)(\n<!-- /table -->)", re.S)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--cells", type=Path, default=CELLS)
+    ap.add_argument("--tables", type=Path, default=TABLES)
+    ap.add_argument("--doc", type=Path, default=DOC)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    add = sub.add_parser("add", help="add (or replace) the cells of eval sim reports")
+    add.add_argument("runs", nargs="+", type=Path)
+    add.add_argument("--row", required=True)
+    add.add_argument("--setting", default=None, help="name the runs' one setting (several runs: combined)")
+    add.add_argument("--checkpoint", default=None)
+    for name in ("render", "check", "write"):
+        sub.add_parser(name)
+    a = ap.parse_args(argv)
+    try:
+        if a.cmd == "add":
+            new = [
+                c for r in a.runs for c in cells_from_metrics(r, a.row, a.checkpoint, a.setting, ge=a.setting is None)
+            ]
+            if a.setting is not None and len(new) > 1:
+                new = [combine(new, a.setting)]
+            save_cells(a.cells, merge_cells(load_cells(a.cells), new))
+            for c in new:
+                print(f"{c.row} {c.task} {c.setting}: {c.successes}/{c.n} on {c.range} seeds")
+            return 0
+        tables = render_all(a.cells, a.tables)
+        if a.cmd == "render":
+            for name, text in tables.items():
+                print(f"<!-- table:{name} -->\n{text}\n<!-- /table -->\n")
+            return 0
+        doc = a.doc.read_text()
+        stale = []
+        for name, text in tables.items():
+            m = _block(name).search(doc)
+            if m is None:
+                stale.append(f"{name}: no <!-- table:{name} --> block in {a.doc}")
+            elif m.group(2) != text:
+                stale.append(f"{name}: {a.doc} differs from the cells")
+                doc = doc[: m.start(2)] + text + doc[m.end(2) :]
+        if a.cmd == "write":
+            a.doc.write_text(doc)
+            print(f"wrote {len(tables)} tables into {a.doc}")
+            return 0
+        for line in stale:
+            print(line, file=sys.stderr)
+        return 1 if stale else 0
+    except EvalInputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
