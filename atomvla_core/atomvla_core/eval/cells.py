@@ -153,7 +153,8 @@ def load_cells(path: str | Path) -> list[Cell]:
 
 def save_cells(path: str | Path, cells: Sequence[Cell]) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps([asdict(c) for c in cells], indent=1) + "\n")
+    # one cell a line: diffs of the file show which cells changed
+    Path(path).write_text("[\n" + ",\n".join(json.dumps(asdict(c)) for c in cells) + "\n]\n")
 
 
 def merge_cells(old: Sequence[Cell], new: Sequence[Cell]) -> list[Cell]:
