@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Tables of docs/results.md from the per-cell JSON (results/cells.json), tests included.
+"""Tables of docs/results.md from the per-cell JSON (results/*/cells.json), tests included.
 
     python scripts/results_tables.py add RUN [RUN ...] --row NAME [--setting S] [--checkpoint C]
         cells from `eval sim` report folders (their metrics.json): one per perturbation plus the
@@ -9,7 +9,7 @@
     python scripts/results_tables.py write             put them into docs/results.md between their markers
 
 A table sits in docs/results.md between `<!-- table:NAME -->` and `<!-- /table -->`; results/tables.json
-says, per NAME, the task, the two rows compared, the settings and labels (atomvla_core/eval/cells.py).
+says, per NAME, its cells file (default --cells), the task, the two rows compared, the settings and labels (atomvla_core/study/cells.py).
 """
 
 from __future__ import annotations
@@ -23,23 +23,23 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "atomvla_core"))
 
-from atomvla_core.eval.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
+from atomvla_core.study.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
 from atomvla_core.eval.errors import EvalInputError  # noqa: E402
 
-CELLS = REPO / "results" / "cells.json"
+CELLS = REPO / "results" / "generalisation" / "cells.json"
 TABLES = REPO / "results" / "tables.json"
 DOC = REPO / "docs" / "results.md"
 
 
 def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
-    cells = load_cells(cells_path)
     specs = json.loads(tables_path.read_text())
-    return {
-        name: comparison_table(
+    out = {}
+    for name, t in specs.items():
+        cells = load_cells(REPO / t["cells"] if "cells" in t else cells_path)
+        out[name] = comparison_table(
             cells, t["task"], tuple(t["rows"]), t["settings"], t["title"], t.get("labels", {}), t.get("range", "test")
         )
-        for name, t in specs.items()
-    }
+    return out
 
 
 def _block(name: str) -> re.Pattern:

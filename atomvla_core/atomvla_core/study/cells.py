@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .compare import mcnemar_exact
-from .errors import EvalInputError
-from .metrics import wilson_interval
+from atomvla_core.eval.compare import mcnemar_exact
+from atomvla_core.eval.errors import EvalInputError
+from atomvla_core.eval.metrics import wilson_interval
 
 GE_PERTURBATIONS = ("position", "distractor", "height", "paraphrase")
 SETTING_OF = {"none": "standard"}  # eval sim's perturbation name -> the table's setting

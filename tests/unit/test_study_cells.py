@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atomvla_core.eval.cells import Cell, cells_from_metrics, combine, paired_test, seed_bootstrap, sign_flip_p
+from atomvla_core.study.cells import Cell, cells_from_metrics, combine, paired_test, seed_bootstrap, sign_flip_p
 from atomvla_core.eval.errors import EvalInputError
 
 REPO = Path(__file__).resolve().parents[2]
