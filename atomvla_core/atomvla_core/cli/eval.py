@@ -50,7 +50,10 @@ def eval_sim_cmd(
     ),
     policy_rate: float = typer.Option(15.0, help="Policy rate (Hz): chunk step i is t_obs + i / rate."),
     inference_delay: str = typer.Option(
-        "measured", help="'measured' (each inference's wall time passes in sim time) or a fixed delay in seconds."
+        "0.05",
+        help="Sim time that passes per inference: a fixed delay in seconds (default 0.05, about the demo "
+        "checkpoint's median on 2 CPU cores, so a result does not depend on the machine's load), or "
+        "'measured' (each inference's wall time: what this machine would give a real robot).",
     ),
     camera_size: Optional[str] = typer.Option(
         "320x180",
