@@ -90,6 +90,7 @@ def test_eval_libero_runs_a_served_policy_and_resumes(tmp_path):
         s = m["suites"]["libero_object_lan"]
         assert s["overall"]["trials"] == 1 and s["tasks"]["2"]["instruction"] == pol.prompts[0]
         assert m["run"]["protocol"]["image_size"] == 96 and m["run"]["protocol"]["prompt"] == "env"
+        assert [e["init_state"] for e in m["episodes"]] == [0]  # every episode is in the record
         assert (tmp_path / "ev" / "index.html").exists()
         assert len(list((tmp_path / "ev" / "videos").glob("*.mp4"))) == 1
         (ep,) = [json.loads(x) for x in (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()]

@@ -85,9 +85,10 @@ def text_report(summary: dict) -> str:
 
 
 def write_report(out: Path, episodes: list[dict], run: dict) -> dict:
-    """metrics.json (summary, PRO table, run settings) and index.html in OUT; returns the summary."""
+    """metrics.json (summary, PRO table, run settings, every episode: the record results/libero/
+    keeps) and index.html in OUT; returns the summary."""
     summary = summarise(episodes)
-    metrics = {"run": run, "suites": summary, "pro_table": pro_table(summary)}
+    metrics = {"run": run, "suites": summary, "pro_table": pro_table(summary), "episodes": episodes}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
     esc = html.escape
     parts = [
