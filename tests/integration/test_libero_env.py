@@ -111,14 +111,16 @@ def test_eval_libero_refuses_a_checkpoint_of_another_embodiment(tmp_path):
 
 def test_the_scripted_expert_solves_a_spatial_and_an_object_task_through_the_cli(tmp_path):
     """The harness validated end to end: the expert (from the sim's state, OSC_POSE actions) puts the
-    bowl on the plate and the soup in the basket; the env's done flag says so."""
-    for suite in ("libero_spatial", "libero_object"):
+    bowl on the plate and the soup in the basket; the env's done flag says so. Spatial task 6 (the
+    bowl at the back, next to the cookie box) needs the near rim side and a re-planned grasp after
+    the first one misses: it failed 3 of 3 before either."""
+    for suite, tasks in (("libero_spatial", "0,6"), ("libero_object", "0")):
         out = tmp_path / suite
-        run = _eval(out, "--suite", suite, "--policy", "expert", "--tasks", "0", "--trials", "1", "--videos", "0")
+        run = _eval(out, "--suite", suite, "--policy", "expert", "--tasks", tasks, "--trials", "1", "--videos", "0")
         assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
-        (ep,) = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
-        assert ep["success"], ep
-        assert ep["render_steps"] == 0  # the expert reads the sim, never the cameras
+        eps = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+        assert len(eps) == len(tasks.split(",")) and all(ep["success"] for ep in eps), eps
+        assert all(ep["render_steps"] == 0 for ep in eps)  # the expert reads the sim, never the cameras
         assert json.loads((out / "run.json").read_text())["policy"] == "expert"
 
 

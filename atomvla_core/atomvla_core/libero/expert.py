@@ -28,6 +28,9 @@ GAP_MARGIN = 0.016  # m: the pads this much wider than the object as they come d
 HAND_HALF_WIDTH = 0.1  # m: the Panda hand's reach from the grip site along the closing axis
 HAND_CLEARANCE = 0.03  # m: its underside above the grip site
 FLOOR_CLEARANCE = 0.014  # m: the grip site this high over the object's bottom at least (the fingertips reach below it)
+LIFT_CHECK = 0.04  # m the hand rises before the grasp is checked (the object must have risen half of it)
+MAX_RETRIES = 2  # grasps re-planned after a miss
+ROOM_ENOUGH = 0.06  # m: a rim side with this much room outside it is clear; among clear sides the nearest the robot
 
 
 @dataclass
@@ -144,6 +147,8 @@ class LiberoExpert:
         self.stage, self.t, self.t_stage = 0, 0, 0
         self.stage_log = []
         self._plan: dict[str, Any] = {}
+        self._home_xy = self._eef()[0][:2]  # where the hand starts: the robot's side of the table
+        self._retries = 0
 
     def infer(self, element: dict) -> np.ndarray:
         return np.stack([self._act() for _ in range(self.chunk)])
@@ -200,8 +205,9 @@ class LiberoExpert:
         plan = self._plan
         if k == 0:
             g = object_geometry(self.env, self.obj)
-            # the gripper starts fully open (MAX_GAP between the pads): the offset of the finger bodies' distance
-            plan["finger_offset"] = self._finger_distance() - MAX_GAP
+            # the gripper starts fully open (MAX_GAP between the pads): the offset of the finger bodies'
+            # distance (measured once: a re-planned grasp starts with the fingers closed)
+            plan.setdefault("finger_offset", self._finger_distance() - MAX_GAP)
             if "bowl" in self.obj:  # a bowl by its rim: one finger inside, one outside, closing along the radius
                 rim = 0.5 * g.major_width - 0.012
                 u = self._clearest_side(g, rim)
@@ -220,6 +226,7 @@ class LiberoExpert:
             plan["R"] = _rot_z((a + np.pi / 2) % np.pi - np.pi / 2) @ R
             plan["grasp_xy"] = grasp_xy
             plan["above"] = np.array([*grasp_xy, g.hi[2] + 0.08])
+            plan["object_z"] = g.lo[2]
         elif k == 3:
             tg = object_geometry(self.env, self.target_obj)
             og = object_geometry(self.env, self.obj)
@@ -277,16 +284,19 @@ class LiberoExpert:
         return best[2], best[3]
 
     def _clearest_side(self, g: Geometry, rim: float) -> np.ndarray:
-        """The radial direction (of 16) whose rim point has the most room outside it: the outer
-        finger and the hand come down there, clear of the neighbours (other objects' footprints)."""
+        """The radial direction (of 16) whose rim point has the most room outside it (up to
+        ROOM_ENOUGH): the outer finger and the hand come down there, clear of the neighbours (other
+        objects' footprints). Among sides clear enough, the one nearest the hand's start: the far
+        side of a bowl at the back of the table is out of the arm's reach (libero_spatial task 6)."""
         others = self._neighbours(g.lo[2] + 0.005)  # anything standing above the table near the bowl
-        best, best_room = np.array([1.0, 0.0]), -np.inf
+        best, best_key = np.array([1.0, 0.0]), (-np.inf, -np.inf)
         for th in np.linspace(0.0, 2 * np.pi, 16, endpoint=False):
             u = np.array([np.cos(th), np.sin(th)])
             probe = g.centre_xy + (rim + 0.05) * u  # outside the rim, where the outer finger and hand pass
-            room = self._room(probe[None], others)
-            if room > best_room + 1e-9:
-                best, best_room = u, room
+            room = round(min(self._room(probe[None], others), ROOM_ENOUGH), 3)
+            key = (room, -float(np.linalg.norm(g.centre_xy + rim * u - self._home_xy)))
+            if key > best_key:
+                best, best_key = u, key
         return best
 
     def _move(self, target: np.ndarray, grip: float) -> tuple[np.ndarray, float]:
@@ -319,6 +329,15 @@ class LiberoExpert:
             a, e = self._move(np.array([p[0], p[1], plan["carry_z"]]), CLOSE)
             a[:2] = 0.0
             done = e < 0.015 or self.t_stage > 50
+            if p[2] > plan["grasp_z"] + LIFT_CHECK and self._retries < MAX_RETRIES:
+                # the hand rose but the object did not: the grasp missed (a finger pushed the object
+                # aside on the way down). Open, and plan the grasp again from where it lies now.
+                if object_geometry(self.env, self.obj).lo[2] < plan["object_z"] + 0.5 * LIFT_CHECK:
+                    self._retries += 1
+                    self.t += 1
+                    self._start_stage(0)
+                    a[6] = OPEN
+                    return a
         elif s == 4:
             a, e = self._move(np.array([*plan["place_xy"], plan["carry_z"]]), CLOSE)
             done = e < 0.012 or self.t_stage > 80
