@@ -229,3 +229,20 @@ def test_two_harness_workers_share_the_episodes_and_one_served_policy(tmp_path):
     assert sorted((e["task_id"], e["init_state"]) for e in eps) == [(1, 0), (1, 1), (2, 0), (2, 1)]
     assert pol.calls == 8 and srv.counts["connections"] == 2
     assert len(list((tmp_path / "ev" / "videos").glob("*.mp4"))) == 1
+
+
+def test_the_committed_libero_checkpoint_runs_the_protocol_with_subtasks(tmp_path):
+    """checkpoints/libero_object (scripts/train_libero_checkpoint.sh) served to the harness: 8 steps,
+    two requests, each with the tracked subtask; the policy answers 7-D chunks within OSC_POSE's range."""
+    ckpt = REPO / "checkpoints" / "libero_object"
+    run = _eval(
+        tmp_path / "ev",
+        *("--suite", "libero_object", "--checkpoint", str(ckpt), "--tasks", "3", "--trials", "1"),
+        *("--max-steps", "8", "--videos", "0"),
+    )
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-3000:]
+    (ep,) = [json.loads(x) for x in (tmp_path / "ev" / "episodes.jsonl").read_text().splitlines()]
+    assert ep["inferences"] == 2 and ep["steps"] == 8
+    meta = json.loads((tmp_path / "ev" / "run.json").read_text())["server_metadata"]
+    assert meta["embodiment"] == "libero_panda" and meta["input_mode"] == "instruction_subtask"
+    assert meta["image_size"] == [128, 128] and meta["action_dim"] == 7

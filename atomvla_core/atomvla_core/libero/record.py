@@ -62,7 +62,7 @@ def record_episode(env: Any, expert: Any, seed: int, budget: int, image_size: in
     env.seed(seed)
     env.reset()
     _gate(env).on = True
-    obs = None
+    obs: dict = {}
     for _ in range(WAIT_STEPS):
         obs, _, _, _ = env.step(list(DUMMY_ACTION))
     expert.reset(env)
@@ -89,7 +89,7 @@ def record_episode(env: Any, expert: Any, seed: int, budget: int, image_size: in
     if not done:
         return None
     n = len(actions)
-    out = {f"obs/{k}": np.stack([f[k] for f in frames]) for k in frames[0]}
+    out: dict[str, Any] = {f"obs/{k}": np.stack([f[k] for f in frames]) for k in frames[0]}
     out["actions"] = np.stack(actions)
     out["states"] = np.stack(states)
     out["robot_states"] = np.stack(robot_states)

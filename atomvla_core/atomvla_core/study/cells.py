@@ -116,8 +116,8 @@ def cells_from_metrics(
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise EvalInputError(f"{p}: not an eval report's metrics.json ({e})") from None
     by: dict[str, list[tuple[int, int]]] = {}
-    for e in episodes:
-        by.setdefault(str(e["perturbation"]), []).append((int(e["seed"]), int(bool(e["success"]))))
+    for ep in episodes:
+        by.setdefault(str(ep["perturbation"]), []).append((int(ep["seed"]), int(bool(ep["success"]))))
     if setting is not None and len(by) != 1:
         raise EvalInputError(f"{p}: --setting names one setting, the report has {sorted(by)}")
     cells = []
