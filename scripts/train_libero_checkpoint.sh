@@ -9,13 +9,13 @@
 # proprioception -> `atomvla eval libero` on the official protocol, TRIALS init states per task.
 # Every step resumes: the recorder skips seeds it tried, SFT saves every 500 steps (RESUME=1
 # continues it), the evaluation skips finished episodes.
-# Env: SUITE (libero_object), SEEDS (12: per task; tasks 0 and 5 of the committed run have 15),
+# Env: SUITE (libero_object), SEEDS (10 per task, as the committed checkpoint),
 # STEPS (3000), LR (5e-4), NPROC (2), TRIALS (10), WORK (runs/libero_train), INSTALL (1: copy the
 # checkpoint to checkpoints/libero_object), RESUME (0).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUITE=${SUITE:-libero_object}
-SEEDS=${SEEDS:-12}
+SEEDS=${SEEDS:-10}
 STEPS=${STEPS:-3000}
 LR=${LR:-5e-4}
 NPROC=${NPROC:-2}
