@@ -10,6 +10,7 @@ releases it; /diagnostics reports all of it.
 
 from __future__ import annotations
 
+import bisect
 import os
 import threading
 import time
@@ -57,7 +58,7 @@ class Robot:
         self.echo = echo
         self.feedback_on = False
         self.commands: list[tuple[float, float, np.ndarray]] = []  # (receive time, stamp, 14-D)
-        self._partial = np.full(14, np.nan)
+        self._parts: dict[float, dict[tuple[int, int], list[float]]] = {}  # one cycle's 4 messages, by stamp
         self.diag: dict[str, str] = {}
         self.diag_level = None
         q = topics.VENDOR_QOS
@@ -81,16 +82,25 @@ class Robot:
         self.thread.start()
 
     def _on_cmd(self, where, msg: JointState) -> None:
+        # A cycle is 4 messages on 4 topics with one stamp; DDS does not order delivery across
+        # topics, so they are joined by stamp (under load a cycle's right gripper can arrive before
+        # its left arm) and kept in stamp order.
         with self.lock:
             if isinstance(where, slice):
                 assert len(msg.position) == 6 and list(msg.name) == []
-                self._partial[where] = msg.position
+                key = (where.start, where.stop)
             else:
                 assert len(msg.position) == 1
-                self._partial[where] = msg.position[0]
-            if where == gripper_index("right"):  # the node publishes right gripper last
-                cmd = self._partial.copy()
-                self.commands.append((time.monotonic(), stamp_to_sec(msg.header.stamp), cmd))
+                key = (where, where + 1)
+            stamp = stamp_to_sec(msg.header.stamp)
+            parts = self._parts.setdefault(stamp, {})
+            parts[key] = list(msg.position)
+            if len(parts) == 4:
+                del self._parts[stamp]
+                cmd = np.full(14, np.nan)
+                for (a, b), v in parts.items():
+                    cmd[a:b] = v
+                bisect.insort(self.commands, (time.monotonic(), stamp, cmd), key=lambda c: c[1])
                 if self.echo and np.all(np.isfinite(cmd)):
                     self.q = cmd
 

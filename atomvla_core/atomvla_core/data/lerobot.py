@@ -43,7 +43,7 @@ from atomvla_core.robot.embodiment import EMBODIMENTS, R1_LITE, get_embodiment
 from atomvla_core.subtasks.schema import Subtask
 
 from .episode import Episode
-from .provenance import PROVENANCE_COLUMNS, episode_provenance, provenance_from_row
+from .provenance import PROVENANCE_COLUMNS, episode_provenance, provenance_from_row, summarize_training_data
 
 CODEBASE_VERSION = "v3.0"
 CHUNK_FILE_PATTERN = "chunk-{chunk_index:03d}/file-{file_index:03d}"
@@ -759,3 +759,10 @@ def read_dataset(
     """A LeRobot v3 dataset as a lazy Sequence[Episode] (list(read_dataset(p)) loads them all;
     load_images="lazy": frames decoded one at a time on access, resized to `size`)."""
     return LeRobotEpisodes(root, cameras=cameras, load_images=load_images, size=size)
+
+
+def dataset_training_data(dataset: str | Path) -> dict:
+    """The training record (provenance.summarize_training_data) of a dataset's episodes, read without
+    their images."""
+    eps = read_dataset(dataset, load_images=False)
+    return {**summarize_training_data(e.meta.get("provenance") for e in eps), "dataset": str(Path(dataset).resolve())}

@@ -99,13 +99,3 @@ def with_lineage(record: Mapping, ancestor: Mapping | None, path: str, role: str
         entry["seeds"] = len(all_training_seeds(ancestor))
     out["ancestors"] = [*out.get("ancestors", ()), entry, *(ancestor or {}).get("ancestors", ())]
     return out
-
-
-def dataset_training_data(dataset) -> dict:
-    """summarize_training_data of a LeRobot dataset's episodes, read without their images."""
-    from pathlib import Path
-
-    from .lerobot import read_dataset
-
-    eps = read_dataset(dataset, load_images=False)
-    return {**summarize_training_data(e.meta.get("provenance") for e in eps), "dataset": str(Path(dataset).resolve())}

@@ -524,7 +524,7 @@ def run_grpo_training(
             from atomvla_core.train.world_model import open_dataset
 
             episodes = open_dataset(dataset)
-        from atomvla_core.data.provenance import dataset_training_data
+        from atomvla_core.data.lerobot import dataset_training_data
 
         meta = dict(
             meta,

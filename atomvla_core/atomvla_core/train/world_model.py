@@ -283,7 +283,7 @@ def run_world_model_training(
     else:
         episodes = open_dataset(dataset, wm_cfg.encoder.cameras)
     cfg = WorldModelTrainConfig(steps=steps, **{k: v for k, v in train_overrides.items() if v is not None})
-    from atomvla_core.data.provenance import dataset_training_data
+    from atomvla_core.data.lerobot import dataset_training_data
 
     record = {"sources": ["synthetic"]} if synthetic else dataset_training_data(dataset)
     _, final = train_world_model(wm_cfg, episodes, cfg, out, resume=resume, training_data=record)
