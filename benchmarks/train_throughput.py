@@ -10,9 +10,12 @@ exported to LeRobot v3. Rows:
              frame cache (train/datasets.py: decoded once per dataset, then memory-mapped)
   sft        the demo config, batch --batch, R=4 repeated diffusion steps:
                before: the head recomputed the context's cross-attention keys/values for each of
-                       the R draws, per-tensor AdamW, torch's default threads
-               after:  keys/values once per sample (shared by its R draws), fused AdamW; at 1 and
-                       at `cores` threads
+                       the R draws, per-tensor AdamW, transformers' per-image vision attention and
+                       Conv3d patch embedding, torch's default threads
+               after:  keys/values once per sample, the R draws' queries folded into one
+                       cross-attention call per sample, fused AdamW, the vision tower's batched
+                       attention and linear patch embedding (model/vision_fast_paths.py); at 1
+                       and at `cores` threads
   world model  tiny config, batch 64: per-tensor vs fused AdamW
   grpo       candidates/s of a step's SDE sampling (K=10, 10 denoising steps): the head
              recomputing the keys/values at every step against computing them once per state
@@ -96,20 +99,26 @@ def bench_sft(episodes, batch: int, steps: int, cores: int, default_threads: int
         noise = torch.randn(batch, R, pc.head.chunk_size, pc.head.action_dim)
         return b, noise, torch.rand(batch, R)
 
-    rows = []
-    for name, threads, old in (
-        (f"before ({default_threads} threads)", default_threads, True),
-        (f"after, {default_threads} threads", default_threads, False),
-        ("after, 1 thread", 1, False),
-    ) + (((f"after, {cores} threads", cores, False),) if cores not in (1, default_threads) else ()):
-        torch.set_num_threads(threads)
-        opt = (
-            torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4)
-            if old
-            else _optimizer(policy, SFTConfig(), fused=True)[0]
-        )
-        parts = {"data": [], "forward": [], "backward": [], "optimizer": []}
-        for k in range(steps + 1):
+    from atomvla_core.model import vision_fast_paths
+
+    def threads(n: int) -> str:
+        return f"{n} thread" + ("s" if n != 1 else "")
+
+    configs = [(f"before ({threads(default_threads)})", default_threads, True)]
+    configs += [(f"after, {threads(n)}", n, False) for n in dict.fromkeys((default_threads, 1, cores))]
+    opts = [
+        torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-4)
+        if old
+        else _optimizer(policy, SFTConfig(), fused=True)[0]
+        for _, _, old in configs
+    ]
+    parts = [{"data": [], "forward": [], "backward": [], "optimizer": []} for _ in configs]
+    # the rows take turns step by step, so a shared machine's drift falls on all of them alike
+    for k in range(steps + 1):
+        for (_, n_threads, old), opt, part in zip(configs, opts, parts, strict=True):
+            torch.set_num_threads(n_threads)
+            # before: transformers' own vision attention (one call per image) and Conv3d patch embedding
+            (vision_fast_paths.uninstall if old else vision_fast_paths.install)(policy.backbone.vlm)
             t0 = time.perf_counter()
             b, noise, tau = draw()
             t1 = time.perf_counter()
@@ -124,19 +133,32 @@ def bench_sft(episodes, batch: int, steps: int, cores: int, default_threads: int
             opt.step()
             opt.zero_grad(set_to_none=True)
             t4 = time.perf_counter()
-            if k:  # the first step warms up
-                for key, dt in zip(parts, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
-                    parts[key].append(dt)
-        med = {k: statistics.median(v) for k, v in parts.items()}
+            if k:  # the first round warms up
+                for key, dt in zip(part, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+                    part[key].append(dt)
+    vision_fast_paths.install(policy.backbone.vlm)
+    torch.set_num_threads(default_threads)
+    rows = []
+    for (name, _, _), part in zip(configs, parts, strict=True):
+        med = {k: statistics.median(v) for k, v in part.items()}
         total = sum(med.values())
         rows.append((name, batch / total, med, total))
+    # the ratio of each round's step times too: robust to drift that is slower than a round
+    rounds = [sum(p[key][i] for key in p) for p in parts for i in range(steps)]
+    per_round = [
+        statistics.median(rounds[i] / rounds[j * steps + i] for i in range(steps)) for j in range(len(configs))
+    ]
     base = rows[0][1]
     print(
-        f"sft  demo config, batch {batch}, R={R}: samples/s (ratio to before)   data / forward / backward / optimizer ms"
+        f"sft  demo config, batch {batch}, R={R}, rows in turn: samples/s (ratio to before; median ratio of a "
+        "round's steps)   data / forward / backward / optimizer ms"
     )
-    for name, rate, med, total in rows:
+    for (name, rate, med, total), r in zip(rows, per_round, strict=True):
         split = " / ".join(f"{1e3 * med[k]:7.1f}" for k in ("data", "forward", "backward", "optimizer"))
-        print(f"     {name:<26} {rate:6.2f} samples/s ({rate / base:4.2f}x)   {split}   ({1e3 * total:.0f} ms/step)")
+        print(
+            f"     {name:<26} {rate:6.2f} samples/s ({rate / base:4.2f}x; {r:4.2f}x)   {split}   "
+            f"({1e3 * total:.0f} ms/step)"
+        )
 
 
 def bench_world_model(steps: int, default_threads: int) -> None:
@@ -208,7 +230,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="1 demo, batch 4, 1 measured step")
     ap.add_argument("--episodes", type=int, default=6)
     ap.add_argument("--batch", type=int, default=16, help="per process (scripts/train_demo_checkpoint.sh: 16 x 2)")
-    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--steps", type=int, default=12)
     a = ap.parse_args()
     if a.quick:
         a.episodes, a.batch, a.steps = 1, 4, 1

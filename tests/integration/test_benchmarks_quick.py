@@ -84,8 +84,8 @@ FIGURES: dict[str, tuple[str, ...]] = {
     ),
     "train_throughput": (
         rf"^load \d+ demos \(\d+ frames\): decode \+ resize {N} s \(before\), frame cache {N} s \(after, {N}x\)",
-        rf"^\s+before \(\d+ threads\)\s+{N} samples/s \(1\.00x\)\s+{N} /\s+{N} /\s+{N} /\s+{N}",
-        rf"^\s+after, 1 thread\s+{N} samples/s \({N}x\)",
+        rf"^\s+before \(\d+ threads?\)\s+{N} samples/s \(1\.00x; 1\.00x\)\s+{N} /\s+{N} /\s+{N} /\s+{N}",
+        rf"^\s+after, 1 thread\s+{N} samples/s \({N}x; {N}x\)",
         rf"^wm\s+tiny config, batch 64: per-tensor AdamW \(before\) {N} samples/s, fused AdamW \(after\) {N} samples/s \({N}x\)",
         rf"^grpo demo config, .*\(before\) {N} cand/s, once per state \(after\) {N} cand/s \({N}x\)",
     ),

@@ -81,7 +81,9 @@ def test_eval_ros_resets_the_shim_between_episodes_and_writes_the_eval_sim_repor
         assert e["duration_s"] >= (6.0 if e["end_reason"] == "timeout" else 0.0) - 0.1
         # each episode starts at the home pose, not where the previous one ended
         assert np.allclose(np.asarray(e["start_position"])[np.r_[0:6, 7:13]], home[np.r_[0:6, 7:13]], atol=0.05)
-        assert e["chunks_accepted"] > 0 and e["inferences"] >= e["chunks_accepted"], e["notes"]
+        # inferences are the chunks the observer saw on /atomvla/action_chunk, a subscription of its
+        # own: under load DDS can hand it the episode's last chunks after the streamer accepted them
+        assert e["chunks_accepted"] > 0 and e["inferences"] >= e["chunks_accepted"] - 2, e["notes"]
         assert e["max_arm_motion_rad"] > 0.02, "the robot did not move"
         assert e["streamer"]["state"] in ("following", "holding", "stopped_by_watchdog")
     assert eps[0]["layout"] != eps[1]["layout"]

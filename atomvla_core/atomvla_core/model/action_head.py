@@ -71,7 +71,9 @@ class Attention(nn.Module):
         mask: torch.Tensor | None = None,
         kv: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
-        """`kv`: project_kv(context) computed before (a context that stays the same over calls)."""
+        """`kv`: project_kv(context) computed before (a context that stays the same over calls), for
+        B rows or for B / r contexts each shared by r consecutive rows (HeadCache.repeat); `mask`
+        has the contexts' batch size."""
         B, N, W = x.shape
         h = self.num_heads
         q = self.q(x).view(B, N, h, W // h).transpose(1, 2)
@@ -79,8 +81,19 @@ class Attention(nn.Module):
             assert context is not None
             kv = self.project_kv(context)
         k, v = kv
-        attn_mask = None if mask is None else mask[:, None, None, :]  # (B, 1, 1, L): True = attend
+        G = k.shape[0]
+        if B % G:
+            raise ValueError(f"{B} query rows for {G} contexts: each context must serve the same number of rows")
+        r = B // G
+        if r > 1:
+            # the r rows of one context as one query sequence: attention is per query, so this is the
+            # same function as r copies of the keys/values, without materialising them (or their
+            # gradients) r times
+            q = q.reshape(G, r, h, N, W // h).transpose(1, 2).reshape(G, h, r * N, W // h)
+        attn_mask = None if mask is None else mask[:, None, None, :]  # (G, 1, 1, L): True = attend
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask)
+        if r > 1:
+            return self.out(y.reshape(G, h, r, N, W // h).permute(0, 2, 3, 1, 4).reshape(B, N, W))
         return self.out(y.transpose(1, 2).reshape(B, N, W))
 
 
@@ -120,17 +133,19 @@ class HeadCache:
     every block's cross-attention keys and values, the state (and object) embeddings. The steps
     then compute exactly what forward() computes, without re-projecting the context each step."""
 
-    kv: list[tuple[torch.Tensor, torch.Tensor]]
-    mask: torch.Tensor
-    state_embedding: torch.Tensor
+    kv: list[tuple[torch.Tensor, torch.Tensor]]  # per block, one (keys, values) per observation
+    mask: torch.Tensor  # (observations, L)
+    state_embedding: torch.Tensor  # one row per chunk
     object_embedding: torch.Tensor | None
 
     def repeat(self, k: int) -> "HeadCache":
-        """Each observation k times (interleaved), as repeat_interleave(k) of the inputs would give."""
+        """Each observation for k chunks in a row, the function repeat_interleave(k) of the inputs
+        gives. The keys, values and mask stay one per observation (the cross-attention folds an
+        observation's k chunks into one query sequence); the per-chunk embeddings are repeated."""
         r = lambda t: t.repeat_interleave(k, dim=0)  # noqa: E731
         return HeadCache(
-            [(r(a), r(b)) for a, b in self.kv],
-            r(self.mask),
+            self.kv,
+            self.mask,
             r(self.state_embedding),
             None if self.object_embedding is None else r(self.object_embedding),
         )

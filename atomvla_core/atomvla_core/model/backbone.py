@@ -68,6 +68,9 @@ class QwenVLBackbone(nn.Module):
         self.config = config
         self.hf_config = hf_vlm_config(config, special_token_ids)
         self.vlm = vlm if vlm is not None else Qwen3VLModel(self.hf_config)
+        from atomvla_core.model import vision_fast_paths
+
+        vision_fast_paths.install(self.vlm)
         if not config.trainable:
             self.vlm.requires_grad_(False)
 
