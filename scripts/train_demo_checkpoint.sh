@@ -32,7 +32,8 @@
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (2000), GEN (1), NPROC (2), WORK (runs/demo_data).
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (2000), GEN (1), WIDE (0),
+# WIDE_STEPS (1500), WIDE_LR (2e-4), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
@@ -62,6 +63,7 @@ fi
 GEN_STEPS=${GEN_STEPS:-2000}
 GEN_STOP=${GEN_STOP:-2000}
 STAGE5=${STAGE5:-$WORK/checkpoint_jitter}
+if [ -n "${SKIP_TO_STAGE7:-}" ]; then SKIP_TO_STAGE6=1 GEN=0 WIDE=1; fi
 if [ -z "${SKIP_TO_STAGE6:-}" ]; then
 half=$(( NONE / 2 ))
 # two collectors on disjoint seed ranges into one folder (one MCAP per episode, named by seed)
@@ -134,6 +136,32 @@ wait
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" "$GEN_MODE"
 FINAL=$WORK/checkpoint_gen
 fi  # GEN
+if [ "${WIDE:-0}" = 1 ]; then
+# stage 7 (issue 26, opt-in: WIDE=1; SKIP_TO_STAGE7=1 STAGE6=DIR starts here from a stage-6 checkpoint):
+# distractors from the wider training pool (train_distractor_wide: large, saturated objects in the
+# hues the first pool lacked), with a share of every earlier kind so nothing is forgotten; warm
+# start from stage 6, WIDE_STEPS cosine steps at WIDE_LR with the object loss.
+# Seeds (one episode file per seed, so disjoint ranges): train_distractor_wide 300-499 and 100-149,
+# none 0-99, position 550-599, train_height 600-699, train_paraphrase 800-849, train_all 900-949.
+[ -n "${STAGE6:-}" ] && FINAL=$STAGE6
+W="$WORK/demos_wide"
+WIDE_MODE=--overwrite; [ -n "${RESUME:-}" ] && WIDE_MODE=--resume
+collect() { .venv/bin/atomvla sim collect --task cube_to_bowl --cameras head --out "$W" "$@" >/dev/null; }
+{ collect --episodes 125 --seed $(( TRAIN_START + 300 )) --perturbation train_distractor_wide
+  collect --episodes 100 --seed "$TRAIN_START"; collect --episodes 50 --seed $(( POS_SEED + 50 )) --perturbation position
+  collect --episodes 50 --seed $(( TRAIN_START + 800 )) --perturbation train_paraphrase; } &
+{ collect --episodes 75 --seed $(( TRAIN_START + 425 )) --perturbation train_distractor_wide
+  collect --episodes 50 --seed $(( TRAIN_START + 100 )) --perturbation train_distractor_wide
+  collect --episodes 100 --seed $(( TRAIN_START + 600 )) --perturbation train_height
+  collect --episodes 50 --seed $(( TRAIN_START + 900 )) --perturbation train_all; } &
+wait
+.venv/bin/atomvla dataset export "$W" --cameras head --out "$WORK/dataset_wide" --overwrite
+.venv/bin/torchrun --standalone --nproc_per_node "$NPROC" -m atomvla_core.cli train sft --config demo \
+  --dataset "$WORK/dataset_wide" --steps "${WIDE_STEPS:-1500}" --batch-size $(( 32 / NPROC )) --schedule cosine --warmup 100 --lr "${WIDE_LR:-2e-4}" \
+  --state-noise 0.2 --state-dropout 0.3 --object-loss "$OBJ_WEIGHT" --init "$FINAL" \
+  --log-every 50 --save-every 500 --out "$WORK/checkpoint_wide" "$WIDE_MODE"
+FINAL=$WORK/checkpoint_wide
+fi  # WIDE
 if [ "${INSTALL:-1}" = 1 ] && [ "$(realpath "$FINAL")" != "$(realpath checkpoints/demo)" ]; then
 rm -rf checkpoints/demo && mkdir -p checkpoints/demo
 # the committed checkpoint is what inference needs: config, weights, normalisation, tokenizer

@@ -11,7 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atomvla_core.sim.perturbations import DISTRACTOR_CATALOGUE, PERTURBATIONS, TRAINING_DISTRACTORS
+from atomvla_core.sim.perturbations import (
+    DISTRACTOR_CATALOGUE,
+    PERTURBATIONS,
+    TRAINING_DISTRACTORS,
+    TRAINING_DISTRACTORS_WIDE,
+)
 from atomvla_core.sim.tasks import TASKS, make_layout
 from atomvla_core.subtasks.vocabulary import normalize_text
 
@@ -22,7 +27,7 @@ TASK_OBJECTS = {"red_cube", "bowl"}
 
 def test_every_variation_is_in_one_pool():
     assert set(EVAL) == {"none", "position", "distractor", "height", "paraphrase", "all"}
-    assert set(TRAIN) == {"train_distractor", "train_height", "train_paraphrase", "train_all"}
+    assert set(TRAIN) == {"train_distractor", "train_distractor_wide", "train_height", "train_paraphrase", "train_all"}
     assert all(p.pool in ("eval", "train") for p in PERTURBATIONS.values())
 
 
@@ -30,10 +35,11 @@ def _colour_distance(a, b) -> float:
     return float(np.linalg.norm(np.asarray(a[:3]) - np.asarray(b[:3])))
 
 
-def test_distractor_pools_share_no_object_colour_or_shape():
+@pytest.mark.parametrize("pool", ["train", "wide"])
+def test_distractor_pools_share_no_object_colour_or_shape(pool):
     from atomvla_core.sim.tasks import BOWL, RED_CUBE
 
-    ev, tr = DISTRACTOR_CATALOGUE, TRAINING_DISTRACTORS
+    ev, tr = DISTRACTOR_CATALOGUE, {"train": TRAINING_DISTRACTORS, "wide": TRAINING_DISTRACTORS_WIDE}[pool]
     assert len(tr) >= 3 and len(ev) >= 3
     assert not {o.name for o in ev} & {o.name for o in tr}
     words = lambda objs: {w for o in objs for w in o.description.split()}  # noqa: E731
@@ -103,9 +109,21 @@ def test_training_layouts_use_training_pools_only(seed):
 def test_evaluation_layouts_use_evaluation_pools_only(name):
     for seed in range(5000, 5020):
         lay = make_layout("cube_to_bowl", seed, name)
-        assert not {o.name for o in lay.objects} & {o.name for o in TRAINING_DISTRACTORS}
+        assert not {o.name for o in lay.objects} & {o.name for o in TRAINING_DISTRACTORS_WIDE}
         for p in lay.platforms:
             assert 0.05 <= p.height <= 0.10
         assert normalize_text(lay.instruction) not in {
             normalize_text(p) for p in TASKS["cube_to_bowl"].training_paraphrases
         }
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 999))
+def test_the_wide_training_pool_places_its_own_objects_clear_of_the_task(seed):
+    lay = make_layout("cube_to_bowl", seed, "train_distractor_wide")
+    extra = [o for o in lay.objects if o.name not in TASK_OBJECTS]
+    assert 2 <= len(extra) <= 3 and {o.name for o in extra} <= {o.name for o in TRAINING_DISTRACTORS_WIDE}
+    others = [o for o in lay.objects]
+    for i, a in enumerate(others):
+        for b in others[i + 1 :]:
+            assert np.linalg.norm(a.xy - b.xy) >= a.footprint_radius + b.footprint_radius, (a.name, b.name)

@@ -13,6 +13,8 @@ vary the same things from pools the evaluation perturbations never draw from, so
 trained on them is still tested on objects, heights and wordings it has not seen:
 - train_distractor: 2-3 objects from TRAINING_DISTRACTORS (other shapes' sizes, other colours,
                     other names than DISTRACTOR_CATALOGUE and the task objects)
+- train_distractor_wide: the same from TRAINING_DISTRACTORS_WIDE (that pool + large, saturated
+                    objects in the hues it lacked)
 - train_height:     the target on a platform 1.5-4 or 11-13 cm high (the height
                     perturbation's 5-10 cm are left out)
 - train_paraphrase: a wording from the task's training_paraphrases (disjoint from its paraphrases)
@@ -139,6 +141,29 @@ TRAINING_DISTRACTORS: tuple[ObjectSpec, ...] = (
     ObjectSpec("train_grey_can", "cylinder", "grey tin", (0.022, 0.05), (0, 0, 0), 0.0, (0.55, 0.55, 0.58, 1), 0.07),
 )
 
+# A wider training pool (issue 26, 2026-12-25): the pool above has no large object in a saturated
+# colour (its biggest, the beige carton, is near the table's colour), and on development seeds
+# 1100-1199 the committed policy failed 38 of the 41 episodes whose distractors included the
+# evaluation's blue box, wherever on the table it stood, against 24 of 59 without it. These add
+# large and saturated objects across the hues the pool lacked (navy, azure, teal, lime, magenta),
+# under the same rules: no colour within 0.2 (RGB) of an evaluation distractor or a task object, no
+# shared word, no shared shape-and-size (tests/unit/test_sim_variations.py).
+TRAINING_DISTRACTORS_WIDE: tuple[ObjectSpec, ...] = TRAINING_DISTRACTORS + (
+    ObjectSpec(
+        "train_navy_crate", "box", "navy crate", (0.045, 0.04, 0.03), (0, 0, 0), 0.0, (0.1, 0.12, 0.45, 1), 0.12
+    ),
+    ObjectSpec(
+        "train_azure_slab", "box", "azure slab", (0.05, 0.035, 0.012), (0, 0, 0), 0.0, (0.35, 0.6, 0.95, 1), 0.1
+    ),
+    ObjectSpec("train_teal_tub", "cylinder", "teal tub", (0.04, 0.025), (0, 0, 0), 0.0, (0.0, 0.5, 0.45, 1), 0.1),
+    ObjectSpec(
+        "train_lime_sponge", "box", "lime sponge", (0.04, 0.025, 0.015), (0, 0, 0), 0.0, (0.55, 0.85, 0.15, 1), 0.03
+    ),
+    ObjectSpec(
+        "train_magenta_jar", "cylinder", "magenta jar", (0.03, 0.035), (0, 0, 0), 0.0, (0.8, 0.1, 0.55, 1), 0.08
+    ),
+)
+
 
 @dataclass(frozen=True)
 class Distractors(Perturbation):
@@ -237,6 +262,12 @@ PERTURBATIONS: dict[str, Perturbation] = {
     # training-time variations: pools the evaluation perturbations above never draw from
     "train_distractor": Distractors(
         "train_distractor", "2-3 training distractors on the table", "train", catalogue=TRAINING_DISTRACTORS
+    ),
+    "train_distractor_wide": Distractors(
+        "train_distractor_wide",
+        "2-3 distractors of the wider training pool on the table",
+        "train",
+        catalogue=TRAINING_DISTRACTORS_WIDE,
     ),
     "train_height": TargetHeight(
         "train_height", "target raised 1.5-4 or 11-13 cm", "train", height=(0.015, 0.04), more=((0.11, 0.13),)
