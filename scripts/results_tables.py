@@ -4,7 +4,8 @@
     python scripts/results_tables.py add RUN [RUN ...] --row NAME [--setting S] [--checkpoint C]
         cells from `eval sim` report folders (their metrics.json): one per perturbation plus the
         seed-clustered GE cell; several RUNs with --setting are combined into one cell
-    python scripts/results_tables.py render            print every table of results/tables.json
+    python scripts/results_tables.py render            print every table of results/tables.json and the
+                                                       LIBERO table (results/libero/*.json)
     python scripts/results_tables.py check             exit 1 unless docs/results.md holds them as rendered
     python scripts/results_tables.py write             put them into docs/results.md between their markers
 
@@ -25,15 +26,21 @@ sys.path.insert(0, str(REPO / "atomvla_core"))
 
 from atomvla_core.study.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
 from atomvla_core.eval.errors import EvalInputError  # noqa: E402
+from atomvla_core.libero.summary import markdown_table  # noqa: E402
 
 CELLS = REPO / "results" / "generalisation" / "cells.json"
 TABLES = REPO / "results" / "tables.json"
 DOC = REPO / "docs" / "results.md"
 
 
+def libero_results() -> list[tuple[str, dict]]:
+    """(file name, document) of every committed LIBERO result."""
+    return [(p.name, json.loads(p.read_text())) for p in sorted((REPO / "results" / "libero").glob("*.json"))]
+
+
 def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
     specs = json.loads(tables_path.read_text())
-    out = {}
+    out = {"libero": markdown_table(libero_results())}
     for name, t in specs.items():
         cells = load_cells(REPO / t["cells"] if "cells" in t else cells_path)
         out[name] = comparison_table(

@@ -28,7 +28,7 @@ from atomvla_core.libero.protocol import (
     resize_with_pad,
     robot_state,
 )
-from atomvla_core.libero.summary import pro_table, summarise, text_report
+from atomvla_core.libero.summary import markdown_table, pro_table, summarise, text_report
 
 
 def test_the_published_clients_constants():
@@ -156,6 +156,21 @@ def test_summary_counts_per_task_and_suite_with_wilson_intervals_and_the_pro_tab
     (row,) = pro_table(s)
     assert row["suite"] == "libero_spatial" and row["Sem"]["successes"] == 3 and row["Obj"] is None
     assert "LIBERO-PRO" in text_report(s) and "3/10 = 30.0 %" in text_report(s)
+
+
+def test_the_results_table_has_a_row_per_result_and_base_suite_and_says_what_was_not_run():
+    eps = [_ep("libero_spatial", 0, i, i < 9) for i in range(10)]
+    eps += [_ep("libero_spatial_lan", 0, i, i < 3) for i in range(10)]
+    s = summarise(eps)
+    doc = {"run": {"policy": "checkpoints/x"}, "suites": s, "pro_table": pro_table(s)}
+    lines = markdown_table([("a.json", doc), ("b.json", {"run": {"policy": "expert"}, "suites": s})]).splitlines()
+    assert lines[0].split("|")[4:9] == [" original ", " Obj ", " Pos ", " Sem ", " Task "]
+    assert len(lines) == 4  # header, rule, one row per result (one base suite each)
+    cells = [c.strip() for c in lines[2].split("|")[1:-1]]
+    assert cells[:3] == ["`a.json`", "`checkpoints/x`", "libero_spatial"]
+    assert cells[3].startswith("9/10 = 90 %") and cells[6].startswith("3/10 = 30 %")
+    assert cells[4] == cells[5] == cells[7] == "not run"
+    assert lines[3].split("|")[3:7] == lines[2].split("|")[3:7]  # the table rebuilt from "suites" alone
 
 
 def test_eval_libero_needs_exactly_one_policy_and_a_known_suite(tmp_path):

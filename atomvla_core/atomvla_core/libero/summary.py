@@ -66,6 +66,31 @@ def _pct(r: dict | None) -> str:
     return f"{r['successes']}/{r['trials']} = {100 * r['rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})"
 
 
+def markdown_table(results: list[tuple[str, dict]]) -> str:
+    """The LIBERO table of docs/results.md from result documents (`results/libero/*.json`, each an
+    `eval libero` / `eval libero-pro` metrics.json): one row per (result, base suite), the base
+    suite's own rate and its four PRO variants in the paper's columns; "not run" where a variant
+    was not evaluated."""
+    cols = list(PRO_SUFFIXES.values())
+    lines = [
+        "| result | policy | suite | original | " + " | ".join(cols) + " |",
+        "|---|---|---|---|" + "---|" * len(cols),
+    ]
+    for name, doc in results:
+        policy = str(doc.get("run", {}).get("policy", "?"))
+        for row in doc.get("pro_table") or pro_table(doc.get("suites", {})):
+            cells = [_md_pct(row.get("original"))] + [_md_pct(row.get(c)) for c in cols]
+            lines.append(f"| `{name}` | `{policy}` | {row['suite']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _md_pct(r: dict | None) -> str:
+    if not r or not r["trials"]:
+        return "not run"
+    lo, hi = r["wilson95"]
+    return f"{r['successes']}/{r['trials']} = {100 * r['rate']:.0f} % ({100 * lo:.1f}-{100 * hi:.1f} %)"
+
+
 def text_report(summary: dict) -> str:
     lines = []
     for suite, s in summary.items():
