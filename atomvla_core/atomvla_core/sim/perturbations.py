@@ -147,14 +147,11 @@ TRAINING_DISTRACTORS: tuple[ObjectSpec, ...] = (
 # evaluation's blue box, wherever on the table it stood, against 24 of 59 without it. These add
 # large and saturated objects across the hues the pool lacked (navy, azure, teal, lime, magenta),
 # under the same rules: no colour within 0.2 (RGB) of an evaluation distractor or a task object, no
-# shared word, no shared shape-and-size (tests/unit/test_sim_variations.py).
+# shared word, no shared shape-and-size (tests/unit/test_sim_variations.py); and no box in the
+# blue hues (the blue ones are a drum and a globe), so the evaluation's blue box stays unseen.
 TRAINING_DISTRACTORS_WIDE: tuple[ObjectSpec, ...] = TRAINING_DISTRACTORS + (
-    ObjectSpec(
-        "train_navy_crate", "box", "navy crate", (0.045, 0.04, 0.03), (0, 0, 0), 0.0, (0.1, 0.12, 0.45, 1), 0.12
-    ),
-    ObjectSpec(
-        "train_azure_slab", "box", "azure slab", (0.05, 0.035, 0.012), (0, 0, 0), 0.0, (0.35, 0.6, 0.95, 1), 0.1
-    ),
+    ObjectSpec("train_navy_drum", "cylinder", "navy drum", (0.04, 0.03), (0, 0, 0), 0.0, (0.1, 0.12, 0.45, 1), 0.12),
+    ObjectSpec("train_azure_globe", "sphere", "azure globe", (0.035,), (0, 0, 0), 0.0, (0.35, 0.6, 0.95, 1), 0.1),
     ObjectSpec("train_teal_tub", "cylinder", "teal tub", (0.04, 0.025), (0, 0, 0), 0.0, (0.0, 0.5, 0.45, 1), 0.1),
     ObjectSpec(
         "train_lime_sponge", "box", "lime sponge", (0.04, 0.025, 0.015), (0, 0, 0), 0.0, (0.55, 0.85, 0.15, 1), 0.03
