@@ -21,7 +21,7 @@
 # On 2 CPU cores: ~17 min collect, ~3 min export, ~85 min stage 1 (7000 steps at ~1.4 steps/s),
 # ~30 min stage 2, ~20 min more collecting, ~6 min export, ~30 min stage 3, ~20 min collecting the
 # jittered demos, ~8 min export, ~40 min stage 5.
-# Stage 6 (issue 26, the generalisation recipe; the committed checkpoint; GEN=0 stops at stage 5): demos with the training
+# Stage 6 (issue 26, the generalisation recipe; GEN=0 stops at stage 5): demos with the training
 # variations (sim/perturbations.py, pools the evaluation never draws from): 2-3 training
 # distractors, the bowl raised 1.5-4 or 11-13 cm, training wordings of the instruction, and the
 # three at once; with a share of the earlier kinds (nominal, position, jittered grasps) so nothing
@@ -32,7 +32,7 @@
 # with --save-every (rerun a stage with --resume after an interruption).
 # Env: NONE (275), POS (75), STEPS (8000), STOP (7000), OBJ_STEPS (3500), OBJ_LR (3e-4),
 # OBJ_WEIGHT (0.2), MORE_NONE (225), MORE_POS (125), MORE_STEPS (3000), MORE_LR (3e-4), JITTER_NONE
-# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (2000), GEN (1), WIDE (0),
+# (225), JITTER_POS (75), JITTER_STEPS (3000), GEN_STEPS (2000), GEN_STOP (2000), GEN (1), WIDE (1),
 # WIDE_STEPS (1500), WIDE_LR (2e-4), NPROC (2), WORK (runs/demo_data).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -136,8 +136,8 @@ wait
   --log-every 50 --save-every 500 --out "$WORK/checkpoint_gen" "$GEN_MODE"
 FINAL=$WORK/checkpoint_gen
 fi  # GEN
-if [ "${WIDE:-0}" = 1 ]; then
-# stage 7 (issue 26, opt-in: WIDE=1; SKIP_TO_STAGE7=1 STAGE6=DIR starts here from a stage-6 checkpoint):
+if [ "${WIDE:-1}" = 1 ]; then
+# stage 7 (issue 26, the committed checkpoint; WIDE=0 stops at stage 6; SKIP_TO_STAGE7=1 STAGE6=DIR starts here from a stage-6 checkpoint):
 # distractors from the wider training pool (train_distractor_wide: large, saturated objects in the
 # hues the first pool lacked), with a share of every earlier kind so nothing is forgotten; warm
 # start from stage 6, WIDE_STEPS cosine steps at WIDE_LR with the object loss.

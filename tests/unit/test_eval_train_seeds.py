@@ -56,6 +56,11 @@ def test_an_ancestors_seeds_are_refused_too():
     # a chain: the grandchild still knows the grandparent's seeds, and an unrecorded ancestor is named
     child = with_lineage({"episodes": 1, "seeds": [9]}, grpo, "ck/grpo", "sft --init")
     assert {0, 1200, 9} <= set(child["lineage_seeds"]) and len(child["ancestors"]) == 3
+    # the pools a warm start saw through its ancestor are listed with it
+    warm = with_lineage(
+        {"seeds": [7], "perturbations": ["none"]}, {"seeds": [3], "perturbations": ["train_height"]}, "a", "sft --init"
+    )
+    assert warm["perturbations"] == ["none"] and warm["ancestors"][0]["perturbations"] == ["train_height"]
     orphan = with_lineage({"episodes": 1}, None, "old/ck", "sft --init")
     assert orphan["ancestors"] == [{"path": "old/ck", "role": "sft --init", "recorded": False}]
 

@@ -97,5 +97,7 @@ def with_lineage(record: Mapping, ancestor: Mapping | None, path: str, role: str
         entry["recorded"] = False
     else:
         entry["seeds"] = len(all_training_seeds(ancestor))
+        if ancestor.get("perturbations"):  # the pools a warm start saw through its ancestor
+            entry["perturbations"] = list(ancestor["perturbations"])
     out["ancestors"] = [*out.get("ancestors", ()), entry, *(ancestor or {}).get("ancestors", ())]
     return out
