@@ -165,6 +165,10 @@ def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_un
 
 
 @pytest.mark.realtime  # wall-clock pacing: beside the parallel phase it measures the neighbours
+# one rerun: on 2026-12-25 a fresh-clone CI saw p95 167 ms here, alone in the realtime phase (a
+# stall of the shared host, ten times the tolerance; the same tree passed before and the pacing
+# code is untouched); a player that mis-paces fails both tries
+@pytest.mark.flaky(reruns=1)
 def test_rate_and_topic_selection(ros_node, spin_until, recording):
     path, t, topics = recording
     got, _, _ = _play(ros_node, spin_until, path, "--rate", "2", "--topics", "/evt/text")
