@@ -185,6 +185,10 @@ def _drive_right_arm(probe: Probe) -> bool:
 
 
 @pytest.mark.realtime
+# one rerun: a live 100 Hz rate; on 2026-12-25 it failed once alone in the realtime phase while the
+# shared host stalled (bag play's pacing test saw a 167 ms stall the same half hour); a shim that
+# cannot keep the rate fails both tries
+@pytest.mark.flaky(reruns=1)
 def test_feedback_and_task_info_arrive(shim):
     proc, probe, log = shim
     ok = probe.spin_until(
