@@ -5,7 +5,6 @@ tower's batched attention and linear patch embedding (model/vision_fast_paths.py
 from __future__ import annotations
 
 import copy
-import pickle
 
 import numpy as np
 import pytest
@@ -133,8 +132,9 @@ def test_unequal_images_take_transformers_own_attention(policy):
     torch.testing.assert_close(attn(x, cu_eq, pe), ref(x, cu_eq, pe), rtol=1e-5, atol=1e-6)
 
 
-def test_a_policy_with_fast_paths_pickles_and_copies(policy):
-    again = pickle.loads(pickle.dumps(policy.backbone))
+def test_a_backbone_with_fast_paths_copies_with_its_classes(policy):
+    # GRPO keeps a frozen copy of the policy (copy.deepcopy): the swapped classes go with it
+    again = copy.deepcopy(policy.backbone)
     assert {type(m) for m in again.modules()} >= {vision_fast_paths.BatchedVisionAttention}
     for a, b in zip(again.state_dict().values(), policy.backbone.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b)

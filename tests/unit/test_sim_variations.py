@@ -90,12 +90,17 @@ def test_the_test_wordings_share_no_word_with_either_paraphrase_pool():
             assert new_words and not new_words & pools, (wording, new_words & pools)
 
 
+def _distractors_from(lay, pool) -> None:
+    """2-3 objects besides the task's, all from `pool`."""
+    extra = [o for o in lay.objects if o.name not in TASK_OBJECTS]
+    assert 2 <= len(extra) <= 3 and {o.name for o in extra} <= {o.name for o in pool}
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.integers(0, 999))
 def test_training_layouts_use_training_pools_only(seed):
     lay = make_layout("cube_to_bowl", seed, "train_all")
-    extra = [o for o in lay.objects if o.name not in TASK_OBJECTS]
-    assert 2 <= len(extra) <= 3 and {o.name for o in extra} <= {o.name for o in TRAINING_DISTRACTORS}
+    _distractors_from(lay, TRAINING_DISTRACTORS)
     (platform,) = lay.platforms
     assert not 0.05 <= platform.height <= 0.10
     assert any(lo <= platform.height <= hi for lo, hi in PERTURBATIONS["train_height"].ranges)
@@ -121,9 +126,7 @@ def test_evaluation_layouts_use_evaluation_pools_only(name):
 @given(st.integers(0, 999))
 def test_the_wide_training_pool_places_its_own_objects_clear_of_the_task(seed):
     lay = make_layout("cube_to_bowl", seed, "train_distractor_wide")
-    extra = [o for o in lay.objects if o.name not in TASK_OBJECTS]
-    assert 2 <= len(extra) <= 3 and {o.name for o in extra} <= {o.name for o in TRAINING_DISTRACTORS_WIDE}
-    others = [o for o in lay.objects]
-    for i, a in enumerate(others):
-        for b in others[i + 1 :]:
+    _distractors_from(lay, TRAINING_DISTRACTORS_WIDE)
+    for i, a in enumerate(lay.objects):
+        for b in lay.objects[i + 1 :]:
             assert np.linalg.norm(a.xy - b.xy) >= a.footprint_radius + b.footprint_radius, (a.name, b.name)
