@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from atomvla_core.eval.oracle import OraclePolicy, pose_matrix
+from atomvla_core.eval.oracle import OraclePolicy
+from atomvla_core.sim.tasks import pose_matrix
 from atomvla_core.eval.sim_eval import SimEvalConfig, evaluate_in_sim
 
 

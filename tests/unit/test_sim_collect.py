@@ -23,11 +23,11 @@ from atomvla_core.data.recording_topics import (
     recording_topics,
 )
 from atomvla_core.robot import JOINT_NAMES
+from atomvla_core.sim.tasks import pose_matrix
 from atomvla_core.sim.collect import (
     CollectConfig,
     CollectSummary,
     EpisodeResult,
-    pose_matrix,
     _steps_at,
     collect_demos,
     episode_name,

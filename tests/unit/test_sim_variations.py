@@ -22,7 +22,9 @@ from atomvla_core.subtasks.vocabulary import normalize_text
 
 EVAL = {k: p for k, p in PERTURBATIONS.items() if p.pool == "eval"}
 TRAIN = {k: p for k, p in PERTURBATIONS.items() if p.pool == "train"}
-TASK_OBJECTS = {"red_cube", "bowl"}
+# every task's own objects: no distractor may look like or be named like one of them
+TASK_PROTOTYPES = {o.name: o for t in TASKS.values() for o in t.prototypes}
+TASK_OBJECTS = set(TASK_PROTOTYPES)
 
 
 def test_every_variation_is_in_one_pool():
@@ -37,8 +39,6 @@ def _colour_distance(a, b) -> float:
 
 @pytest.mark.parametrize("pool", ["train", "wide"])
 def test_distractor_pools_share_no_object_colour_or_shape(pool):
-    from atomvla_core.sim.tasks import BOWL, RED_CUBE
-
     ev, tr = DISTRACTOR_CATALOGUE, {"train": TRAINING_DISTRACTORS, "wide": TRAINING_DISTRACTORS_WIDE}[pool]
     assert len(tr) >= 3 and len(ev) >= 3
     assert not {o.name for o in ev} & {o.name for o in tr}
@@ -46,9 +46,11 @@ def test_distractor_pools_share_no_object_colour_or_shape(pool):
     assert not words(ev) & words(tr), "a colour or noun of the evaluation distractors is in training"
     assert not {(o.kind, o.size) for o in ev} & {(o.kind, o.size) for o in tr}
     for t in tr:
-        for o in (*ev, RED_CUBE, BOWL):
+        for o in (*ev, *TASK_PROTOTYPES.values()):
             assert _colour_distance(t.rgba, o.rgba) > 0.2, (t.name, o.name)
-        assert not {"red", "cube", "bowl"} & set(t.description.split())
+        assert not words(TASK_PROTOTYPES.values()) & set(t.description.split()), t.description
+    assert {"red_cube", "bowl", "red_bowl", "white_bowl", "apple", "basket", "cabinet"} <= TASK_OBJECTS
+    assert not words(TASK_PROTOTYPES.values()) & words(ev), "an evaluation distractor is named like a task object"
 
 
 def _intervals_overlap(a, b) -> bool:

@@ -43,6 +43,11 @@ from atomvla_core.subtasks.vocabulary import VocabularyError, object_mentions, p
             "open the drawer and put the cup in it",
             ["Open the drawer", "Pick up the cup", "Place the cup into the drawer"],
         ),
+        (  # "close it" closes what was opened, not the object put in last (drawer_tidy)
+            "open the drawer, put the red cube into it and close it",
+            ["Open the drawer", "Pick up the red cube", "Place the red cube into the drawer", "Close the drawer"],
+        ),
+        ("pick up the cube and push it", ["Pick up the cube", "Push the cube"]),
     ],
 )
 def test_templates(instruction: str, steps: list[str]) -> None:

@@ -42,7 +42,11 @@ def eval_sim_cmd(
         help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several.",
     ),
     out: Path = typer.Option(..., "--out", help="Report folder: metrics.json, index.html, plots/*.png."),
-    max_duration: float = typer.Option(30.0, help="Longest episode in sim seconds (ends earlier on success)."),
+    max_duration: float | None = typer.Option(
+        None,
+        help="Longest episode in sim seconds (ends earlier on success). Default: the task's own, 30 s "
+        "(drawer_tidy 50 s: its expert takes 28-31 s).",
+    ),
     seed: int = typer.Option(
         DEV_SEEDS.start,
         help=f"Seed of the first episode (default: the development range {DEV_SEEDS.start}-{DEV_SEEDS.stop - 1}; "

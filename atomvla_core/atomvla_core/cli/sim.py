@@ -1,4 +1,4 @@
-"""`atomvla sim snapshot|collect`: the MuJoCo scene and its scripted expert (atomvla_core.sim)."""
+"""`atomvla sim snapshot|collect|expert-check`: the MuJoCo scene and its scripted expert (atomvla_core.sim)."""
 
 from __future__ import annotations
 
@@ -39,7 +39,9 @@ def sim_snapshot_cmd(
 @sim_app.command("collect")
 def sim_collect(
     task: str = typer.Option(
-        "cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS), e.g. cube_to_bowl, cube_to_bowl_left."
+        "cube_to_bowl",
+        help="Sim task (atomvla_core.sim.TASKS): cube_to_bowl[_left|_right], stack_bowls, fruit_into_basket, "
+        "open_drawer, drawer_tidy.",
     ),
     episodes: int = typer.Option(..., min=1, help="Episodes to run: seeds SEED..SEED+N-1."),
     out: Path = typer.Option(..., "--out", help="Folder for <task>_seed<S>.mcap + <task>_seed<S>.subtasks.json."),
@@ -95,3 +97,49 @@ def sim_collect(
     except ValueError as e:
         raise UserError(str(e)) from None
     raise typer.Exit(code)
+
+
+@sim_app.command("expert-check")
+def sim_expert_check(
+    tasks: str = typer.Option(
+        "cube_to_bowl,stack_bowls,fruit_into_basket", help="Comma-separated sim tasks (atomvla_core.sim.TASKS)."
+    ),
+    episodes: int = typer.Option(100, min=1, help="Episodes per task and perturbation: seeds SEED..SEED+N-1."),
+    seed: int = typer.Option(1000, min=0, help="First seed (default: the development range, 1000-4999)."),
+    perturbations: str = typer.Option(
+        "none,position,height,distractor", help="Comma-separated perturbations, each on the same seeds."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="JSON with every episode's outcome and each failure's reason."),
+) -> None:
+    """How often each task's scripted expert succeeds, run as `sim collect` runs it but without
+    rendering or recording: success with a Wilson 95 % interval per task and perturbation, and why
+    each failure failed."""
+    import json
+
+    from atomvla_core.eval.metrics import wilson_interval
+    from atomvla_core.sim import get_perturbation, get_task
+    from atomvla_core.sim.expert_check import check_expert
+
+    names = [t.strip() for t in tasks.split(",") if t.strip()]
+    perts = [p.strip() for p in perturbations.split(",") if p.strip()]
+    try:
+        for n in names:
+            get_task(n)
+        for p in perts:
+            get_perturbation(p)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    seeds = range(seed, seed + episodes)
+    rows = []
+    for n in names:
+        for p in perts:
+            c = check_expert(n, seeds, p)
+            lo, hi = wilson_interval(c.successes, c.n)
+            typer.echo(f"{n:<20} {p:<12} {c.successes:>4}/{c.n:<4} [{lo:.3f}, {hi:.3f}]")
+            for s, why in c.failures:
+                typer.echo(f"    seed {s}: {why}")
+            rows.append(c.to_dict())
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"command": "atomvla sim expert-check", "results": rows}, indent=1) + "\n")
+        typer.echo(f"wrote {out}")

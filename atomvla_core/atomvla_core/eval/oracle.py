@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 
 from atomvla_core.robot.spec import ACTION_DIM
-from atomvla_core.sim.collect import pose_matrix  # the expert's pose convention
 
 
 class OraclePolicy:
@@ -42,13 +41,13 @@ class OraclePolicy:
         self._t0 = 0.0  # sim time of the plan's frame 0
         self._now = 0.0  # sim time of the current observation
 
-    @property
-    def expert(self):
-        if self._expert is None:  # lazily: building the kinematics loads pinocchio
-            from atomvla_core.sim.expert import PickPlaceExpert
+    def expert_for(self, task):
+        """The expert for `task` (its kind, object names, release), on one shared kinematics."""
+        from atomvla_core.sim.expert import PickPlaceExpert
 
+        if self._expert is None:  # lazily: building the kinematics loads pinocchio
             self._expert = PickPlaceExpert()
-        return self._expert
+        return task.make_expert(self._expert.kin, rate_hz=self._expert.cfg.rate_hz)
 
     def reset_episode(self, sim, layout) -> str | None:
         """Plan the episode from the settled sim; returns a note when the expert cannot."""
@@ -59,12 +58,8 @@ class OraclePolicy:
         poses = sim.object_poses()
         self._t0 = self._now = sim.time
         try:
-            self.plan = self.expert.plan(
-                sim.joint_position(),
-                layout.arm,
-                pose_matrix(poses[task.moved_object]),
-                pose_matrix(poses[task.target_object]),
-                torso=sim.torso_position(),
+            self.plan = self.expert_for(task).plan(
+                sim.joint_position(), layout.arm, *task.expert_poses(poses), torso=sim.torso_position()
             )
         except PlanningError as e:
             self.plan = None

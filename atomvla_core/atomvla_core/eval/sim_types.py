@@ -23,7 +23,7 @@ class SimEvalConfig:
     episodes: int = 10  # per perturbation
     perturbations: tuple[str, ...] = ("none",)
     seed: int = 0
-    max_duration_s: float = 30.0  # sim seconds per episode
+    max_duration_s: float | None = None  # sim seconds per episode; None: the task's own (Task.max_episode_s)
     policy_rate_hz: float = 15.0  # chunk step i is t_obs + i / policy_rate_hz
     control_period_s: float = 0.01  # streamer cycle = sim control step (100 Hz)
     min_steps_between: int = 3  # policy steps between inference starts at the earliest (policy_node's default)
@@ -58,7 +58,9 @@ class SimEvalConfig:
         from atomvla_core.sim.tasks import get_task
 
         try:
-            get_task(self.task)
+            t = get_task(self.task)
+            if self.max_duration_s is None:
+                object.__setattr__(self, "max_duration_s", float(t.max_episode_s))
             for p in self.perturbations:
                 get_perturbation(p)
         except (ValueError, KeyError) as e:
@@ -69,7 +71,7 @@ class SimEvalConfig:
             raise EvalInputError(f"--perturbation lists a name twice: {list(self.perturbations)}")
         if self.episodes < 1:
             raise EvalInputError(f"--episodes {self.episodes}: must be >= 1")
-        if not self.max_duration_s > 0:
+        if not (self.max_duration_s is not None and self.max_duration_s > 0):
             raise EvalInputError(f"--max-duration {self.max_duration_s}: must be > 0")
         if not self.policy_rate_hz > 0:
             raise EvalInputError(f"--policy-rate {self.policy_rate_hz}: must be > 0")

@@ -38,7 +38,7 @@ from atomvla_core.model.flow import EulerSampler, flow_matching_loss, interpolat
 from atomvla_core.model.normalization import Normalizer
 from atomvla_core.robot.spec import ACTION_DIM
 
-from atomvla_core.sim.collect import pose_matrix  # the expert's pose convention
+from atomvla_core.sim.tasks import pose_matrix  # the expert's pose convention
 
 FORMAT = "atomvla-privileged-policy"
 FORMAT_VERSION = 1

@@ -228,19 +228,6 @@ def ground_truth_subtasks(
     return subs, problems
 
 
-def pose_matrix(pose7: np.ndarray) -> np.ndarray:
-    """[x y z qw qx qy qz] (SimRobot.object_poses) -> 4x4 homogeneous transform (what the expert plans on)."""
-    w, x, y, z = (float(v) for v in pose7[3:7] / np.linalg.norm(pose7[3:7]))
-    T = np.eye(4)
-    T[:3, :3] = [
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ]
-    T[:3, 3] = pose7[:3]
-    return T
-
-
 class DemoCollector:
     """One SimRobot + one expert kinematics, reused over episodes."""
 
@@ -261,7 +248,7 @@ class DemoCollector:
 
     def collect_episode(self, seed: int, out_dir: Path, start_time_ns: int | None = None) -> EpisodeResult:
         from atomvla_core.sim.demo_recording import VendorTopicRecorder
-        from atomvla_core.sim.expert import ExpertConfig, PickPlaceExpert, PlanningError
+        from atomvla_core.sim.expert import PlanningError
 
         cfg, sim, task = self.config, self.sim, self.task
         wall0 = time.perf_counter()
@@ -270,21 +257,16 @@ class DemoCollector:
         path = Path(out_dir) / f"{name}.mcap"
         obs = sim.reset(task.name, seed, cfg.perturbation, render=False)
         lay = sim.layout
-        obj, tgt = lay.object(task.moved_object), lay.object(task.target_object)
-        expert = PickPlaceExpert(
-            self.kin, ExpertConfig(rate_hz=cfg.rate_hz, object_name=obj.description, target_name=tgt.description)
-        )
+        obj = lay.object(task.moved_object)
+        expert = task.make_expert(self.kin, rate_hz=cfg.rate_hz)
         poses = sim.object_poses()
-        aim, jitter = grasp_aim(pose_matrix(poses[obj.name]), seed, cfg.grasp_jitter_m, cfg.grasp_jitter_deg)
+        inputs, jitter = list(task.expert_poses(poses)), np.zeros(3)
+        i = task.grasp_aim_index()
+        if jittered and i is not None:  # (a drawer's handle is not jittered)
+            inputs[i], jitter = grasp_aim(inputs[i], seed, cfg.grasp_jitter_m, cfg.grasp_jitter_deg)
         reason = ""
         try:
-            plan = expert.plan(
-                obs.joint_position,
-                lay.arm,
-                aim,
-                pose_matrix(poses[tgt.name]),
-                torso=sim.torso_position(),
-            )
+            plan = expert.plan(obs.joint_position, lay.arm, *inputs, torso=sim.torso_position())
             targets = np.asarray(plan.targets)
             n_plan = len(targets)
             n_frames = n_plan + int(round(cfg.settle_s * cfg.rate_hz))
@@ -320,7 +302,7 @@ class DemoCollector:
         t0 = int(start_time_ns if start_time_ns is not None else time.time_ns())
         frame_step, fb_step = _steps_at(cfg.rate_hz, dt), _steps_at(cfg.feedback_rate_hz, dt)
         last_frame_step = frame_step(n_frames - 1)
-        lift_end = plan.phase("lift").end_frame if plan is not None else -1
+        lift_end = plan.phase("lift").end_frame if plan is not None and "lift" in plan.phase_names else -1
         cube_z0 = float(poses[obj.name][2])
         lifted: bool | None = None
         try:
@@ -350,8 +332,7 @@ class DemoCollector:
                 reason = (
                     f"the {obj.description} was not lifted (grasp missed or slipped)"
                     if lifted is False
-                    else f"the {obj.description} did not end up in the {tgt.description} "
-                    f"(final position {np.round(sim.object_poses()[obj.name][:3], 3).tolist()})"
+                    else task.describe_failure(sim.model, sim.data, sim.index)
                 )
         except BaseException:
             rec.abort()

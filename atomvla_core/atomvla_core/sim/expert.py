@@ -75,6 +75,7 @@ class ExpertConfig:
     lift_height: float = 0.15  # lift the object this far above the grasp point
     transport_clearance: float = 0.10  # above-target height over the release point
     release_height: float = 0.05  # object origin above the target origin at release
+    release_opening: float = GRIPPER_OPEN  # gripper value the release opens to (less in a narrow container)
     retreat_height: float = 0.10
     descend_speed: float = 0.08  # m/s on average along the vertical segments (peak 1.875x)
     gripper_time: float = 1.0  # s for a full close/open (limits allow ~0.7 s)
@@ -119,6 +120,10 @@ class ExpertPlan:
 
     def __len__(self) -> int:
         return len(self.targets)
+
+    @property
+    def phase_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.phases)
 
     def phase(self, name: str) -> PhaseSpan:
         for p in self.phases:
@@ -172,16 +177,22 @@ class PickPlaceExpert:
         torso: Sequence[float] | None = None,
     ) -> ExpertPlan:
         cfg = self.cfg
-        if side not in SIDES:
-            raise PlanningError(f"side must be 'left' or 'right', got {side!r}")
-        q_now = np.asarray(q_now, dtype=float)
-        if q_now.shape != (ACTION_DIM,) or not np.all(np.isfinite(q_now)):
-            raise PlanningError(
-                f"q_now must be a finite 14-D joint vector (JOINT_NAMES order), got shape {q_now.shape}"
-            )
-        obj = _pose(object_pose, "object_pose")
-        tgt = _pose(target_pose, "target_pose")
-        q_start = self.limits.clip(q_now)  # a state a hair outside the limits must not poison the plan
+        q_start = self._start(q_now, side)
+        segs, _, grasp_T, release_T = self.pick_place_segments(
+            q_start, side, _pose(object_pose, "object_pose"), _pose(target_pose, "target_pose"), torso
+        )
+        pick_end = sum(len(f) for name, f in segs[: PHASES.index("lift") + 1]) - 1
+        labels = (
+            (f"Pick up the {cfg.object_name}", pick_end),
+            (f"Place the {cfg.object_name} into the {cfg.target_name}", None),
+        )
+        return self.assemble(q_start, side, segs, labels, grasp_T, release_T)
+
+    def pick_place_segments(
+        self, q_start: np.ndarray, side: Side, obj: np.ndarray, tgt: np.ndarray, torso
+    ) -> tuple[list[tuple[str, np.ndarray]], np.ndarray, np.ndarray, np.ndarray]:
+        """The eight phases from `q_start`: (segments, last q, grasp pose, release pose)."""
+        cfg = self.cfg
         grasp_T, q_pre, q_grasp = self._choose_grasp(q_start, side, obj, torso)
         up = np.array([0.0, 0.0, 1.0])
         gi = gripper_index(side)
@@ -214,11 +225,33 @@ class PickPlaceExpert:
             start_offset=cfg.transport_clearance * up,
         )
         segs.append(("lower", lower))
-        segs.append(("open", self._gripper_segment(q, gi, GRIPPER_OPEN)))
+        segs.append(("open", self._gripper_segment(q, gi, cfg.release_opening)))
         q = segs[-1][1][-1].copy()
         retreat, q = self._line(q, side, release_T, cfg.retreat_height * up, torso, "retreat", start_offset=np.zeros(3))
         segs.append(("retreat", retreat))
+        return segs, q, grasp_T, release_T
 
+    def _start(self, q_now: np.ndarray, side: Side) -> np.ndarray:
+        if side not in SIDES:
+            raise PlanningError(f"side must be 'left' or 'right', got {side!r}")
+        q_now = np.asarray(q_now, dtype=float)
+        if q_now.shape != (ACTION_DIM,) or not np.all(np.isfinite(q_now)):
+            raise PlanningError(
+                f"q_now must be a finite 14-D joint vector (JOINT_NAMES order), got shape {q_now.shape}"
+            )
+        return self.limits.clip(q_now)  # a state a hair outside the limits must not poison the plan
+
+    def assemble(
+        self,
+        q_start: np.ndarray,
+        side: Side,
+        segs: list[tuple[str, np.ndarray]],
+        labels: Sequence[tuple[str, int | None]],
+        grasp_T: np.ndarray,
+        release_T: np.ndarray,
+    ) -> ExpertPlan:
+        """Segments -> ExpertPlan. `labels`: (subtask instruction, its last frame), in order, the last
+        one's frame None (it runs to the end of the plan)."""
         targets = np.concatenate([s for _, s in segs])
         # the other arm and its gripper hold their current values throughout
         other = "right" if side == "left" else "left"
@@ -229,21 +262,22 @@ class PickPlaceExpert:
         for name, s in segs:
             phases.append(PhaseSpan(name, start, start + len(s) - 1))
             start += len(s)
-        pick_end = phases[PHASES.index("lift")].end_frame
-        subtasks = (
-            Subtask(f"Pick up the {cfg.object_name}", 0, pick_end),
-            Subtask(f"Place the {cfg.object_name} into the {cfg.target_name}", pick_end + 1, len(targets) - 1),
-        )
+        subtasks, first = [], 0
+        for text, last in labels:
+            end = len(targets) - 1 if last is None else last
+            subtasks.append(Subtask(text, first, end))
+            first = end + 1
         targets.setflags(write=False)
+        closes = [p for p in phases if p.name == "close"]
         return ExpertPlan(
             side=side,
-            dt=cfg.dt,
+            dt=self.cfg.dt,
             targets=targets,
             phases=tuple(phases),
-            subtasks=subtasks,
+            subtasks=tuple(subtasks),
             grasp_pose=grasp_T,
             release_pose=release_T,
-            grasp_frame=phases[PHASES.index("close")].start_frame,
+            grasp_frame=closes[0].start_frame if closes else 0,
         )
 
     # ------------------------------------------------------------------ grasp / place choice

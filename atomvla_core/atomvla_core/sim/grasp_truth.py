@@ -68,21 +68,22 @@ def expert_grasp_trace(
     Raises atomvla_core.sim.expert.PlanningError if the (offset) plan is unreachable."""
     from atomvla_core.robot.kinematics import R1LiteKinematics
     from atomvla_core.sim import RenderConfig, SimConfig, SimRobot
-    from atomvla_core.sim.collect import _steps_at, pose_matrix
-    from atomvla_core.sim.expert import ExpertConfig, PickPlaceExpert
+    from atomvla_core.sim.collect import _steps_at
+    from atomvla_core.sim.expert import PickPlaceExpert
+    from atomvla_core.sim.tasks import PickPlaceTask
 
     sim = sim or SimRobot(SimConfig(render=RenderConfig(cameras={})))
     kin = kin or R1LiteKinematics()
     obs = sim.reset(task, seed, render=False)
     lay, t = sim.layout, sim.task
+    if not isinstance(t, PickPlaceTask):
+        raise ValueError(f"{task}: grasp traces follow a pick-and-place task's object")
     side = lay.arm
     poses = sim.object_poses()
-    aim = pose_matrix(poses[t.moved_object])
+    aim, target = t.expert_poses(poses)
     aim[:3, 3] += np.asarray(grasp_offset, dtype=float)
-    ecfg = ExpertConfig()
-    plan = PickPlaceExpert(kin, ecfg).plan(
-        obs.joint_position, side, aim, pose_matrix(poses[t.target_object]), torso=sim.torso_position()
-    )
+    ecfg = t.expert_config()
+    plan = PickPlaceExpert(kin, ecfg).plan(obs.joint_position, side, aim, target, torso=sim.torso_position())
     m, d, ix = sim.model, sim.data, sim.index
     obj = ix.body[t.moved_object]
     pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{side}_gripper_finger_link{i}_pad") for i in (1, 2)]

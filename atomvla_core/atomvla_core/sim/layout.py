@@ -15,7 +15,7 @@ import numpy as np
 
 from atomvla_core.robot import Side
 
-ObjectKind = Literal["cube", "bowl", "cylinder", "sphere", "box", "capsule"]
+ObjectKind = Literal["cube", "bowl", "basket", "cabinet", "cylinder", "sphere", "box", "capsule"]
 
 
 @dataclass(frozen=True)
@@ -97,9 +97,14 @@ class Workspace:
 @dataclass(frozen=True)
 class ObjectSpec:
     """One object. `pos` is the body origin in the world: the centre for cube/box/sphere/cylinder/
-    capsule, the centre of the inner bottom surface for a bowl. `size` depends on `kind`:
+    capsule, the centre of the inner bottom surface for a bowl or basket. `size` depends on `kind`:
     cube (half edge,), box (hx, hy, hz), sphere (r,), cylinder (r, half height),
-    capsule (r, half length) lying along x, bowl (inner radius, wall height, wall thickness)."""
+    capsule (r, half length) lying along x, bowl (inner radius, wall height, wall thickness),
+    basket (inner half length along its x, inner half width, wall height, wall thickness),
+    cabinet (half depth along its x, half width, height, drawer travel): a fixed chest with one
+    drawer that opens towards its -x face (the robot's side at yaw 0); `pos` is the centre of its
+    base on the surface it stands on, and the drawer is a body `<name>_drawer` on a slide joint
+    `<name>_joint` (sim/scene.py)."""
 
     name: str
     kind: ObjectKind
@@ -119,9 +124,21 @@ class ObjectSpec:
             return math.hypot(self.size[0], self.size[1])
         if self.kind == "bowl":
             return self.size[0] + self.size[2]
+        if self.kind == "basket":
+            return math.hypot(self.size[0] + self.size[3], self.size[1] + self.size[3])
         if self.kind == "capsule":
             return self.size[0] + self.size[1]
+        if self.kind == "cabinet":  # about `pos`, covering the drawer pulled fully open and its handle
+            return math.hypot(self.size[0] + self.size[3] + CABINET_HANDLE_REACH, self.size[1])
         return self.size[0]
+
+    @property
+    def base_radius(self) -> float:
+        """Radius of a circle covering what stands on the surface (a cabinet without its drawer
+        pulled out): the size of a platform raising the object."""
+        if self.kind == "cabinet":
+            return math.hypot(self.size[0], self.size[1])
+        return self.footprint_radius
 
     @property
     def bottom_offset(self) -> float:
@@ -134,7 +151,13 @@ class ObjectSpec:
             return self.size[0]
         if self.kind == "cylinder":
             return self.size[1]
-        return BOWL_BOTTOM_THICKNESS  # bowl: pos is on top of its bottom plate
+        if self.kind == "cabinet":
+            return 0.0
+        return BOWL_BOTTOM_THICKNESS  # bowl, basket: pos is on top of its bottom plate
+
+    @property
+    def is_container(self) -> bool:
+        return self.kind in ("bowl", "basket")
 
     def moved_to(self, xy: np.ndarray | tuple[float, float], surface_z: float) -> "ObjectSpec":
         return replace(self, pos=(float(xy[0]), float(xy[1]), float(surface_z + self.bottom_offset)))
@@ -145,6 +168,7 @@ class ObjectSpec:
 
 
 BOWL_BOTTOM_THICKNESS = 0.008
+CABINET_HANDLE_REACH = 0.05  # the drawer's handle stands this far in front of its front plate
 
 
 @dataclass(frozen=True)

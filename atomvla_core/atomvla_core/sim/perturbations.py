@@ -74,23 +74,37 @@ class PositionShift(Perturbation):
     gap: float = 0.04
 
     def _apply(self, layout: TaskLayout, task: Task, rng: np.random.Generator) -> TaskLayout:
+        if hasattr(task, "shift_objects"):  # a task whose objects follow their own placement rules
+            return task.shift_objects(layout, rng, self)
         region = layout.workspace.region(layout.arm, extended=True)
         names = [n for n in (task.moved_object, task.target_object) if n]
-        for name in names:
-            obj = layout.object(name)
-            others = [(o.xy, o.footprint_radius) for o in layout.objects if o.name != name]
-            for _ in range(500):
-                ang = rng.uniform(0, 2 * math.pi)
-                d = rng.uniform(self.min_shift, self.max_shift)
-                xy = obj.xy + d * np.array([math.cos(ang), math.sin(ang)])
-                if region.contains(xy) and far_enough(xy, obj.footprint_radius, others, self.gap):
+        # The object moves first; where its new spot leaves the target none (a large basket in a
+        # corner of the region), both are drawn again from the same stream: a layout that fits at
+        # the first try is unchanged.
+        for _ in range(20):
+            shifted = layout
+            for name in names:
+                xy = self._spot(shifted, name, region, rng)
+                if xy is None:
                     break
+                obj = shifted.object(name)
+                shifted = shifted.with_object(replace(obj, pos=(float(xy[0]), float(xy[1]), obj.pos[2])))
             else:
-                raise RuntimeError(
-                    f"position perturbation: no free spot {self.min_shift}-{self.max_shift} m from {name} in {region}"
-                )
-            layout = layout.with_object(replace(obj, pos=(float(xy[0]), float(xy[1]), obj.pos[2])))
-        return layout
+                return shifted
+        raise RuntimeError(
+            f"position perturbation: no free spot {self.min_shift}-{self.max_shift} m from {name} in {region}"
+        )
+
+    def _spot(self, layout: TaskLayout, name: str, region, rng: np.random.Generator) -> np.ndarray | None:
+        obj = layout.object(name)
+        others = [(o.xy, o.footprint_radius) for o in layout.objects if o.name != name]
+        for _ in range(500):
+            ang = rng.uniform(0, 2 * math.pi)
+            d = rng.uniform(self.min_shift, self.max_shift)
+            xy = obj.xy + d * np.array([math.cos(ang), math.sin(ang)])
+            if region.contains(xy) and far_enough(xy, obj.footprint_radius, others, self.gap):
+                return xy
+        return None
 
 
 # Objects that no nominal task uses (LIBERO-PRO "unseen objects"): shape, size and colour differ
@@ -216,7 +230,7 @@ class TargetHeight(Perturbation):
         platform = Platform(
             name=f"{target.name}_platform",
             centre_xy=(target.pos[0], target.pos[1]),
-            radius=target.footprint_radius + self.pad,
+            radius=target.base_radius + self.pad,
             height=h,
         )
         raised = target.moved_to(target.xy, layout.workspace.table.height + h)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import warnings
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
@@ -20,7 +20,7 @@ import numpy as np
 
 from atomvla_core.robot import JOINT_NAMES, SIDES, arm_joint_names
 
-from .layout import BOWL_BOTTOM_THICKNESS, ObjectSpec, Platform, TableConfig, TaskLayout
+from .layout import BOWL_BOTTOM_THICKNESS, CABINET_HANDLE_REACH, ObjectSpec, Platform, TableConfig, TaskLayout
 
 ROBOT_ROOT_BODY = "base_link"
 TORSO_JOINTS = ("torso_joint1", "torso_joint2", "torso_joint3")
@@ -129,6 +129,9 @@ def _add_platform(spec: mujoco.MjSpec, p: Platform, table_height: float) -> None
 
 def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
     body = spec.worldbody.add_body(name=o.name, pos=list(o.pos), quat=_yaw_quat(o.yaw))
+    if o.kind == "cabinet":  # fixed to the table; only its drawer moves
+        _add_cabinet_geoms(body, o)
+        return
     body.add_freejoint(name=f"{o.name}_joint")
     common = dict(rgba=list(o.rgba), friction=[1.0, 0.01, 0.0005], condim=4)
     G = mujoco.mjtGeom
@@ -161,6 +164,8 @@ def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
         )
     elif o.kind == "bowl":
         _add_bowl_geoms(body, o, common)
+    elif o.kind == "basket":
+        _add_basket_geoms(body, o, common)
     else:
         raise ValueError(f"object {o.name!r}: unknown kind {o.kind!r}")
 
@@ -192,6 +197,109 @@ def _add_bowl_geoms(body: mujoco.MjsBody, o: ObjectSpec, common: dict) -> None:
             mass=m_each,
             **common,
         )
+
+
+def _add_basket_geoms(body: mujoco.MjsBody, o: ObjectSpec, common: dict) -> None:
+    """An open rectangular basket: a bottom plate and four walls standing on it. The body origin is
+    the centre of the inner bottom surface, x along the basket's length."""
+    hx, hy, wall_h, t = o.size
+    m_each = o.mass / 5
+    body.add_geom(
+        name=f"{o.name}_bottom",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[hx + t, hy + t, BOWL_BOTTOM_THICKNESS / 2],
+        pos=[0, 0, -BOWL_BOTTOM_THICKNESS / 2],
+        mass=m_each,
+        **common,
+    )
+    for sx in (-1, 1):  # the long walls cover the corners
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[hx + t, t / 2, wall_h / 2],
+            pos=[0, sx * (hy + t / 2), wall_h / 2],
+            mass=m_each,
+            **common,
+        )
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[t / 2, hy, wall_h / 2],
+            pos=[sx * (hx + t / 2), 0, wall_h / 2],
+            mass=m_each,
+            **common,
+        )
+
+
+CABINET_WALL = 0.008
+CABINET_GAP = 0.004  # between the drawer and the chest: they never touch, the slide joint carries it
+
+
+def cabinet_drawer_interior(o: ObjectSpec) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+    """(x, y, z) ranges of the space inside the drawer, in the drawer body's frame (which is the
+    cabinet's frame when the drawer is closed): what a success check measures an object against."""
+    hx, hy, h, _ = o.size
+    t, g = CABINET_WALL, CABINET_GAP
+    inner_hy = hy - 2 * t - g
+    return (-hx + t, hx - 2 * t - g), (-inner_hy, inner_hy), (2 * t + g, h - t - g)
+
+
+def cabinet_handle_point(o: ObjectSpec) -> tuple[float, float, float]:
+    """Centre of the drawer's handle bar, in the drawer body's frame."""
+    hx, _, h, _ = o.size
+    t, g = CABINET_WALL, CABINET_GAP
+    return (-hx - CABINET_HANDLE_REACH + 0.006, 0.0, t + g + (h - 2 * t - 2 * g) / 2)
+
+
+def _add_cabinet_geoms(body: mujoco.MjsBody, o: ObjectSpec) -> None:
+    """A chest of one drawer, open towards -x: bottom, top, two sides and a back; the drawer (a
+    tray with a tall front plate and a bar handle standing CABINET_HANDLE_REACH in front of it)
+    slides out along -x on `<name>_joint` by up to the travel."""
+    hx, hy, h, travel = o.size
+    t = CABINET_WALL
+    box = mujoco.mjtGeom.mjGEOM_BOX
+    shell = dict(type=box, rgba=list(o.rgba), friction=[1.0, 0.01, 0.0005], condim=4)
+    body.add_geom(name=f"{o.name}_bottom", size=[hx, hy, t / 2], pos=[0, 0, t / 2], **shell)
+    body.add_geom(name=f"{o.name}_top", size=[hx, hy, t / 2], pos=[0, 0, h - t / 2], **shell)
+    for sy in (-1, 1):
+        body.add_geom(size=[hx, t / 2, h / 2], pos=[0, sy * (hy - t / 2), h / 2], **shell)
+    body.add_geom(size=[t / 2, hy - t, h / 2], pos=[hx - t / 2, 0, h / 2], **shell)
+
+    drawer = body.add_body(name=f"{o.name}_drawer", pos=[0, 0, 0])
+    drawer.add_joint(
+        name=f"{o.name}_joint",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[1, 0, 0],
+        range=[-travel, 0.0],
+        limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        damping=4.0,
+        frictionloss=0.6,  # a drawer stays where it is let go
+        armature=0.05,
+    )
+    (x0, x1), (y0, y1), (z0, z1) = cabinet_drawer_interior(o)
+    front = [0.85 * c for c in o.rgba[:3]] + [1.0]
+    tray = dict(type=box, rgba=front, friction=[1.0, 0.01, 0.0005], condim=4, mass=0.05)
+    zb = z0 - t / 2  # the tray's bottom plate, under the interior
+    wall_h = 0.7 * (z1 - z0)
+    body_w = y1 + t
+    drawer.add_geom(
+        name=f"{o.name}_drawer_bottom", size=[(x1 - x0) / 2 + t, body_w, t / 2], pos=[(x0 + x1) / 2, 0, zb], **tray
+    )
+    drawer.add_geom(
+        name=f"{o.name}_drawer_front",
+        size=[t / 2, body_w, (z1 - zb + t / 2) / 2],
+        pos=[x0 - t / 2, 0, (z1 + zb - t / 2) / 2],
+        **tray,
+    )
+    drawer.add_geom(size=[t / 2, body_w, wall_h / 2], pos=[x1 + t / 2, 0, z0 + wall_h / 2], **tray)
+    for sy in (-1, 1):
+        drawer.add_geom(
+            size=[(x1 - x0) / 2, t / 2, wall_h / 2], pos=[(x0 + x1) / 2, sy * (y1 + t / 2), z0 + wall_h / 2], **tray
+        )
+    hxp, _, hz = cabinet_handle_point(o)
+    handle = dict(type=box, rgba=[0.2, 0.2, 0.22, 1.0], friction=[1.2, 0.01, 0.0005], condim=4, mass=0.02)
+    drawer.add_geom(name=f"{o.name}_handle", size=[0.006, 0.045, 0.006], pos=[hxp, 0, hz], **handle)
+    post = (x0 - t - (hxp + 0.006)) / 2
+    for sy in (-1, 1):
+        drawer.add_geom(size=[post, 0.004, 0.004], pos=[hxp + 0.006 + post, sy * 0.04, hz], **handle)
 
 
 def compile_scene(spec: mujoco.MjSpec) -> mujoco.MjModel:
@@ -230,7 +338,7 @@ class SceneIndex:
 
     model: mujoco.MjModel
     layout: TaskLayout
-    body: dict[str, int]  # task objects, platforms and the table
+    body: dict[str, int]  # task objects, cabinets' drawers (<name>_drawer), platforms and the table
     geom_is_robot: np.ndarray  # (ngeom,) bool
     arm_qpos: dict[str, np.ndarray]  # side -> 6 qpos addresses
     arm_dof: dict[str, np.ndarray]
@@ -240,9 +348,11 @@ class SceneIndex:
     torso_dof: np.ndarray
     torso_actuators: np.ndarray
     actuators14: np.ndarray  # actuator ids in JOINT_NAMES order
-    object_qpos: dict[str, int]  # free-joint qpos address of each object
+    object_qpos: dict[str, int]  # free-joint qpos address of each free object (not cabinets)
     object_dof: dict[str, int]
     cameras: dict[str, int]  # camera key -> id
+    drawer_qpos: dict[str, int] = field(default_factory=dict)  # cabinet -> its slide joint's qpos address
+    drawer_dof: dict[str, int] = field(default_factory=dict)
 
     @classmethod
     def build(cls, model: mujoco.MjModel, layout: TaskLayout) -> "SceneIndex":
@@ -263,8 +373,11 @@ class SceneIndex:
             f = need(J, f"{side}_gripper_finger_joint1", "joint")
             finger_qpos[side], finger_dof[side] = int(model.jnt_qposadr[f]), int(model.jnt_dofadr[f])
         torso = [need(J, n, "joint") for n in TORSO_JOINTS]
-        bodies = {n: need(B, n, "body") for n in (*layout.object_names, *(p.name for p in layout.platforms), "table")}
-        obj_j = {o: need(J, f"{o}_joint", "joint") for o in layout.object_names}
+        cabinets = [o.name for o in layout.objects if o.kind == "cabinet"]
+        names = (*layout.object_names, *(f"{c}_drawer" for c in cabinets), *(p.name for p in layout.platforms), "table")
+        bodies = {n: need(B, n, "body") for n in names}
+        obj_j = {o: need(J, f"{o}_joint", "joint") for o in layout.object_names if o not in cabinets}
+        drawer_j = {c: need(J, f"{c}_joint", "joint") for c in cabinets}
         return cls(
             model=model,
             layout=layout,
@@ -281,6 +394,8 @@ class SceneIndex:
             object_qpos={o: int(model.jnt_qposadr[j]) for o, j in obj_j.items()},
             object_dof={o: int(model.jnt_dofadr[j]) for o, j in obj_j.items()},
             cameras={k: need(mujoco.mjtObj.mjOBJ_CAMERA, n, "camera") for k, n in CAMERA_NAMES.items()},
+            drawer_qpos={c: int(model.jnt_qposadr[j]) for c, j in drawer_j.items()},
+            drawer_dof={c: int(model.jnt_dofadr[j]) for c, j in drawer_j.items()},
         )
 
     def robot_touches(self, data: mujoco.MjData, body_id: int) -> bool:
@@ -294,7 +409,11 @@ class SceneIndex:
         return bool(np.any(((b[:, 0] == body_id) & r[:, 1]) | ((b[:, 1] == body_id) & r[:, 0])))
 
     def object_poses(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
-        """Object name -> (7,) [x, y, z, qw, qx, qy, qz] in the world frame."""
-        return {
-            o: np.concatenate([data.xpos[self.body[o]], data.xquat[self.body[o]]]) for o in self.layout.object_names
-        }
+        """Object name -> (7,) [x, y, z, qw, qx, qy, qz] in the world frame; a cabinet's drawer as
+        `<cabinet>_drawer` beside the cabinet."""
+        names = (*self.layout.object_names, *(f"{c}_drawer" for c in self.drawer_qpos))
+        return {o: np.concatenate([data.xpos[self.body[o]], data.xquat[self.body[o]]]) for o in names}
+
+    def drawer_opening(self, data: mujoco.MjData, cabinet: str) -> float:
+        """How far the cabinet's drawer is pulled out (m, >= 0)."""
+        return float(-data.qpos[self.drawer_qpos[cabinet]])

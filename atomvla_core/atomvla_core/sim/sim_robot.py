@@ -256,12 +256,10 @@ class SimRobot:
         if not task.in_target(m, d, ix):
             mon.update(t, False, float("nan"), float("nan"), True)
             return
-        obj = task.moved_object
-        v = ix.object_dof[obj]
-        speed = float(np.linalg.norm(d.qvel[v : v + 3]))  # free joint: world-frame linear velocity first
+        speed = task.object_speed(d, ix)
         g = min(max(float(d.qpos[ix.finger_qpos[self.layout.arm]]) / FINGER_STROKE_M * GRIPPER_OPEN, 0.0), GRIPPER_OPEN)
         # the contact scan is the costly part: only needed when everything else holds
-        touching = ix.robot_touches(d, ix.body[obj]) if mon.condition(True, speed, g, False) else True
+        touching = ix.robot_touches(d, task.success_body(ix)) if mon.condition(True, speed, g, False) else True
         mon.update(t, True, speed, g, touching)
 
     def qpos(self) -> np.ndarray:
@@ -280,6 +278,20 @@ class SimRobot:
         self.data.qvel[v : v + 6] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._success.reset()  # a teleport is not a rest: success is earned again from here
+        self._update_success()
+
+    def set_drawer_opening(self, cabinet: str, opening: float) -> None:
+        """Put a cabinet's drawer `opening` m out (tests, scripted set-ups); its velocity is zeroed."""
+        self._require_reset()
+        if cabinet not in self.index.drawer_qpos:
+            raise KeyError(f"no cabinet {cabinet!r}; cabinets: {list(self.index.drawer_qpos)}")
+        travel = self.layout.object(cabinet).size[3]
+        if not 0.0 <= opening <= travel:
+            raise ValueError(f"opening={opening}: the {cabinet} drawer slides 0..{travel} m")
+        self.data.qpos[self.index.drawer_qpos[cabinet]] = -opening
+        self.data.qvel[self.index.drawer_dof[cabinet]] = 0.0
+        mujoco.mj_forward(self.model, self.data)
+        self._success.reset()
         self._update_success()
 
     def render(self, cameras: list[str] | None = None) -> dict[str, np.ndarray]:

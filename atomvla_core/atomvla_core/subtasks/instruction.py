@@ -66,10 +66,13 @@ def instruction_steps(instruction: str) -> list[Step]:
     """Canonical steps of a common instruction form. Raises InstructionParseError otherwise."""
     steps: list[Step] = []
     last_obj: str | None = None
+    opened: str | None = None  # "open the drawer, put the cube into it and close it": it = the drawer
 
-    def noun(phrase: str) -> str:
+    def noun(phrase: str, closing: bool = False) -> str:
         p = strip_article(phrase.strip())
         if p in PRONOUNS:
+            if closing and opened is not None:
+                return opened
             if last_obj is None:
                 raise InstructionParseError(f"'{phrase}' in '{instruction}' refers to nothing named before it")
             return last_obj
@@ -103,7 +106,9 @@ def instruction_steps(instruction: str) -> list[Step]:
             steps.append(Step(PLACE, obj, tgt, place_prep(g["prep"]) if g["prep"] != "to" else "on"))
             last_obj = obj
             continue
-        obj = noun(g["obj"])
+        obj = noun(g["obj"], closing=kind == "close")
+        if kind == "open":
+            opened = obj
         if kind == "move":
             steps.append(Step(MOVE, f"the {obj}"))
         else:

@@ -31,7 +31,6 @@ from atomvla_core.model.privileged import (
     ground_truth_features,
 )
 from atomvla_core.robot.spec import ACTION_DIM
-from atomvla_core.sim.collect import pose_matrix
 
 
 # ---------------------------------------------------------------- data
@@ -80,14 +79,19 @@ def generate_expert_data(
     from tqdm import tqdm
 
     from atomvla_core.sim import SimConfig, SimRobot, get_task
-    from atomvla_core.sim.expert import ExpertConfig, PickPlaceExpert, PlanningError
+    from atomvla_core.sim.expert import PickPlaceExpert, PlanningError
+    from atomvla_core.sim.tasks import PickPlaceTask
 
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("generate_expert_data: give at least one seed")
     t = get_task(task)
+    if not isinstance(t, PickPlaceTask):
+        raise ValueError(
+            f"{task}: the privileged features describe an object and a container (pick-and-place tasks only)"
+        )
     sim = SimRobot(SimConfig())
-    expert = PickPlaceExpert(config=ExpertConfig(rate_hz=rate_hz))
+    expert = PickPlaceExpert(config=t.expert_config(rate_hz=rate_hz))
     per = 1.0 / (rate_hz * sim.config.timestep)  # physics steps per frame (fractional: frame k at ceil(k * per))
     feats, states, actions, epi, kept, failed = [], [], [], [], [], []
     try:
@@ -96,13 +100,8 @@ def generate_expert_data(
             lay = sim.layout
             poses = sim.object_poses()
             try:
-                plan = expert.plan(
-                    obs.joint_position,
-                    lay.arm,
-                    pose_matrix(poses[t.moved_object]),
-                    pose_matrix(poses[t.target_object]),
-                    torso=sim.torso_position(),
-                )
+                aim, target = t.expert_poses(poses)
+                plan = expert.plan(obs.joint_position, lay.arm, aim, target, torso=sim.torso_position())
             except PlanningError:
                 failed.append(seed)
                 continue
