@@ -4,8 +4,9 @@
     python scripts/results_tables.py add RUN [RUN ...] --row NAME [--setting S] [--checkpoint C]
         cells from `eval sim` report folders (their metrics.json): one per perturbation plus the
         seed-clustered GE cell; several RUNs with --setting are combined into one cell
-    python scripts/results_tables.py render            print every table of results/tables.json and the
-                                                       LIBERO table (results/libero/*.json)
+    python scripts/results_tables.py render            print every table of results/tables.json, the
+                                                       LIBERO table (results/libero/*.json) and the experts'
+                                                       success (results/experts/*.json)
     python scripts/results_tables.py check             exit 1 unless docs/results.md holds them as rendered
     python scripts/results_tables.py write             put them into docs/results.md between their markers
 
@@ -27,6 +28,7 @@ sys.path.insert(0, str(REPO / "atomvla_core"))
 from atomvla_core.study.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
 from atomvla_core.eval.errors import EvalInputError  # noqa: E402
 from atomvla_core.libero.summary import markdown_table  # noqa: E402
+from atomvla_core.sim.expert_check import expert_table  # noqa: E402
 
 CELLS = REPO / "results" / "generalisation" / "cells.json"
 TABLES = REPO / "results" / "tables.json"
@@ -41,6 +43,9 @@ def libero_results() -> list[tuple[str, dict]]:
 def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
     specs = json.loads(tables_path.read_text())
     out = {"libero": markdown_table(libero_results())}
+    experts = sorted((REPO / "results" / "experts").glob("*.json"))  # later files (by name) win a cell
+    if experts:
+        out["experts"] = expert_table([r for p in experts for r in json.loads(p.read_text())["results"]])
     for name, t in specs.items():
         cells = load_cells(REPO / t["cells"] if "cells" in t else cells_path)
         out[name] = comparison_table(

@@ -53,6 +53,7 @@ class SubtaskMonitorNode(Node):
             joint_move_speed=float(p["joint_move_speed"]),
             joint_settle_speed=float(p["joint_settle_speed"]),
             settle_s=float(p["settle_s"]),
+            open_close_by_grasp=bool(p["open_close_by_grasp"]),
             subtask_timeout_s=timeout if timeout > 0 else None,
             on_timeout=str(p["on_timeout"]),
         )

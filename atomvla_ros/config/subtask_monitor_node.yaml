@@ -31,6 +31,9 @@ subtask_monitor_node:
     joint_move_speed: 0.2
     joint_settle_speed: 0.05
     settle_s: 0.5
+    # "Open/Close the <object>" ends once a gripper that closed during it (on the handle) has been
+    # open again for release_hold_s; false: when the arm settles, like "Move arm to"
+    open_close_by_grasp: true
     subtask_timeout_s: 30.0   # <= 0: no timeout
     on_timeout: advance       # advance | flag
     update_rate_hz: 50.0

@@ -40,8 +40,9 @@ def test_every_layout_keeps_the_task_rules(seed, task, pert):
         slack = 0.02 if shifted else 0.0
         assert t.cabinet_x[0] - slack <= cab.pos[0] <= t.cabinet_x[1] + slack
         assert (cab.pos[1] > 0) == (lay.arm == "left")
-        if t.item is not None:  # beside the cabinet: clear of its drawer's sweep and of a platform under it
-            assert abs(lay.object(t.item.name).pos[1] - cab.pos[1]) >= t.item_clearance
+        if t.item is not None:  # beside the cabinet, on its outer side: clear of its drawer's sweep and platform
+            outward = (lay.object(t.item.name).pos[1] - cab.pos[1]) * (1 if lay.arm == "left" else -1)
+            assert outward >= t.item_clearance
     # anything else on the table (distractors) is clear of everything
     for o in lay.objects:
         if o.name in own:

@@ -393,3 +393,51 @@ def test_hand_positions_mark_an_arm_without_feedback_unknown() -> None:
     h = hand_positions(R1LiteKinematics(), q)
     assert np.all(np.isfinite(h[0])) and np.all(np.isnan(h[1]))
     assert h[0, 2] > 0.5  # the left hand at its FK height
+
+
+DRAWER_TIDY = SubtaskPlan(
+    "open the drawer, put the red cube into it and close it",
+    ("Open the drawer", "Pick up the red cube", "Place the red cube into the drawer", "Close the drawer"),
+    "template",
+)
+
+
+def test_open_and_close_end_when_the_hand_lets_go_of_the_handle_not_when_it_pauses() -> None:
+    """The drawer experts' timing: approach, the arm still for ~1.3 s while the gripper closes on
+    the handle (motion-then-settling advanced here), the pull, the release."""
+    tr = SubtaskProgressTracker(DRAWER_TIDY, now=0.0, config=AT_GRASP)
+    s = Script(tr)
+    s.run(1.5, 55, 0.8)  # approach with the gripper half open (55: "closed" by the hysteresis)
+    st = s.run(1.3, 12, 0.0)  # closing on the bar, the arm standing still
+    assert st.index == 0, st.last_advance_reason
+    st = s.run(1.0, 12, 0.6)  # pulling the drawer out
+    assert st.index == 0
+    st = s.run(0.2, 100, 0.0)  # letting go: not yet for release_hold_s
+    assert st.index == 0
+    st = s.run(0.2, 100, 0.3)
+    assert st.index == 1 and "let go" in st.last_advance_reason
+    s.run(1.0, 100, 0.8)  # to the cube, grasp, lift, transport, release
+    s.run(0.6, 40, 0.0)
+    st = s.run(0.3, 40, 0.0)
+    assert st.index == 2
+    s.run(1.0, 40, 0.9)
+    st = s.run(0.5, 100, 0.0)
+    assert st.index == 3 and st.instruction == "Close the drawer"
+    s.run(1.0, 55, 0.8)  # to the handle again, the arm pausing while it grips
+    st = s.run(1.3, 12, 0.0)
+    assert not st.done
+    s.run(1.0, 12, 0.6)  # push
+    st = s.run(0.4, 100, 0.2)
+    assert st.done and "let go" in st.last_advance_reason
+
+
+def test_open_without_gripper_readings_or_with_the_rule_off_waits_for_the_arm_to_settle() -> None:
+    plan = SubtaskPlan("open the drawer", ("Move arm to the drawer handle", "Open the drawer"), "template")
+    for cfg, grippers in ((ProgressConfig(), None), (ProgressConfig(open_close_by_grasp=False), (100, 100))):
+        tr = SubtaskProgressTracker(plan, now=0.0, config=cfg)
+        t, st = 0.0, None
+        for speed, dur in ((0.2, 1.0), (0.0, 0.6), (0.2, 1.0), (0.0, 0.6)):
+            for _ in range(int(dur / DT)):
+                t += DT
+                st = tr.update(t, grippers=grippers, ee_speed=speed)
+        assert st.done and "settled" in st.last_advance_reason

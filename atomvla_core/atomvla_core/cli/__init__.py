@@ -11,6 +11,7 @@
     eval_libero.py  eval libero, eval libero-pro
     model.py     model info
     serve.py     serve (a policy in openpi's websocket protocol)
+    study.py     study run (the issue-27 study pipeline)
     parsing.py   option values shared by the commands (sizes, delays)
     plugins.py   groups other packages register (atomvla_ros: run, eval ros, bag play, record, teleop, viz)
 `python -m atomvla_core.cli ...` is the same command (torchrun uses it). `atomvla_core.cli.app`
@@ -19,7 +20,7 @@ is the full app, plugins included (loaded on first access).
 
 from __future__ import annotations
 
-from . import annotate, data, eval, eval_bag, eval_libero, model, serve, sim, train, train_sft  # noqa: F401  (each registers its commands)
+from . import annotate, data, eval, eval_bag, eval_libero, model, serve, sim, study, train, train_sft  # noqa: F401  (each registers its commands)
 from .root import GROUPS, UserError, main
 
 

@@ -28,6 +28,7 @@ GROUPS: dict[str, typer.Typer] = {
         help="Offline evaluation on bags and closed-loop evaluation in simulation.", no_args_is_help=True
     ),
     "model": typer.Typer(help="Policy model inspection.", no_args_is_help=True),
+    "study": typer.Typer(help="The paper's claims measured: the resumable study pipeline.", no_args_is_help=True),
 }
 for _name, _group in GROUPS.items():
     app.add_typer(_group, name=_name)

@@ -109,4 +109,28 @@ def check_expert(
     return out
 
 
-__all__ = ["ExpertCheck", "check_expert"]
+def expert_table(results: list[dict]) -> str:
+    """Markdown: one line per task, one column per perturbation, successes/n with the Wilson 95 %
+    interval, from `expert-check --out` documents' `results` (a later document's cell wins)."""
+    cells: dict[tuple[str, str], dict] = {}
+    for r in results:
+        cells[(r["task"], r["perturbation"])] = r
+    tasks = list(dict.fromkeys(t for t, _ in cells))
+    perts = list(dict.fromkeys(p for _, p in cells))
+    seeds = sorted({(min(r["seeds"]), max(r["seeds"])) for r in cells.values()})
+    head = f"| expert (seeds {', '.join(f'{a}-{b}' for a, b in seeds)}) | " + " | ".join(perts) + " |"
+    out = [head, "|---|" + "---|" * len(perts)]
+    for t in tasks:
+        row = []
+        for p in perts:
+            c = cells.get((t, p))
+            if c is None:
+                row.append("-")
+                continue
+            lo, hi = c["wilson95"]
+            row.append(f"{c['successes']}/{c['n']} ({100 * lo:.1f}-{100 * hi:.1f} %)")
+        out.append(f"| {t} | " + " | ".join(row) + " |")
+    return "\n".join(out)
+
+
+__all__ = ["ExpertCheck", "check_expert", "expert_table"]

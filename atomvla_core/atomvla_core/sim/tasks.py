@@ -259,9 +259,12 @@ class DrawerTask(Task):
     everything at rest for the dwell (sim/success.py).
 
     The cabinet stands where its handle is reachable closed and open (its centre `cabinet_x` from
-    the robot, `cabinet_y` to the arm's side); drawer_tidy's item lies beside it, its centre
-    `item_clearance` or more to the side of the cabinet's centre, clear of the drawer's sweep and of
-    the platform the height perturbation puts the cabinet on.
+    the robot, `cabinet_y` to the arm's side); drawer_tidy's item lies beside it on the outer side
+    (away from the robot's centre line, where the arm's shoulder is), its centre `item_clearance` or
+    more to the side of the cabinet's centre, clear of the drawer's sweep and of the platform the
+    height perturbation puts the cabinet on. On the inner side the forearm reached across the
+    cabinet for it, and with the cabinet raised 5-10 cm it knocked the open drawer half shut (65 of
+    100 expert successes on development seeds 1000-1099 under `height`).
     """
 
     cabinet: ObjectSpec = CABINET
@@ -312,7 +315,8 @@ class DrawerTask(Task):
                 xy = near + d * np.array([math.cos(ang), math.sin(ang)])
                 if not region.contains(xy):
                     continue
-            if abs(xy[1] - cab.pos[1]) >= self.item_clearance:
+            outward = (xy[1] - cab.pos[1]) * (1.0 if side == "left" else -1.0)
+            if outward >= self.item_clearance:
                 return replace(
                     self.item.moved_to(xy, self.workspace.table.height),
                     yaw=float(rng.uniform(-math.pi / 4, math.pi / 4)),
@@ -663,6 +667,7 @@ TASKS: dict[str, Task] = {
         training_paraphrases=_TIDY_TRAINING,
         test_wordings=_TIDY_TEST,
         item=RED_CUBE,
+        cabinet_y=(0.1, 0.26),  # room for the cube on its outer side, within the arm's 0.48 m
         max_episode_s=50.0,  # its expert takes 28-31 s
     ),
     "fruit_into_basket": PickPlaceTask(

@@ -11,8 +11,11 @@ Advance rules per subtask verb:
                 them, pick_lift_s passes.
     Place     : the gripper that picked opens and stays open for release_hold_s, after the arm
                 moved during the subtask (the transport); without motion signals only the opening.
-    Move arm to, Push, Open, Close : the arm moved, then settled (speed below the settle level)
-                for settle_s.
+    Open, Close : a gripper was closed during the subtask (on the handle) and has been open again
+                for release_hold_s: grasp, pull or push, let go (open_close_by_grasp; the drawer
+                tasks' experts). Without gripper readings, or with open_close_by_grasp False, the
+                rule of Move arm to.
+    Move arm to, Push : the arm moved, then settled (speed below the settle level) for settle_s.
     any       : after the subtask's timeout: advance (on_timeout="advance") or only flag it.
 Manual advance and reset are there for the operator (services of the node).
 """
@@ -26,7 +29,7 @@ import numpy as np
 
 from atomvla_core.robot.spec import SIDES, arm_slice
 from atomvla_core.subtasks.plan import SubtaskPlan
-from atomvla_core.subtasks.vocabulary import PICK, PLACE, VERBS
+from atomvla_core.subtasks.vocabulary import CLOSE, OPEN, PICK, PLACE, VERBS
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,9 @@ class ProgressConfig:
     joint_move_speed: float = 0.2  # rad/s (2-norm over one arm's 6 joints), used without ee_speed
     joint_settle_speed: float = 0.05
     settle_s: float = 0.5
+    # "Open/Close the drawer" ends when the hand lets go of the handle: the arm stands still for ~1.3 s
+    # while the gripper closes on it, so motion-then-settling ended the subtask before the pull
+    open_close_by_grasp: bool = True
     subtask_timeout_s: float | None = 30.0  # None: no timeout
     on_timeout: Literal["advance", "flag"] = "advance"
 
@@ -269,6 +275,8 @@ class SubtaskProgressTracker:
                 was = det.closed
                 det.update(now, g)
                 closed = det.closed
+                if closed:  # (a subtask may start with the gripper already closed, e.g. on a handle)
+                    sig.was_closed[side] = True
                 if closed and not was:
                     sig.closed_since[side] = now
                     sig.was_closed[side] = True
@@ -446,7 +454,14 @@ class SubtaskProgressTracker:
                 moved = "" if travel is None else f", {100 * travel:.0f} cm from the pick"
                 return f"{side} gripper opened after transport (open {now - since:.2f} s{moved})"
             return None
-        if verb:  # Move arm to / Push / Open / Close: motion then settling
+        if verb in (OPEN, CLOSE) and cfg.open_close_by_grasp and grippers is not None:
+            for side in SIDES:
+                since = sig.open_since.get(side)
+                if sig.was_closed.get(side) and since is not None and now - since >= cfg.release_hold_s:
+                    self._active_side = side
+                    return f"{side} gripper closed on the handle and let go (open {now - since:.2f} s)"
+            return None
+        if verb:  # Move arm to / Push (and Open / Close without gripper readings): motion then settling
             if sig.moved and sig.still_since is not None and now - sig.still_since >= cfg.settle_s:
                 return f"arm settled for {now - sig.still_since:.2f} s after moving"
         return None

@@ -1,0 +1,402 @@
+"""`atomvla study run`: the study of issue 27 as a resumable pipeline (configs/study.yaml).
+
+    cfg = load_study_config("configs/study.yaml")
+    run_study(cfg, "runs/study", rows=["R2", "R3"])
+
+Steps, in order, each the project's own command in a subprocess (its output in OUT/logs/<step>.log):
+    collect/<task>/<variation>  `atomvla sim collect` into OUT/demos (seeds below 1000, disjoint
+                                blocks per variation; resumes episode by episode)
+    export                      `atomvla dataset export` of all the demos -> OUT/dataset
+    train/<row>                 `atomvla train sft` with the shared budget + the row's options
+                                -> OUT/rows/<row> (resumes from its last --save-every checkpoint)
+    eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...
+    cells, report               OUT/cells.json (results/study format) and OUT/report.md
+A finished step leaves OUT/steps/<step>.json (its command, the seconds it took) and is never redone;
+a finished step whose command the config now changes is an error, not a silent redo: remove its
+record (or use a new OUT) to redo it. Only the steps the chosen rows and tasks need run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+from atomvla_core.eval.errors import EvalInputError
+
+GE = ("position", "distractor", "height", "paraphrase")
+TRAIN_KEYS = {  # study.yaml `train:` / row keys -> `train sft` flags
+    "config": "--config",
+    "steps": "--steps",
+    "batch_size": "--batch-size",
+    "lr": "--lr",
+    "schedule": "--schedule",
+    "warmup": "--warmup",
+    "state_noise": "--state-noise",
+    "state_dropout": "--state-dropout",
+    "object_loss": "--object-loss",
+    "save_every": "--save-every",
+    "input_mode": "--input-mode",
+    "chunk_size": "--chunk-size",
+}
+
+
+class StudyError(EvalInputError):
+    """A study config or output folder that cannot be run as it is; the message says why."""
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    seed: int = 5000  # the test range: each final row once
+    dev_seed: int = 1000  # the development range (--range development): where variants are compared
+    st_episodes: int = 50
+    ge_seeds: int = 13
+    inference_delay: str = "0.05"
+    envs: int = 8
+    workers: int = 2
+    max_duration: float | None = None  # None: each task's own
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    tasks: tuple[str, ...]
+    demos: dict[str, int]  # variation -> episodes per task
+    rows: dict[str, dict[str, Any]]
+    train: dict[str, Any] = field(default_factory=dict)
+    eval: EvalSpec = EvalSpec()
+    demo_seed: int = 0
+    image_size: str = "320x180"
+    cameras: tuple[str, ...] = ("head",)
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        from atomvla_core.seeds import DEV_SEEDS, TEST_SEEDS, TRAIN_SEEDS
+        from atomvla_core.sim import get_perturbation, get_task
+
+        try:
+            for t in self.tasks:
+                get_task(t)
+            for v in self.demos:
+                get_perturbation(v)
+        except ValueError as e:
+            raise StudyError(f"{self.source}: {e}") from None
+        if not self.tasks or not self.demos or not self.rows:
+            raise StudyError(f"{self.source}: give tasks, demos.per_task and rows")
+        if any(int(n) < 1 for n in self.demos.values()):
+            raise StudyError(f"{self.source}: demos.per_task: every count must be >= 1")
+        last = self.demo_seed + sum(self.demos.values()) - 1
+        if self.demo_seed not in TRAIN_SEEDS or last not in TRAIN_SEEDS:
+            raise StudyError(
+                f"{self.source}: demo seeds {self.demo_seed}..{last} leave the training range "
+                f"{TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}"
+            )
+        for row, opts in self.rows.items():
+            bad = sorted(set(opts) - set(TRAIN_KEYS))
+            if bad:
+                raise StudyError(f"{self.source}: row {row}: unknown options {bad}; known: {sorted(TRAIN_KEYS)}")
+        bad = sorted(set(self.train) - set(TRAIN_KEYS) - {"nproc"})
+        if bad:
+            raise StudyError(f"{self.source}: train: unknown options {bad}; known: {sorted(TRAIN_KEYS)} and nproc")
+        ev = self.eval
+        if ev.st_episodes < 1 or ev.ge_seeds < 0:
+            raise StudyError(f"{self.source}: eval: st_episodes must be >= 1 and ge_seeds >= 0")
+        n = max(ev.st_episodes, ev.ge_seeds)
+        if ev.seed not in TEST_SEEDS or ev.seed + n - 1 not in TEST_SEEDS:
+            raise StudyError(
+                f"{self.source}: eval.seed: {ev.seed}..{ev.seed + n - 1} must lie in the test range 5000-5999"
+            )
+        if ev.dev_seed not in DEV_SEEDS or ev.dev_seed + n - 1 not in DEV_SEEDS:
+            raise StudyError(
+                f"{self.source}: eval.dev_seed: {ev.dev_seed}..{ev.dev_seed + n - 1} must lie in 1000-4999"
+            )
+
+
+def load_study_config(path: str | Path) -> StudyConfig:
+    import yaml
+
+    p = Path(path)
+    try:
+        doc = yaml.safe_load(p.read_text()) or {}
+    except (OSError, yaml.YAMLError) as e:
+        raise StudyError(f"{p}: cannot read the study config ({e})") from None
+    try:
+        demos = doc.get("demos") or {}
+        ev = doc.get("eval") or {}
+        return StudyConfig(
+            tasks=tuple(doc.get("tasks") or ()),
+            demos={str(k): int(v) for k, v in (demos.get("per_task") or {}).items()},
+            rows={str(k): dict(v or {}) for k, v in (doc.get("rows") or {}).items()},
+            train=dict(doc.get("train") or {}),
+            eval=EvalSpec(**ev),
+            demo_seed=int(demos.get("seed", 0)),
+            image_size=str(demos.get("image_size", "320x180")),
+            cameras=tuple(demos.get("cameras") or ("head",)),
+            source=str(p),
+        )
+    except (TypeError, ValueError, AttributeError) as e:
+        raise StudyError(f"{p}: {e}") from None
+
+
+@dataclass
+class Step:
+    name: str
+    argv: list[str] | None  # a command to run, or None for an in-process step (fn)
+    fn: Callable[[], None] | None = None
+    key: str = ""  # what makes the step what it is (its command); a change is refused once done
+
+    def __post_init__(self) -> None:
+        if not self.key:
+            self.key = " ".join(self.argv or [self.name])
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "atomvla_core.cli", *args]
+
+
+def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], seed_range: str = "test") -> list[Step]:
+    steps: list[Step] = []
+    for t in cfg.tasks:  # every task's demos: each row trains on all of them
+        seed = cfg.demo_seed
+        for variation, n in cfg.demos.items():
+            args = [
+                "sim",
+                "collect",
+                "--task",
+                t,
+                "--episodes",
+                str(n),
+                "--seed",
+                str(seed),
+                "--out",
+                str(out / "demos"),
+            ]
+            args += ["--perturbation", variation, "--image-size", cfg.image_size, "--cameras", ",".join(cfg.cameras)]
+            steps.append(Step(f"collect/{t}/{variation}", _cli(*args)))
+            seed += n
+    export = ["dataset", "export", str(out / "demos"), "--out", str(out / "dataset"), "--overwrite"]
+    steps.append(Step("export", _cli(*export, "--cameras", ",".join(cfg.cameras))))
+    nproc = int(cfg.train.get("nproc", 1))
+    for row in rows:
+        opts = {**{k: v for k, v in cfg.train.items() if k != "nproc"}, **cfg.rows[row]}
+        if "batch_size" in opts:
+            opts["batch_size"] = max(1, int(opts["batch_size"]) // nproc)  # per process: the global batch stays
+        args = ["train", "sft", "--dataset", str(out / "dataset"), "--out", str(out / "rows" / row)]
+        for k, v in opts.items():
+            args += [TRAIN_KEYS[k], str(v)]
+        if nproc > 1:
+            argv = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc)]
+            argv += ["-m", "atomvla_core.cli", *args]
+        else:
+            argv = _cli(*args)
+        steps.append(Step(f"train/{row}", argv, key=" ".join(args)))  # the process count is not the row
+    e = cfg.eval
+    seed = e.seed if seed_range == "test" else e.dev_seed
+    for row in rows:
+        for t in tasks:
+            for setting, episodes, perts in (("st", e.st_episodes, "none"), ("ge", e.ge_seeds, ",".join(GE))):
+                if episodes < 1:
+                    continue
+                folder = out / "eval" / seed_range / row / t / setting
+                args = ["eval", "sim", "--checkpoint", str(out / "rows" / row), "--task", t, "--seed", str(seed)]
+                args += [
+                    "--episodes",
+                    str(episodes),
+                    "--perturbation",
+                    perts,
+                    "--out",
+                    str(folder),
+                ]
+                args += ["--inference-delay", e.inference_delay, "--envs", str(e.envs), "--workers", str(e.workers)]
+                if e.max_duration is not None:
+                    args += ["--max-duration", str(e.max_duration)]
+                steps.append(Step(f"eval/{seed_range}/{row}/{t}/{setting}", _cli(*args), key=" ".join(args)))
+    return steps
+
+
+def _record_path(out: Path, step: Step) -> Path:
+    return out / "steps" / f"{step.name.replace('/', '__')}.json"
+
+
+def _digest(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()[:16]
+
+
+def step_state(out: Path, step: Step) -> str:
+    """'done', 'changed' (done with another command) or 'todo'."""
+    p = _record_path(out, step)
+    if not p.is_file():
+        return "todo"
+    return "done" if json.loads(p.read_text()).get("digest") == _digest(step.key) else "changed"
+
+
+def _train_argv(argv: list[str]) -> list[str]:
+    """An interrupted SFT continues from its last save (--resume, which takes the model options from
+    the saved run); a folder without a saved state is an unfinished start (--overwrite)."""
+    from atomvla_core.train.train_state import STATE_FILE
+
+    if not (Path(argv[argv.index("--out") + 1]) / STATE_FILE).is_file():
+        return [*argv, "--overwrite"]
+    kept: list[str] = []
+    skip = False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a in ("--input-mode", "--chunk-size"):
+            skip = True
+        else:
+            kept.append(a)
+    return [*kept, "--resume"]
+
+
+def _run_step(out: Path, step: Step, echo: Callable[[str], None]) -> None:
+    log = out / "logs" / f"{step.name.replace('/', '__')}.log"
+    log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    if step.argv is not None:
+        argv = list(step.argv)
+        if step.name.startswith("train/"):
+            argv = _train_argv(argv)
+        env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+        with open(log, "a") as f:
+            f.write(f"\n$ {' '.join(argv)}\n")
+            f.flush()
+            rc = subprocess.run(argv, stdout=f, stderr=subprocess.STDOUT, env=env).returncode
+        if rc != 0:
+            tail = log.read_text().splitlines()[-15:]
+            raise StudyError(f"step {step.name} failed (exit {rc}); its log {log} ends:\n" + "\n".join(tail))
+    else:
+        assert step.fn is not None
+        step.fn()
+    rec = {"step": step.name, "key": step.key, "digest": _digest(step.key), "seconds": round(time.time() - t0, 1)}
+    p = _record_path(out, step)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(rec, indent=1) + "\n")
+    echo(f"[study] {step.name}: done in {rec['seconds']:.0f} s")
+
+
+def collect_cells(out: Path, rows: list[str], tasks: list[str]) -> list:
+    """Cells of every finished eval report (standard, each GE perturbation, and ge) under OUT/eval,
+    both seed ranges."""
+    from atomvla_core.study.cells import cells_from_metrics, merge_cells
+
+    cells: list = []
+    for row in rows:
+        for t in tasks:
+            for setting, rng in ((s, r) for r in ("development", "test") for s in ("st", "ge")):
+                m = out / "eval" / rng / row / t / setting / "metrics.json"
+                if m.is_file():
+                    cells = merge_cells(cells, cells_from_metrics(m, row, checkpoint=str(out / "rows" / row)))
+    return cells
+
+
+def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str]) -> Path:
+    from atomvla_core.study.cells import cell_text, save_cells
+
+    cells = collect_cells(out, rows, tasks)
+    save_cells(out / "cells.json", cells)
+    index = {(c.row, c.task, c.setting, c.range): c for c in cells}
+    seconds = {}
+    for p in (out / "steps").glob("*.json"):
+        r = json.loads(p.read_text())
+        seconds[r["step"]] = float(r["seconds"])
+    lines = [
+        f"# Study report ({cfg.source or 'config'})",
+        "",
+        f"Demos: {sum(cfg.demos.values())} per task ({', '.join(f'{v} {k}' for k, v in cfg.demos.items())}), "
+        f"seeds {cfg.demo_seed}..{cfg.demo_seed + sum(cfg.demos.values()) - 1}; training budget, the same for "
+        f"every row: {', '.join(f'{k} {v}' for k, v in cfg.train.items())}.",
+        f"Evaluation: {cfg.eval.st_episodes} standard layouts and {cfg.eval.ge_seeds} per GE perturbation, from "
+        f"seed {cfg.eval.seed} (test) or {cfg.eval.dev_seed} (development); fixed inference delay "
+        f"{cfg.eval.inference_delay} s. Compare variants on the development range; the test range "
+        "evaluates each final row once.",
+        "",
+    ]
+    for rng in ("development", "test"):
+        for setting in ("standard", *GE, "ge"):
+            if not any(k[2] == setting and k[3] == rng for k in index):
+                continue
+            lines += [f"## {rng}: {setting}", "", "| row | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
+            for row in rows:
+                keys = [(row, t, setting, rng) for t in tasks]
+                lines.append(
+                    f"| {row} | " + " | ".join(cell_text(index[k]) if k in index else "-" for k in keys) + " |"
+                )
+            lines.append("")
+    lines += ["## Wall time per step (s, on this machine)", "", "| step | s |", "|---|---|"]
+    lines += [f"| {k} | {v:.0f} |" for k, v in sorted(seconds.items())]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def run_study(
+    cfg: StudyConfig,
+    out: str | Path,
+    rows: list[str] | None = None,
+    tasks: list[str] | None = None,
+    dry_run: bool = False,
+    echo: Callable[[str], None] = print,
+    jobs: int = 2,
+    seed_range: str = "test",
+    only: list[str] | None = None,
+) -> list[tuple[str, str]]:
+    """Run what is not done yet (see the module docstring). Returns (step, state before) in order."""
+    out = Path(out)
+    rows = list(rows or cfg.rows)
+    tasks = list(tasks or cfg.tasks)
+    unknown = [r for r in rows if r not in cfg.rows]
+    if unknown:
+        raise StudyError(f"rows {unknown} are not in {cfg.source}; its rows: {list(cfg.rows)}")
+    unknown = [t for t in tasks if t not in cfg.tasks]
+    if unknown:
+        raise StudyError(f"tasks {unknown} are not in {cfg.source}; its tasks: {list(cfg.tasks)}")
+    if seed_range not in ("development", "test"):
+        raise StudyError(f"--range {seed_range!r}: use development or test")
+    steps = plan_steps(cfg, out, rows, tasks, seed_range)
+    steps.append(
+        Step("report", None, fn=lambda: echo(f"[study] report: {write_report(cfg, out, rows, tasks)}"), key="report")
+    )
+    if only:
+        kinds = ("collect", "export", "train", "eval", "report")
+        bad = [k for k in only if k not in kinds]
+        if bad:
+            raise StudyError(f"--only {bad}: choose among {list(kinds)}")
+        steps = [s for s in steps if s.name.split("/")[0] in only]
+    states = [(s.name, "todo" if s.name == "report" else step_state(out, s)) for s in steps]
+    changed = [n for n, st in states if st == "changed"]
+    if changed:
+        raise StudyError(
+            f"{out}: finished steps whose command the config now changes: {changed}; remove their records in "
+            f"{out / 'steps'} to redo them, or use a new --out"
+        )
+    todo = []
+    for s, (_, state) in zip(steps, states, strict=True):
+        if state == "done":
+            echo(f"[study] {s.name}: done before, skipped")
+        elif dry_run:
+            echo(f"[study] {s.name}: would run {' '.join(s.argv) if s.argv else '(in process)'}")
+        else:
+            todo.append(s)
+    # the collections are independent (disjoint seeds, one file per episode): `jobs` at a time
+    collect = [s for s in todo if s.name.startswith("collect/")]
+    if collect:
+        from concurrent.futures import ThreadPoolExecutor
+
+        echo(f"[study] collecting: {len(collect)} steps, {jobs} at a time")
+        with ThreadPoolExecutor(max(1, jobs)) as pool:
+            for f in [pool.submit(_run_step, out, s, echo) for s in collect]:
+                f.result()
+    for s in todo:
+        if s not in collect:
+            echo(f"[study] {s.name}: running")
+            _run_step(out, s, echo)
+    return states
+
+
+__all__ = ["EvalSpec", "Step", "StudyConfig", "StudyError", "load_study_config", "plan_steps", "run_study"]

@@ -1,0 +1,58 @@
+# The study of issue 27: the paper's claims measured on the R1 Lite sim tasks.
+#   atomvla study run --config configs/study.yaml --out runs/study [--rows R2,R3] [--tasks cube_to_bowl]
+# Every row is one policy trained on all the tasks together, on the same demos, for the same steps.
+# Each step runs once: a rerun skips what finished and resumes what did not (collect and eval resume
+# episode by episode, SFT from its last --save-every checkpoint).
+
+tasks: [cube_to_bowl, stack_bowls, fruit_into_basket, open_drawer, drawer_tidy]
+
+demos:
+  # Episodes per task and variation, on consecutive training seeds from `seed` (all < 1000). The
+  # paper's 100 a task, in stage 7's mix (issue 26): the training variations' pools never meet the
+  # evaluation's. The scripted expert keeps only its successes (>= 95 % on every task).
+  seed: 0
+  per_task:
+    none: 20
+    position: 10
+    train_distractor_wide: 40
+    train_height: 15
+    train_paraphrase: 10
+    train_all: 5
+  image_size: 320x180
+  cameras: [head]
+
+train:
+  # `atomvla train sft` options, the same for every row (the budget is written to the report).
+  config: demo
+  steps: 6000
+  batch_size: 32
+  lr: 5.0e-4
+  schedule: cosine
+  warmup: 200
+  state_noise: 0.2
+  state_dropout: 0.3
+  object_loss: 0.2
+  save_every: 500
+  nproc: 2 # torchrun processes (DDP over gloo on a CPU); the global batch does not depend on it
+
+rows:
+  # name: the `train sft` options that make the row differ (R0 LeRobot ACT and the GRPO rows R4-R7
+  # are not in this pipeline yet: see docs/results.md)
+  R1: {input_mode: image_only}
+  R2: {input_mode: instruction}
+  R3: {input_mode: instruction_subtask}
+  R3_chunk4: {input_mode: instruction_subtask, chunk_size: 4}
+  R3_chunk16: {input_mode: instruction_subtask, chunk_size: 16}
+  R3_chunk32: {input_mode: instruction_subtask, chunk_size: 32}
+
+eval:
+  # The same seeds in every row (paired). standard: `st_episodes` unperturbed layouts; ge: the four
+  # generalisation perturbations on `ge_seeds` layouts each (equal shares). Test range: 5000-5999,
+  # each final checkpoint once; compare variants on the development range (1000-4999) first.
+  seed: 5000
+  dev_seed: 1000
+  st_episodes: 50
+  ge_seeds: 13
+  inference_delay: "0.05" # fixed, stated inference delay (s): the numbers do not depend on machine load
+  envs: 8
+  workers: 2

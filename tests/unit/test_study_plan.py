@@ -1,0 +1,72 @@
+"""The study pipeline's plan (atomvla_core/study/pipeline.py) without running it: seeds, the shared
+training budget, resumption of an interrupted training step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from atomvla_core.study.pipeline import _train_argv, load_study_config, plan_steps
+from atomvla_core.train.train_state import STATE_FILE
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _flag(argv: list[str], name: str) -> str:
+    return argv[argv.index(name) + 1]
+
+
+def test_the_committed_config_plans_disjoint_training_seeds_and_one_budget(tmp_path):
+    cfg = load_study_config(REPO / "configs" / "study.yaml")
+    steps = plan_steps(cfg, tmp_path, list(cfg.rows), list(cfg.tasks))
+    collects = [s for s in steps if s.name.startswith("collect/")]
+    assert len(collects) == len(cfg.tasks) * len(cfg.demos)
+    for task in cfg.tasks:
+        blocks = sorted(
+            (int(_flag(s.argv, "--seed")), int(_flag(s.argv, "--episodes"))) for s in collects if f"/{task}/" in s.name
+        )
+        assert sum(n for _, n in blocks) == 100  # the paper's 100 demos a task
+        for (s0, n0), (s1, _) in zip(blocks, blocks[1:], strict=False):
+            assert s0 + n0 <= s1  # file names are <task>_seed<S>: overlapping blocks would overwrite
+        assert blocks[-1][0] + blocks[-1][1] <= 1000
+    trains = {s.name: s for s in steps if s.name.startswith("train/")}
+    assert set(trains) == {f"train/{r}" for r in cfg.rows}
+    budgets = set()
+    for s in trains.values():
+        argv = s.argv
+        assert "torch.distributed.run" in argv and _flag(argv, "--nproc_per_node") == "2"
+        assert int(_flag(argv, "--batch-size")) * 2 == cfg.train["batch_size"]  # the global batch
+        budgets.add((_flag(argv, "--steps"), _flag(argv, "--lr"), _flag(argv, "--dataset")))
+    assert len(budgets) == 1
+    evals = [s for s in steps if s.name.startswith("eval/")]
+    assert len(evals) == len(cfg.rows) * len(cfg.tasks) * 2
+    assert {_flag(s.argv, "--seed") for s in evals} == {"5000"}
+    dev = [s for s in plan_steps(cfg, tmp_path, list(cfg.rows), list(cfg.tasks), "development") if "eval/" in s.name]
+    assert {_flag(s.argv, "--seed") for s in dev} == {"1000"} and all("/development/" in s.name for s in dev)
+    assert {_flag(s.argv, "--inference-delay") for s in evals} == {"0.05"}
+
+
+def test_an_interrupted_training_resumes_with_the_saved_model_options(tmp_path):
+    out = tmp_path / "rows" / "R3"
+    argv = ["python", "-m", "atomvla_core.cli", "train", "sft", "--out", str(out), "--input-mode", "instruction"]
+    argv += ["--chunk-size", "4", "--steps", "10"]
+    assert _train_argv(argv) == [*argv, "--overwrite"]  # nothing saved yet: a fresh start
+    out.mkdir(parents=True)
+    (out / STATE_FILE).write_text("{}")
+    resumed = _train_argv(argv)
+    assert resumed[-1] == "--resume" and "--input-mode" not in resumed and "--chunk-size" not in resumed
+    assert _flag(resumed, "--steps") == "10" and _flag(resumed, "--out") == str(out)
+
+
+def test_only_runs_the_chosen_kinds_of_step(tmp_path):
+    import pytest
+
+    from atomvla_core.study.pipeline import StudyError, run_study
+
+    cfg = load_study_config(REPO / "configs" / "study.yaml")
+    said: list[str] = []
+    states = run_study(cfg, tmp_path, rows=["R3"], dry_run=True, only=["collect", "export"], echo=said.append)
+    names = [n for n, _ in states]
+    assert names[-1] == "export" and all(n.startswith("collect/") for n in names[:-1])
+    assert len(names) == len(cfg.tasks) * len(cfg.demos) + 1 and all("would run" in s for s in said)
+    with pytest.raises(StudyError, match="choose among"):
+        run_study(cfg, tmp_path, dry_run=True, only=["training"], echo=said.append)
