@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from atomvla_core.study.pipeline import _train_argv, load_study_config, plan_steps
-from atomvla_core.train.train_state import STATE_FILE
+from atomvla_core.model.checkpoint import TRAIN_STATE_DIR
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -50,8 +50,7 @@ def test_an_interrupted_training_resumes_with_the_saved_model_options(tmp_path):
     argv = ["python", "-m", "atomvla_core.cli", "train", "sft", "--out", str(out), "--input-mode", "instruction"]
     argv += ["--chunk-size", "4", "--steps", "10"]
     assert _train_argv(argv) == [*argv, "--overwrite"]  # nothing saved yet: a fresh start
-    out.mkdir(parents=True)
-    (out / STATE_FILE).write_text("{}")
+    (out / TRAIN_STATE_DIR).mkdir(parents=True)  # what train sft's --save-every leaves
     resumed = _train_argv(argv)
     assert resumed[-1] == "--resume" and "--input-mode" not in resumed and "--chunk-size" not in resumed
     assert _flag(resumed, "--steps") == "10" and _flag(resumed, "--out") == str(out)

@@ -15,7 +15,8 @@ inside_T  where the object should rest, in the drawer's closed-position frame: i
 
 The handle is grasped from above with the fingers opening along the pull axis, so pulling and
 pushing press a finger against the bar instead of relying on friction; the gripper opens only to
-`handle_opening` for it, so the inner finger fits between the bar and the drawer's front plate.
+`handle_opening` for it and to let go of it, so the inner finger fits between the bar and the
+drawer's front plate, and opens fully on the way up.
 Phases: approach, descend, close, pull, open, retreat [, the eight pick-and-place phases, then
 approach_handle, descend_handle, regrasp, push, release, retreat_handle].
 Subtasks: open_drawer "Move arm to the drawer handle" (approach, descend), "Open the drawer"; drawer_tidy
@@ -36,6 +37,8 @@ from .expert import ExpertPlan, PickPlaceExpert, PlanningError, _pose
 
 class DrawerExpert(PickPlaceExpert):
     handle_opening = 55.0  # gripper units: 5.5 cm between the pads around a 1.2 cm bar
+    handle_pregrasp = 0.12  # m above the handle where its grasp starts (a raised cabinet's handle is
+    # 18 cm above the table: the item's 20 cm, ExpertConfig.pregrasp_height, would be out of reach)
 
     def plan(  # type: ignore[override]
         self,
@@ -105,17 +108,25 @@ class DrawerExpert(PickPlaceExpert):
         segs: list[tuple[str, np.ndarray]] = []
         q_pre[gi] = self.handle_opening
         segs.append((names[0], self._joint_segment(q, q_pre)))
-        descend, q = self._line(q_pre, side, grasp_T, -cfg.pregrasp_height * up, torso, "descend to the handle")
+        descend, q = self._line(q_pre, side, grasp_T, -self.handle_pregrasp * up, torso, "descend to the handle")
         segs.append((names[1], descend))
         segs.append((names[2], self._gripper_segment(q, gi, GRIPPER_CLOSED)))
         q = segs[-1][1][-1].copy()
         line, q = self._line(q, side, grasp_T, move, torso, "move the drawer", start_offset=np.zeros(3))
         segs.append((names[3], line))
-        segs.append((names[4], self._gripper_segment(q, gi, GRIPPER_OPEN)))
+        # let go only as wide as the grasp came in: a full opening pushed the inner finger into the
+        # drawer's front plate and shoved the drawer 2 cm back; the rest of the opening once the
+        # fingers have risen past the plate's top edge (the last 40 % of the retreat)
+        segs.append((names[4], self._gripper_segment(q, gi, self.handle_opening)))
         q = segs[-1][1][-1].copy()
         end = grasp_T.copy()
         end[:3, 3] += move
         retreat, q = self._line(q, side, end, cfg.retreat_height * up, torso, "retreat", start_offset=np.zeros(3))
+        k0 = int(0.6 * len(retreat))
+        retreat[k0:, gi] = (
+            self.handle_opening + (GRIPPER_OPEN - self.handle_opening) * np.linspace(0, 1, len(retreat) - k0 + 1)[1:]
+        )
+        q = retreat[-1].copy()
         segs.append((names[5], retreat))
         return segs, q, grasp_T
 
@@ -128,7 +139,7 @@ class DrawerExpert(PickPlaceExpert):
         for heading in (yaw + np.pi / 2, yaw - np.pi / 2):
             G = grasp_pose(tuple(handle[:3, 3]), np.pi / 2, heading)
             pre = G.copy()
-            pre[2, 3] += cfg.pregrasp_height
+            pre[2, 3] += self.handle_pregrasp
             r_pre = self.kin.ik(side, pre, q, torso=torso, restarts=cfg.ik_restarts)
             if not r_pre.success or not self.kin.ik(side, G, r_pre.q, torso=torso, restarts=0).success:
                 continue

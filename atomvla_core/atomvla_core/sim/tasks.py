@@ -262,9 +262,9 @@ class DrawerTask(Task):
     the robot, `cabinet_y` to the arm's side); drawer_tidy's item lies beside it on the outer side
     (away from the robot's centre line, where the arm's shoulder is), its centre `item_clearance` or
     more to the side of the cabinet's centre, clear of the drawer's sweep and of the platform the
-    height perturbation puts the cabinet on. On the inner side the forearm reached across the
-    cabinet for it, and with the cabinet raised 5-10 cm it knocked the open drawer half shut (65 of
-    100 expert successes on development seeds 1000-1099 under `height`).
+    height perturbation puts the cabinet on (on the inner side the forearm reaches across the
+    cabinet for it). drawer_tidy's expert approaches and lifts the item 20 cm: with the cabinet
+    raised 5-10 cm the drawer's top edge is up to 19 cm above the table (docs/results.md).
     """
 
     cabinet: ObjectSpec = CABINET
@@ -429,7 +429,12 @@ class DrawerTask(Task):
         from .expert import ExpertConfig
 
         name = self.item.description if self.item is not None else ""
-        return DrawerExpert(kin, ExpertConfig(rate_hz=rate_hz, object_name=name, target_name=self.cabinet.description))
+        cfg = ExpertConfig(rate_hz=rate_hz, object_name=name, target_name=self.cabinet.description)
+        if self.item is not None:
+            # 20 cm above the item and above its lift: a cabinet raised 10 cm has its drawer's top
+            # edge 19 cm above the table, and the moves at 12 / 15 cm swept the arm into it
+            cfg = replace(cfg, pregrasp_height=0.2, lift_height=0.2)
+        return DrawerExpert(kin, cfg)
 
 
 _INSTRUCTION = "put the red cube into the bowl"

@@ -238,9 +238,9 @@ def step_state(out: Path, step: Step) -> str:
 def _train_argv(argv: list[str]) -> list[str]:
     """An interrupted SFT continues from its last save (--resume, which takes the model options from
     the saved run); a folder without a saved state is an unfinished start (--overwrite)."""
-    from atomvla_core.train.train_state import STATE_FILE
+    from atomvla_core.model.checkpoint import TRAIN_STATE_DIR
 
-    if not (Path(argv[argv.index("--out") + 1]) / STATE_FILE).is_file():
+    if not (Path(argv[argv.index("--out") + 1]) / TRAIN_STATE_DIR).is_dir():
         return [*argv, "--overwrite"]
     kept: list[str] = []
     skip = False
