@@ -195,3 +195,13 @@ def test_subtask_plans_name_the_instruction_objects():
         )
         assert [s.instruction for s in plan.subtasks] == names
         assert check_invariants(list(plan.subtasks), len(plan), sim.layout.instruction) == []
+
+
+def test_evaluations_default_to_the_tasks_episode_length():
+    from atomvla_core.eval.ros_eval import RosEvalConfig
+    from atomvla_core.eval.sim_types import SimEvalConfig
+
+    for cls in (SimEvalConfig, RosEvalConfig):
+        assert cls(task="drawer_tidy").max_duration_s == 50.0  # its expert alone takes 28-31 s
+        assert cls(task="stack_bowls").max_duration_s == 30.0
+        assert cls(task="drawer_tidy", max_duration_s=12.0).max_duration_s == 12.0

@@ -32,7 +32,7 @@ class RosEvalConfig:
     episodes: int = 10  # per perturbation
     perturbations: tuple[str, ...] = ("none",)
     seed: int = 1000
-    max_duration_s: float = 30.0  # sim seconds per episode (eval sim's default)
+    max_duration_s: float | None = None  # sim seconds per episode; None: the task's own (as eval sim)
     real_time_factor: float = 1.0
     sim_time: bool = True  # every node on the shim's /clock (see atomvla_ros.tools.launcher.SimRunConfig)
     stall_timeout_s: float = 60.0  # wall seconds without sim progress -> "stalled" (a starved shim is slow, not dead)
@@ -41,7 +41,8 @@ class RosEvalConfig:
     camera_size: tuple[int, int] = (320, 180)  # (W, H) the shim renders (run sim's choice: CPU-friendly)
 
     def __post_init__(self) -> None:
-        self.sim_config()  # the same checks (and messages) as eval sim
+        # the same checks (and messages) as eval sim, and its default episode length
+        object.__setattr__(self, "max_duration_s", self.sim_config().max_duration_s)
         if not self.real_time_factor > 0:
             raise EvalInputError(f"--real-time-factor {self.real_time_factor}: must be > 0")
 

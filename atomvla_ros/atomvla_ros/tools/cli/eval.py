@@ -37,8 +37,10 @@ def eval_ros_cmd(
         "--perturbation",
         help="none | position | distractor | height | paraphrase | all; repeat or comma-separate for several.",
     ),
-    max_duration: float = typer.Option(
-        30.0, help="Longest episode in sim seconds (ends earlier on success or a latched streamer)."
+    max_duration: float | None = typer.Option(
+        None,
+        help="Longest episode in sim seconds (ends earlier on success or a latched streamer). Default: the "
+        "task's own, as eval sim (30 s; drawer_tidy 50 s).",
     ),
     camera_size: str = typer.Option(
         "320x180", help="WIDTHxHEIGHT the shim renders every camera at (the policy sees its own size anyway)."
