@@ -1,4 +1,5 @@
-"""`atomvla study run`: the issue-27 study (configs/study.yaml) as one resumable pipeline."""
+"""`atomvla study run | reward-check`: the issue-27 study (configs/study.yaml) as one resumable pipeline, and
+the check of the reward against the sim."""
 
 from __future__ import annotations
 
@@ -63,3 +64,39 @@ def study_run(
         )
     except StudyError as e:
         raise UserError(str(e)) from None
+
+
+@study_app.command("reward-check")
+def study_reward_check(
+    task: str = typer.Option("cube_to_bowl", help="Sim task (atomvla_core.sim.TASKS)."),
+    episodes: int = typer.Option(10, min=1, help="Held-out seeds SEED..SEED+N-1 (development range by default)."),
+    seed: int = typer.Option(1000, min=1000, help="First seed (>= 1000: never a training seed)."),
+    world_model: Path | None = typer.Option(
+        None, help="World-model checkpoint (`atomvla train world-model`): adds its -E_sub, -E_goal and reward."
+    ),
+    k: int = typer.Option(8, min=2, help="Candidate chunks per state (the expert's own and K-1 perturbed)."),
+    out: Path = typer.Option(..., "--out", help="JSON report: every state's candidates, outcomes and scores."),
+) -> None:
+    """Does the reward rank a state's candidate chunks like the sim? Executes K candidates from the
+    same saved MuJoCo state at states along the expert's demonstrations and prints each scorer's
+    mean Spearman correlation with the real progress and the eventual success (study/reward_check.py)."""
+    import json
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from atomvla_core.study.reward_check import RewardCheckConfig, reward_check
+
+    try:
+        rep = reward_check(
+            task, range(seed, seed + episodes), str(world_model) if world_model else None, RewardCheckConfig(k=k)
+        )
+    except (ValueError, FileNotFoundError) as e:
+        raise UserError(str(e)) from None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(rep, indent=1) + "\n")
+    for outcome, rows in rep["summary"].items():
+        for name, s in rows.items():
+            ci = "" if s["ci95"] is None else f" [{s['ci95'][0]:+.2f}, {s['ci95'][1]:+.2f}]"
+            mean = "n/a" if s["mean"] is None else f"{s['mean']:+.3f}"
+            typer.echo(f"{outcome:<9} {name:<10} Spearman {mean}{ci} over {s['states']} states")
+    typer.echo(f"wrote {out}")

@@ -18,6 +18,7 @@ gripper, so only an object left at rest in the target, released, for SimConfig.s
 
 from __future__ import annotations
 
+import copy
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -279,6 +280,42 @@ class SimRobot:
         mujoco.mj_forward(self.model, self.data)
         self._success.reset()  # a teleport is not a rest: success is earned again from here
         self._update_success()
+
+    def save_state(self) -> dict:
+        """Everything a later restore_state needs to continue exactly from here (physics, the
+        tracker's command and target, the success monitor): for executing several candidate action
+        chunks from one state (study/reward_check.py)."""
+        self._require_reset()
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        buf = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, buf, spec)
+        return {
+            "physics": buf,
+            "target": self._target.copy(),
+            "ctrl": self._ctrl.copy(),
+            "steps": self._steps,
+            "success": copy.deepcopy(self._success),
+            "layout": self.layout,
+        }
+
+    def restore_state(self, state: dict) -> None:
+        """Back to a save_state() of this episode (the same compiled scene)."""
+        self._require_reset()
+        if state.get("layout") is not self.layout:
+            raise ValueError("restore_state: the state was saved in another episode (reset since)")
+        mujoco.mj_setState(self.model, self.data, state["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(self.model, self.data)
+        self._target, self._ctrl = state["target"].copy(), state["ctrl"].copy()
+        self._steps = int(state["steps"])
+        self._success = copy.deepcopy(state["success"])
+
+    def grasp_position(self, side: str) -> np.ndarray:
+        """World position of the <side>_grasp site (the grasp centre between the pads)."""
+        self._require_reset()
+        i = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_grasp_site")
+        if i < 0:
+            raise ValueError(f"robot MJCF has no site {side}_grasp_site")
+        return self.data.site_xpos[i].copy()
 
     def set_drawer_opening(self, cabinet: str, opening: float) -> None:
         """Put a cabinet's drawer `opening` m out (tests, scripted set-ups); its velocity is zeroed."""
