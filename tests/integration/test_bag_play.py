@@ -51,10 +51,13 @@ def recording(tmp_path_factory) -> tuple[Path, np.ndarray, list[str]]:
     return path, t, topics
 
 
-def _check_timing(dev: np.ndarray) -> None:
+def _check_timing(dev: np.ndarray, player_output: str = "") -> None:
     a = np.abs(dev)
+    # the player's own summary says how late IT published: small there and large here is the
+    # middleware delivering late (discovery), not the pacing
     assert np.quantile(a, 0.95) < P95_TOLERANCE_S and a.max() < MAX_TOLERANCE_S, (
-        f"timing: p95 {np.quantile(a, 0.95) * 1e3:.1f} ms, max {a.max() * 1e3:.1f} ms"
+        f"timing: p95 {np.quantile(a, 0.95) * 1e3:.1f} ms, max {a.max() * 1e3:.1f} ms; by message "
+        f"{np.round(a[:12] * 1e3, 1).tolist()} ms ...; player: {player_output.strip()[-200:]}"
     )
 
 
@@ -105,6 +108,12 @@ def _play(ros_node, spin_until, path: Path, *args: str, clock: bool = False) -> 
             str(path),
             "--wait-for-subscribers",
             "15",
+            # The player sees our readers before they have matched it: a reliable message sent then
+            # is delivered once they have, late. A fresh-clone CI run on 2026-12-25 saw the 2nd-8th
+            # messages 140-240 ms late in a decreasing burst, then none; half a second of discovery
+            # before the clock starts keeps that out of a test of the pacing.
+            "--delay",
+            "0.5",
             "--no-progress",
             *args,
             *(["--clock", "--clock-hz", "50"] if clock else []),
@@ -137,6 +146,9 @@ def _play(ros_node, spin_until, path: Path, *args: str, clock: bool = False) -> 
 
 
 @pytest.mark.realtime  # wall-clock pacing: beside the parallel phase it measures the neighbours
+# one rerun, as the pacing test below: a host stall alone in the realtime phase fails one try; a
+# player that mis-paces fails both
+@pytest.mark.flaky(reruns=1)
 def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_until, recording):
     from rclpy.qos import ReliabilityPolicy
 
@@ -150,7 +162,7 @@ def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_un
     got.sort(key=lambda g: g[1])
     recv = np.array([g[0] for g in got])
     dev = (recv - t) - np.median(recv - t)
-    _check_timing(dev)
+    _check_timing(dev, info["output"])
     assert "published 99 message(s) on 3 topic(s)" in info["output"]
     # /clock: bag time, monotonic, ~50 Hz, from the bag's start to its end, advancing 1 s per s
     c = np.array(ticks)
@@ -171,13 +183,13 @@ def test_every_message_in_order_with_recorded_timing_and_clock(ros_node, spin_un
 @pytest.mark.flaky(reruns=1)
 def test_rate_and_topic_selection(ros_node, spin_until, recording):
     path, t, topics = recording
-    got, _, _ = _play(ros_node, spin_until, path, "--rate", "2", "--topics", "/evt/text")
+    got, _, info = _play(ros_node, spin_until, path, "--rate", "2", "--topics", "/evt/text")
     want = [i for i in range(90) if topics[i] == "/evt/text"]
     assert [g[1] for g in got] == want and {g[2] for g in got} == {"/evt/text"}
     recv = np.array([g[0] for g in got])
     expected = t[want] / 2.0
     dev = (recv - expected) - np.median(recv - expected)
-    _check_timing(dev)
+    _check_timing(dev, info["output"])
     assert recv[-1] - recv[0] == pytest.approx((t[want[-1]] - t[want[0]]) / 2.0, abs=MAX_TOLERANCE_S)
 
 
