@@ -5,7 +5,7 @@ Its success rate is the ceiling of the execution path (streamer, envelope, laten
 what a perfect policy would score. A learned policy below it is limited by what it predicts; an
 oracle below 100 % points at the control path or the task itself.
 
-At each episode start (SimEvaluator's reset_episode hook) PickPlaceExpert plans from the sim's
+At each episode start (SimEvaluator's reset_episode hook) the task's expert plans from the sim's
 settled state, as `atomvla sim collect` does (object poses + measured joints + torso). Each
 predict call (sim time t_obs from the observe hook) returns the plan's targets at
 t_obs + i / policy_rate_hz (i < chunk_size), linearly interpolated between the plan's frames,
