@@ -32,6 +32,9 @@ BOOL = "std_msgs/msg/Bool"
 @dataclass(frozen=True)
 class PreflightConfig:
     window_s: float = 3.0  # how long atomvla run robot listens before judging
+    # at most this long for the graph to show every expected topic's publisher before the window starts
+    # (a loaded machine can take seconds to discover; a missing topic costs this wait once)
+    discovery_s: float = 3.0
     min_feedback_hz: float = 100.0  # vendor joint feedback runs > 400 Hz (r1lite_kinematics.yaml)
     min_camera_hz: float = 5.0  # vendor cameras run ~15 Hz
     limit_tolerance: float = 0.02  # rad (arms) / units (grippers) of reading noise allowed past a limit

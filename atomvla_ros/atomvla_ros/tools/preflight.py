@@ -75,8 +75,15 @@ def gather(cameras: list[str], config: PreflightConfig) -> PreflightObservation:
         for cam in cameras:
             topic = topics.CAMERA_TOPICS[cam]
             node.create_subscription(CompressedImage, topic, callback(topic, "camera", cam), deep)
-        # discovery first (not counted), then the measured window
-        t_end = time.monotonic() + min(1.0, config.window_s)
+        # discovery first (not counted): until every expected topic shows a publisher, at most
+        # config.discovery_s, and never less than a moment for the subscriptions to match
+        expected = expected_topics(cameras)
+        t_start = time.monotonic()
+        while time.monotonic() < t_start + config.discovery_s:
+            executor.spin_once(timeout_sec=0.01)
+            if time.monotonic() > t_start + 0.2 and all(node.count_publishers(t) > 0 for t in expected):
+                break
+        t_end = time.monotonic() + 0.2
         while time.monotonic() < t_end:
             executor.spin_once(timeout_sec=0.01)
         counts.clear()
@@ -86,7 +93,7 @@ def gather(cameras: list[str], config: PreflightConfig) -> PreflightObservation:
             executor.spin_once(timeout_sec=0.01)
         window = time.monotonic() - t0
         obs = PreflightObservation(window_s=window)
-        for topic in expected_topics(cameras):
+        for topic in expected:
             # what publishers offer (a topic someone only subscribes to is not there)
             offered = sorted({i.topic_type for i in node.get_publishers_info_by_topic(topic)})
             obs.topics[topic] = TopicObservation(
@@ -122,11 +129,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cameras", default="head,wrist_left,wrist_right", help="comma-separated cameras to check")
     ap.add_argument("--window", type=float, default=PreflightConfig.window_s, help="seconds to listen")
+    ap.add_argument(
+        "--discovery",
+        type=float,
+        default=PreflightConfig.discovery_s,
+        help="at most this many seconds for every expected topic to be discovered before listening",
+    )
     ap.add_argument("--no-estop", action="store_true", help="do not require an e-stop publisher")
     a = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     cams = [c for c in a.cameras.split(",") if c]
-    cfg = replace(PreflightConfig(), window_s=a.window, require_estop=not a.no_estop)
+    cfg = replace(PreflightConfig(), window_s=a.window, discovery_s=a.discovery, require_estop=not a.no_estop)
     report = run_preflight(cams, cfg)
     print("\n".join(report.lines()))
     return 0 if report.ok else 1
