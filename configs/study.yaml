@@ -35,15 +35,37 @@ train:
   save_every: 500
   nproc: 2 # torchrun processes (DDP over gloo on a CPU); the global batch does not depend on it
 
+world_model:
+  # `atomvla train world-model` on the same dataset, for the GRPO rows (one per chunk size they start
+  # from; single process). tiny: a seeded random V-JEPA2 at 64 px (no pretrained weights here) and a
+  # 2-block predictor; the predictor alone trains.
+  config: tiny
+  steps: 3000
+  batch_size: 64
+  save_every: 500
+
+grpo:
+  # `atomvla train grpo` options, the same for every GRPO row (the rows differ in reward weights only)
+  steps: 200
+  states_per_step: 4 # per process: 8 states x 10 candidates an update with nproc 2
+  candidates: 10
+  state_stride: 10
+  save_every: 25
+  nproc: 2
+
 rows:
-  # name: the `train sft` options that make the row differ (R0 LeRobot ACT and the GRPO rows R4-R7
-  # are not in this pipeline yet: see docs/results.md)
+  # name: the `train sft` options that make the row differ, or for a GRPO row `grpo_from` (the SFT row
+  # it starts from, also its KL reference) and its reward weights (default 0.3 / 0.4 / 0.3). Not in
+  # this pipeline yet: R0 (LeRobot ACT) and R7 (the sim's true reward): see docs/results.md.
   R1: {input_mode: image_only}
   R2: {input_mode: instruction}
   R3: {input_mode: instruction_subtask}
   R3_chunk4: {input_mode: instruction_subtask, chunk_size: 4}
   R3_chunk16: {input_mode: instruction_subtask, chunk_size: 16}
   R3_chunk32: {input_mode: instruction_subtask, chunk_size: 32}
+  R4: {grpo_from: R3} # E_sub + E_goal + D
+  R5: {grpo_from: R3, lambda_goal: 0.0} # E_sub + D
+  R6: {grpo_from: R3, lambda_sub: 0.0} # E_goal + D
 
 eval:
   # The same seeds in every row (paired). standard: `st_episodes` unperturbed layouts; ge: the four

@@ -74,6 +74,11 @@ def test_kl_zero_at_start_positive_after_update_and_only_head_changes(sft_and_wm
     assert h[1]["kl"] > 0 and h[2]["kl"] > 0
     assert all(r["log_prob_recompute_err"] < 1e-3 for r in h)  # log pi of the loss = log pi of the sampler
     assert all(np.isfinite([r["reward_mean"], r["grad_norm"], r["reward_group_std"]]).all() for r in h)
+    # each term's within-group spread is logged, and the reward's spread is no more than the weighted
+    # sum of theirs (r = -(0.3 E_sub + 0.4 E_goal + 0.3 D), per group: the triangle inequality)
+    for r in h:
+        spread = 0.3 * r["e_sub_group_std"] + 0.4 * r["e_goal_group_std"] + 0.3 * r["deviation_group_std"]
+        assert 0 < r["reward_group_std"] <= spread + 1e-6, r
 
     sft = load_file(str(root / "sft" / "model.safetensors"))
     grpo = load_file(str(root / "grpo" / "model.safetensors"))

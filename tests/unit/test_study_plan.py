@@ -29,7 +29,7 @@ def test_the_committed_config_plans_disjoint_training_seeds_and_one_budget(tmp_p
             assert s0 + n0 <= s1  # file names are <task>_seed<S>: overlapping blocks would overwrite
         assert blocks[-1][0] + blocks[-1][1] <= 1000
     trains = {s.name: s for s in steps if s.name.startswith("train/")}
-    assert set(trains) == {f"train/{r}" for r in cfg.rows}
+    assert set(trains) == {f"train/{r}" for r in cfg.rows if not cfg.is_grpo(r)}
     budgets = set()
     for s in trains.values():
         argv = s.argv
@@ -69,3 +69,51 @@ def test_only_runs_the_chosen_kinds_of_step(tmp_path):
     assert len(names) == len(cfg.tasks) * len(cfg.demos) + 1 and all("would run" in s for s in said)
     with pytest.raises(StudyError, match="choose among"):
         run_study(cfg, tmp_path, dry_run=True, only=["training"], echo=said.append)
+
+
+def test_grpo_rows_share_one_world_model_and_budget_and_differ_in_their_reward(tmp_path):
+    cfg = load_study_config(REPO / "configs" / "study.yaml")
+    grpo_rows = [r for r in cfg.rows if cfg.is_grpo(r)]
+    assert {"R4", "R5", "R6"} <= set(grpo_rows)
+    steps = plan_steps(cfg, tmp_path, grpo_rows, list(cfg.tasks))
+    names = [s.name for s in steps]
+    # only what the GRPO rows need: their SFT row, one world model of its chunk size, then GRPO
+    assert [n for n in names if n.startswith(("train/", "world_model/"))] == ["train/R3", "world_model/h10"]
+    wm = steps[names.index("world_model/h10")].argv
+    assert _flag(wm, "--horizon") == "10" and _flag(wm, "--dataset") == str(tmp_path / "dataset")
+    grpo = {n: steps[names.index(n)].argv for n in names if n.startswith("grpo/")}
+    assert set(grpo) == {f"grpo/{r}" for r in grpo_rows}
+    for argv in grpo.values():
+        assert _flag(argv, "--init") == str(tmp_path / "rows" / "R3")
+        assert _flag(argv, "--world-model") == str(tmp_path / "world_model" / "h10")
+        assert _flag(argv, "--latent-cache") == _flag(wm, "--cache-dir")  # encoded once
+    budgets = {(_flag(a, "--steps"), _flag(a, "--candidates"), _flag(a, "--state-stride")) for a in grpo.values()}
+    assert len(budgets) == 1
+    weights = {
+        n: tuple(a[a.index(f) + 1] if f in a else "default" for f in ("--lambda-sub", "--lambda-goal"))
+        for n, a in grpo.items()
+    }
+    assert weights["grpo/R4"] == ("default", "default")
+    assert weights["grpo/R5"] == ("default", "0.0") and weights["grpo/R6"] == ("0.0", "default")
+    assert max(names.index(n) for n in grpo) < min(i for i, n in enumerate(names) if n.startswith("eval/"))
+
+
+def test_a_grpo_row_from_a_chunk_row_gets_a_world_model_of_that_horizon(tmp_path):
+    import yaml
+
+    doc = yaml.safe_load((REPO / "configs" / "study.yaml").read_text())
+    doc["rows"]["R4_chunk4"] = {"grpo_from": "R3_chunk4"}
+    path = tmp_path / "study.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    cfg = load_study_config(path)
+    assert cfg.chunk_size("R4_chunk4") == 4 and cfg.chunk_size("R4") == 10
+    names = [s.name for s in plan_steps(cfg, tmp_path, ["R4", "R4_chunk4"], ["cube_to_bowl"])]
+    assert [n for n in names if n.startswith("world_model/")] == ["world_model/h4", "world_model/h10"]
+
+
+def test_an_interrupted_world_model_or_grpo_resumes_and_a_fresh_one_just_starts(tmp_path):
+    out = tmp_path / "rows" / "R4"
+    argv = ["python", "-m", "atomvla_core.cli", "train", "grpo", "--out", str(out), "--steps", "5"]
+    assert _train_argv(argv) == argv  # nothing to overwrite-guard: grpo writes its folder
+    (out / TRAIN_STATE_DIR).mkdir(parents=True)
+    assert _train_argv(argv) == [*argv, "--resume"]

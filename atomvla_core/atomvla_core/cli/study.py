@@ -30,7 +30,8 @@ def study_run(
     jobs: int = typer.Option(2, min=1, help="Demo collections run at once (one core each)."),
     only: str | None = typer.Option(
         None,
-        help="Comma-separated kinds of step to run now: collect, export, train, eval, report (e.g. collect,export "
+        help="Comma-separated kinds of step to run now: collect, export, train, world_model, grpo, eval, report (e.g. "
+        "collect,export "
         "here and train on a GPU host later); default: all.",
     ),
     seed_range: str = typer.Option(

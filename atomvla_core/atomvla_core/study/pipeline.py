@@ -9,6 +9,10 @@ Steps, in order, each the project's own command in a subprocess (its output in O
     export                      `atomvla dataset export` of all the demos -> OUT/dataset
     train/<row>                 `atomvla train sft` with the shared budget + the row's options
                                 -> OUT/rows/<row> (resumes from its last --save-every checkpoint)
+    world_model/h<N>            `atomvla train world-model` on the same dataset, one per chunk size N
+                                a GRPO row starts from -> OUT/world_model/h<N> (resumes)
+    grpo/<row>                  `atomvla train grpo` from the row's `grpo_from` SFT row against that
+                                world model, the shared GRPO budget + the row's reward weights (resumes)
     eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...
     cells, report               OUT/cells.json (results/study format) and OUT/report.md
 A finished step leaves OUT/steps/<step>.json (its command, the seconds it took) and is never redone;
@@ -45,6 +49,33 @@ TRAIN_KEYS = {  # study.yaml `train:` / row keys -> `train sft` flags
     "input_mode": "--input-mode",
     "chunk_size": "--chunk-size",
 }
+WM_KEYS = {  # study.yaml `world_model:` -> `train world-model` flags
+    "config": "--config",
+    "steps": "--steps",
+    "batch_size": "--batch-size",
+    "lr": "--lr",
+    "num_blocks": "--num-blocks",
+    "seed": "--seed",
+    "save_every": "--save-every",
+}
+GRPO_KEYS = {  # study.yaml `grpo:` / GRPO row keys -> `train grpo` flags
+    k: "--" + k.replace("_", "-")
+    for k in (
+        "steps",
+        "states_per_step",
+        "candidates",
+        "noise_level",
+        "kl_weight",
+        "lr",
+        "flow_steps",
+        "state_stride",
+        "lambda_sub",
+        "lambda_goal",
+        "alpha",
+        "seed",
+        "save_every",
+    )
+}
 
 
 class StudyError(EvalInputError):
@@ -70,6 +101,8 @@ class StudyConfig:
     rows: dict[str, dict[str, Any]]
     train: dict[str, Any] = field(default_factory=dict)
     eval: EvalSpec = EvalSpec()
+    world_model: dict[str, Any] = field(default_factory=dict)  # `train world-model` options (GRPO rows)
+    grpo: dict[str, Any] = field(default_factory=dict)  # `train grpo` options shared by the GRPO rows
     demo_seed: int = 0
     image_size: str = "320x180"
     cameras: tuple[str, ...] = ("head",)
@@ -97,12 +130,30 @@ class StudyConfig:
                 f"{TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}"
             )
         for row, opts in self.rows.items():
-            bad = sorted(set(opts) - set(TRAIN_KEYS))
+            if "grpo_from" in opts:
+                bad = sorted(set(opts) - set(GRPO_KEYS) - {"grpo_from"})
+                known = sorted(GRPO_KEYS) + ["grpo_from"]
+                init = opts["grpo_from"]
+                if init not in self.rows or self.is_grpo(init):
+                    sft = [r for r in self.rows if not self.is_grpo(r)]
+                    raise StudyError(f"{self.source}: row {row}: grpo_from {init!r} must be an SFT row: one of {sft}")
+                if not self.world_model:
+                    raise StudyError(f"{self.source}: row {row} is a GRPO row: give a world_model: section")
+            else:
+                bad = sorted(set(opts) - set(TRAIN_KEYS))
+                known = sorted(TRAIN_KEYS)
             if bad:
-                raise StudyError(f"{self.source}: row {row}: unknown options {bad}; known: {sorted(TRAIN_KEYS)}")
-        bad = sorted(set(self.train) - set(TRAIN_KEYS) - {"nproc"})
-        if bad:
-            raise StudyError(f"{self.source}: train: unknown options {bad}; known: {sorted(TRAIN_KEYS)} and nproc")
+                raise StudyError(f"{self.source}: row {row}: unknown options {bad}; known: {known}")
+        for section, keys, extra in (
+            ("train", TRAIN_KEYS, {"nproc"}),
+            ("world_model", WM_KEYS, set()),
+            ("grpo", GRPO_KEYS, {"nproc"}),
+        ):
+            bad = sorted(set(getattr(self, section)) - set(keys) - extra)
+            if bad:
+                raise StudyError(
+                    f"{self.source}: {section}: unknown options {bad}; known: {sorted(keys) + sorted(extra)}"
+                )
         ev = self.eval
         if ev.st_episodes < 1 or ev.ge_seeds < 0:
             raise StudyError(f"{self.source}: eval: st_episodes must be >= 1 and ge_seeds >= 0")
@@ -115,6 +166,19 @@ class StudyConfig:
             raise StudyError(
                 f"{self.source}: eval.dev_seed: {ev.dev_seed}..{ev.dev_seed + n - 1} must lie in 1000-4999"
             )
+
+    def is_grpo(self, row: str) -> bool:
+        return "grpo_from" in self.rows.get(row, {})
+
+    def chunk_size(self, row: str) -> int:
+        """The chunk size N of an SFT row's policy (a GRPO row: its SFT row's)."""
+        from atomvla_core.model.config import get_policy_config
+
+        opts = self.rows[self.rows[row]["grpo_from"]] if self.is_grpo(row) else self.rows[row]
+        n = opts.get("chunk_size", self.train.get("chunk_size"))
+        if n is None:
+            n = get_policy_config(str(self.train.get("config", "demo"))).head.chunk_size
+        return int(n)
 
 
 def load_study_config(path: str | Path) -> StudyConfig:
@@ -133,6 +197,8 @@ def load_study_config(path: str | Path) -> StudyConfig:
             demos={str(k): int(v) for k, v in (demos.get("per_task") or {}).items()},
             rows={str(k): dict(v or {}) for k, v in (doc.get("rows") or {}).items()},
             train=dict(doc.get("train") or {}),
+            world_model=dict(doc.get("world_model") or {}),
+            grpo=dict(doc.get("grpo") or {}),
             eval=EvalSpec(**ev),
             demo_seed=int(demos.get("seed", 0)),
             image_size=str(demos.get("image_size", "320x180")),
@@ -159,6 +225,14 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "atomvla_core.cli", *args]
 
 
+def _launch(args: list[str], nproc: int) -> list[str]:
+    """`atomvla ARGS`, under torchrun (DDP over gloo) with nproc > 1."""
+    if nproc <= 1:
+        return _cli(*args)
+    argv = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc)]
+    return [*argv, "-m", "atomvla_core.cli", *args]
+
+
 def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], seed_range: str = "test") -> list[Step]:
     steps: list[Step] = []
     for t in cfg.tasks:  # every task's demos: each row trains on all of them
@@ -182,19 +256,37 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
     export = ["dataset", "export", str(out / "demos"), "--out", str(out / "dataset"), "--overwrite"]
     steps.append(Step("export", _cli(*export, "--cameras", ",".join(cfg.cameras))))
     nproc = int(cfg.train.get("nproc", 1))
+    sft_rows: list[str] = []  # the SFT rows the chosen rows need: a GRPO row's SFT row first
     for row in rows:
+        for r in ([cfg.rows[row]["grpo_from"]] if cfg.is_grpo(row) else []) + [row]:
+            if not cfg.is_grpo(r) and r not in sft_rows:
+                sft_rows.append(r)
+    for row in sft_rows:
         opts = {**{k: v for k, v in cfg.train.items() if k != "nproc"}, **cfg.rows[row]}
         if "batch_size" in opts:
             opts["batch_size"] = max(1, int(opts["batch_size"]) // nproc)  # per process: the global batch stays
         args = ["train", "sft", "--dataset", str(out / "dataset"), "--out", str(out / "rows" / row)]
         for k, v in opts.items():
             args += [TRAIN_KEYS[k], str(v)]
-        if nproc > 1:
-            argv = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc)]
-            argv += ["-m", "atomvla_core.cli", *args]
-        else:
-            argv = _cli(*args)
-        steps.append(Step(f"train/{row}", argv, key=" ".join(args)))  # the process count is not the row
+        steps.append(Step(f"train/{row}", _launch(args, nproc), key=" ".join(args)))  # the process count is not the row
+    grpo_rows = [r for r in rows if cfg.is_grpo(r)]
+    latents = str(out / "latents")  # V-JEPA2 encodings, shared (keyed by the encoder's fingerprint)
+    for n in sorted({cfg.chunk_size(r) for r in grpo_rows}):
+        args = ["train", "world-model", "--dataset", str(out / "dataset"), "--out", str(out / "world_model" / f"h{n}")]
+        args += ["--horizon", str(n), "--cameras", ",".join(cfg.cameras), "--cache-dir", latents]
+        for k, v in cfg.world_model.items():
+            args += [WM_KEYS[k], str(v)]
+        steps.append(Step(f"world_model/h{n}", _cli(*args)))
+    gproc = int(cfg.grpo.get("nproc", 1))
+    for row in grpo_rows:
+        opts = {**{k: v for k, v in cfg.grpo.items() if k != "nproc"}, **cfg.rows[row]}
+        init = opts.pop("grpo_from")
+        args = ["train", "grpo", "--init", str(out / "rows" / init), "--dataset", str(out / "dataset")]
+        args += ["--world-model", str(out / "world_model" / f"h{cfg.chunk_size(row)}"), "--latent-cache", latents]
+        args += ["--out", str(out / "rows" / row)]
+        for k, v in opts.items():
+            args += [GRPO_KEYS[k], str(v)]
+        steps.append(Step(f"grpo/{row}", _launch(args, gproc), key=" ".join(args)))
     e = cfg.eval
     seed = e.seed if seed_range == "test" else e.dev_seed
     for row in rows:
@@ -236,11 +328,15 @@ def step_state(out: Path, step: Step) -> str:
 
 
 def _train_argv(argv: list[str]) -> list[str]:
-    """An interrupted SFT continues from its last save (--resume, which takes the model options from
-    the saved run); a folder without a saved state is an unfinished start (--overwrite)."""
+    """An interrupted training continues from its last save (--resume; SFT takes the model options from
+    the saved run). Without a saved state an SFT folder is an unfinished start (--overwrite); the
+    world model and GRPO simply start again."""
     from atomvla_core.model.checkpoint import TRAIN_STATE_DIR
 
-    if not (Path(argv[argv.index("--out") + 1]) / TRAIN_STATE_DIR).is_dir():
+    saved = (Path(argv[argv.index("--out") + 1]) / TRAIN_STATE_DIR).is_dir()
+    if "sft" not in argv:
+        return [*argv, "--resume"] if saved else list(argv)
+    if not saved:
         return [*argv, "--overwrite"]
     kept: list[str] = []
     skip = False
@@ -260,7 +356,7 @@ def _run_step(out: Path, step: Step, echo: Callable[[str], None]) -> None:
     t0 = time.time()
     if step.argv is not None:
         argv = list(step.argv)
-        if step.name.startswith("train/"):
+        if step.name.split("/")[0] in ("train", "world_model", "grpo"):
             argv = _train_argv(argv)
         env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
         with open(log, "a") as f:
@@ -363,7 +459,7 @@ def run_study(
         Step("report", None, fn=lambda: echo(f"[study] report: {write_report(cfg, out, rows, tasks)}"), key="report")
     )
     if only:
-        kinds = ("collect", "export", "train", "eval", "report")
+        kinds = ("collect", "export", "train", "world_model", "grpo", "eval", "report")
         bad = [k for k in only if k not in kinds]
         if bad:
             raise StudyError(f"--only {bad}: choose among {list(kinds)}")

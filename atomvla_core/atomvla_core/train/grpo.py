@@ -159,6 +159,9 @@ class StateBank:
         return PolicyContext(feats.to(device), mask.to(device), state.to(device), objects)
 
 
+TERMS = ("e_sub", "e_goal", "deviation")  # the reward's terms a reward function may report, logged
+
+
 class WorldModelRewardFn:
     """The subgoal reward of the world model for the bank's states (targets precomputed per state)."""
 
@@ -410,7 +413,9 @@ def train_grpo(
                 adv.abs().mean(),
                 logp.mean(),
                 (logp - res.log_probs.to(device)).abs().max(),
-                *(terms[k].float().mean().to(device) for k in ("e_sub", "e_goal", "deviation") if k in terms),
+                *(terms[k].float().mean().to(device) for k in TERMS if k in terms),
+                # each term's spread within a state's group: what its weight acts on in the advantages
+                *(terms[k].float().std(dim=1, unbiased=False).mean().to(device) for k in TERMS if k in terms),
             ]
         ).float()
         vals = all_reduce_mean(local, info).tolist()
@@ -423,7 +428,8 @@ def train_grpo(
             "adv_abs_mean",
             "log_prob_mean",
             "log_prob_recompute_err",
-        ] + [k for k in ("e_sub", "e_goal", "deviation") if k in terms]
+        ]
+        keys += [k for k in TERMS if k in terms] + [f"{k}_group_std" for k in TERMS if k in terms]
         rec = dict(zip(keys, vals, strict=True))
         rec.update(
             step=step + 1,
