@@ -23,8 +23,11 @@ demos:
 
 train:
   # `atomvla train sft` options, the same for every row (the budget is written to the report).
+  # 20000 steps (~5 epochs of the 123570 frames at batch 32): at 6000 (1.5 epochs) R3 reached loss 0.077
+  # and 2/30 on development seeds 4000-4005 of the five tasks (docs/results.md); the single-task demo
+  # checkpoint took ~23000 steps to 0.047. About 2.5 h a row on 2 CPU cores.
   config: demo
-  steps: 6000
+  steps: 20000
   batch_size: 32
   lr: 5.0e-4
   schedule: cosine
@@ -55,8 +58,8 @@ grpo:
 
 rows:
   # name: the `train sft` options that make the row differ, or for a GRPO row `grpo_from` (the SFT row
-  # it starts from, also its KL reference) and its reward weights (default 0.3 / 0.4 / 0.3). Not in
-  # this pipeline yet: R0 (LeRobot ACT) and R7 (the sim's true reward): see docs/results.md.
+  # it starts from, also its KL reference), its reward weights (default 0.3 / 0.4 / 0.3) and `reward`
+  # (world-model, or sim: R7). Not in this pipeline yet: R0 (LeRobot ACT): see docs/results.md.
   R1: {input_mode: image_only}
   R2: {input_mode: instruction}
   R3: {input_mode: instruction_subtask}
@@ -66,6 +69,7 @@ rows:
   R4: {grpo_from: R3} # E_sub + E_goal + D
   R5: {grpo_from: R3, lambda_goal: 0.0} # E_sub + D
   R6: {grpo_from: R3, lambda_sub: 0.0} # E_goal + D
+  R7: {grpo_from: R3, reward: sim} # the sim's own outcome in place of the world model (train/sim_reward.py)
 
 eval:
   # The same seeds in every row (paired). standard: `st_episodes` unperturbed layouts; ge: the four

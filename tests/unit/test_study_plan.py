@@ -73,7 +73,7 @@ def test_only_runs_the_chosen_kinds_of_step(tmp_path):
 
 def test_grpo_rows_share_one_world_model_and_budget_and_differ_in_their_reward(tmp_path):
     cfg = load_study_config(REPO / "configs" / "study.yaml")
-    grpo_rows = [r for r in cfg.rows if cfg.is_grpo(r)]
+    grpo_rows = [r for r in cfg.rows if cfg.is_grpo(r) and not cfg.sim_reward(r)]
     assert {"R4", "R5", "R6"} <= set(grpo_rows)
     steps = plan_steps(cfg, tmp_path, grpo_rows, list(cfg.tasks))
     names = [s.name for s in steps]
@@ -117,3 +117,13 @@ def test_an_interrupted_world_model_or_grpo_resumes_and_a_fresh_one_just_starts(
     assert _train_argv(argv) == argv  # nothing to overwrite-guard: grpo writes its folder
     (out / TRAIN_STATE_DIR).mkdir(parents=True)
     assert _train_argv(argv) == [*argv, "--resume"]
+
+
+def test_the_sim_reward_row_needs_no_world_model(tmp_path):
+    cfg = load_study_config(REPO / "configs" / "study.yaml")
+    assert cfg.sim_reward("R7") and not cfg.sim_reward("R4") and not cfg.sim_reward("R3")
+    steps = plan_steps(cfg, tmp_path, ["R7"], ["cube_to_bowl"])
+    names = [s.name for s in steps]
+    assert not any(n.startswith("world_model/") for n in names) and "train/R3" in names
+    argv = steps[names.index("grpo/R7")].argv
+    assert _flag(argv, "--reward") == "sim" and "--world-model" not in argv and "--latent-cache" not in argv

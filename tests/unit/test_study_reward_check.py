@@ -27,7 +27,7 @@ def test_spearman_matches_scipy_with_ties(pairs):
     assert r.sum() == pytest.approx(len(a) * (len(a) + 1) / 2)  # ties share ranks, the total stays
 
 
-def test_a_saved_state_replays_bit_for_bit_and_belongs_to_its_episode():
+def test_a_saved_state_replays_bit_for_bit_and_belongs_to_its_layout():
     sim = SimRobot(SimConfig(render=RenderConfig(cameras={})))
     sim.reset("drawer_tidy", 1000, render=False)
     q = sim.joint_position()
@@ -45,8 +45,14 @@ def test_a_saved_state_replays_bit_for_bit_and_belongs_to_its_episode():
     assert runs[0][1:3] == runs[1][1:3]
     np.testing.assert_array_equal(runs[0][3], runs[1][3])
     assert not np.array_equal(runs[0][0], saved["physics"][: len(runs[0][0])])  # it did move
+    # a later reset to the same layout compiles the same scene: the state continues there exactly
     sim.reset("drawer_tidy", 1000, render=False)
-    with pytest.raises(ValueError, match="another episode"):
+    sim.restore_state(saved)
+    sim.set_targets(q + 0.1)
+    sim.advance(120)
+    np.testing.assert_array_equal(sim.data.qpos, runs[0][0])
+    sim.reset("drawer_tidy", 1001, render=False)
+    with pytest.raises(ValueError, match="another layout"):
         sim.restore_state(saved)
 
 

@@ -107,7 +107,14 @@ def train_world_model_cmd(
 @train_app.command("grpo")
 def train_grpo_cmd(
     init: Path = typer.Option(..., help="SFT policy checkpoint to start from (and pi_ref)."),
-    world_model: Path = typer.Option(..., help="World-model checkpoint (atomvla train world-model)."),
+    world_model: Optional[Path] = typer.Option(
+        None, help="World-model checkpoint (atomvla train world-model); needed with --reward world-model."
+    ),
+    reward: str = typer.Option(
+        "world-model",
+        help="What scores the candidate chunks: world-model (the subgoal reward of method.md) or sim (each "
+        "candidate executed in MuJoCo from the replayed demo's state: sim demos only, train/sim_reward.py).",
+    ),
     dataset: Optional[Path] = typer.Option(None, help="LeRobot v3 dataset whose frames are the GRPO states."),
     synthetic: bool = typer.Option(False, help="Use generated episodes (the world model's synthetic task)."),
     steps: int = typer.Option(100, help="GRPO updates."),
@@ -139,7 +146,8 @@ def train_grpo_cmd(
         "an interrupted-and-resumed run equals an uninterrupted one).",
     ),
 ) -> None:
-    """Offline GRPO of the action head against the world model's subgoal reward (torchrun for DDP)."""
+    """Offline GRPO of the action head against the world model's subgoal reward, or the sim's own outcome
+    (--reward sim); torchrun for DDP."""
     from atomvla_core.train.grpo import run_grpo_training
 
     try:
@@ -151,6 +159,7 @@ def train_grpo_cmd(
             dataset=dataset,
             synthetic=synthetic,
             synthetic_episodes=episodes,
+            reward=reward,
             states_per_step=states_per_step,
             num_candidates=candidates,
             noise_level=noise_level,

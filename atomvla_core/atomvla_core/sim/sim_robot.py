@@ -299,10 +299,12 @@ class SimRobot:
         }
 
     def restore_state(self, state: dict) -> None:
-        """Back to a save_state() of this episode (the same compiled scene)."""
+        """Back to a save_state() of this episode's scene: the same reset (or a later reset to the same
+        task, seed and perturbation, which compiles the same scene)."""
         self._require_reset()
-        if state.get("layout") is not self.layout:
-            raise ValueError("restore_state: the state was saved in another episode (reset since)")
+        saved = state.get("layout")
+        if saved is not self.layout and (saved is None or saved.to_dict() != self.layout.to_dict()):
+            raise ValueError("restore_state: the state was saved in another layout (reset to another seed since)")
         mujoco.mj_setState(self.model, self.data, state["physics"], mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(self.model, self.data)
         self._target, self._ctrl = state["target"].copy(), state["ctrl"].copy()

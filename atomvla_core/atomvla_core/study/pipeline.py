@@ -12,7 +12,8 @@ Steps, in order, each the project's own command in a subprocess (its output in O
     world_model/h<N>            `atomvla train world-model` on the same dataset, one per chunk size N
                                 a GRPO row starts from -> OUT/world_model/h<N> (resumes)
     grpo/<row>                  `atomvla train grpo` from the row's `grpo_from` SFT row against that
-                                world model, the shared GRPO budget + the row's reward weights (resumes)
+                                world model (or, `reward: sim`, the sim itself), the shared GRPO budget
+                                + the row's reward weights (resumes)
     eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...
     cells, report               OUT/cells.json (results/study format) and OUT/report.md
 A finished step leaves OUT/steps/<step>.json (its command, the seconds it took) and is never redone;
@@ -74,6 +75,7 @@ GRPO_KEYS = {  # study.yaml `grpo:` / GRPO row keys -> `train grpo` flags
         "alpha",
         "seed",
         "save_every",
+        "reward",
     )
 }
 
@@ -137,7 +139,9 @@ class StudyConfig:
                 if init not in self.rows or self.is_grpo(init):
                     sft = [r for r in self.rows if not self.is_grpo(r)]
                     raise StudyError(f"{self.source}: row {row}: grpo_from {init!r} must be an SFT row: one of {sft}")
-                if not self.world_model:
+                if opts.get("reward", "world-model") not in ("world-model", "sim"):
+                    raise StudyError(f"{self.source}: row {row}: reward {opts['reward']!r}: use world-model or sim")
+                if not self.world_model and not self.sim_reward(row):
                     raise StudyError(f"{self.source}: row {row} is a GRPO row: give a world_model: section")
             else:
                 bad = sorted(set(opts) - set(TRAIN_KEYS))
@@ -169,6 +173,10 @@ class StudyConfig:
 
     def is_grpo(self, row: str) -> bool:
         return "grpo_from" in self.rows.get(row, {})
+
+    def sim_reward(self, row: str) -> bool:
+        """A GRPO row scored by the sim itself (R7) rather than by the world model."""
+        return self.is_grpo(row) and {**self.grpo, **self.rows[row]}.get("reward", "world-model") == "sim"
 
     def chunk_size(self, row: str) -> int:
         """The chunk size N of an SFT row's policy (a GRPO row: its SFT row's)."""
@@ -271,7 +279,7 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
         steps.append(Step(f"train/{row}", _launch(args, nproc), key=" ".join(args)))  # the process count is not the row
     grpo_rows = [r for r in rows if cfg.is_grpo(r)]
     latents = str(out / "latents")  # V-JEPA2 encodings, shared (keyed by the encoder's fingerprint)
-    for n in sorted({cfg.chunk_size(r) for r in grpo_rows}):
+    for n in sorted({cfg.chunk_size(r) for r in grpo_rows if not cfg.sim_reward(r)}):
         args = ["train", "world-model", "--dataset", str(out / "dataset"), "--out", str(out / "world_model" / f"h{n}")]
         args += ["--horizon", str(n), "--cameras", ",".join(cfg.cameras), "--cache-dir", latents]
         for k, v in cfg.world_model.items():
@@ -282,7 +290,8 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
         opts = {**{k: v for k, v in cfg.grpo.items() if k != "nproc"}, **cfg.rows[row]}
         init = opts.pop("grpo_from")
         args = ["train", "grpo", "--init", str(out / "rows" / init), "--dataset", str(out / "dataset")]
-        args += ["--world-model", str(out / "world_model" / f"h{cfg.chunk_size(row)}"), "--latent-cache", latents]
+        if not cfg.sim_reward(row):
+            args += ["--world-model", str(out / "world_model" / f"h{cfg.chunk_size(row)}"), "--latent-cache", latents]
         args += ["--out", str(out / "rows" / row)]
         for k, v in opts.items():
             args += [GRPO_KEYS[k], str(v)]

@@ -300,6 +300,8 @@ def train_grpo(
         raise ValueError("no GRPO states: the dataset has no episodes")
     if reward_fn is None:
         reward_fn = WorldModelRewardFn(world_model, targets, cfg.reward)
+    elif (states := getattr(reward_fn, "index", None)) is not None and list(states) != bank.ids:
+        raise ValueError("the reward function's states are not the bank's (another dataset or --state-stride)")
 
     torch.manual_seed(cfg.seed)
     objective = GRPOObjective(policy.head, cfg.noise_level, cfg.kl_weight).to(device)  # ref = the SFT head
@@ -493,22 +495,33 @@ def wm_training_data(path: str | Path) -> dict | None:
     return rec if isinstance(rec, dict) else None
 
 
+REWARDS = ("world-model", "sim")
+
+
 def run_grpo_training(
     init: str | Path,
-    world_model: str | Path,
+    world_model: str | Path | None,
     out: str | Path,
     steps: int,
     dataset: str | Path | None = None,
     synthetic: bool = False,
     synthetic_episodes: int = 8,
     resume: bool = False,
+    reward: str = "world-model",
     **overrides: Any,
 ) -> GRPOResult:
-    """The CLI's entry point (works under torchrun): load SFT policy + world model, train, save."""
+    """The CLI's entry point (works under torchrun): load SFT policy + world model, train, save.
+    reward "sim": the candidates are executed in MuJoCo instead (train/sim_reward.py; no world model)."""
     from atomvla_core.world_model.model import LatentWorldModel
 
     if (dataset is None) == (not synthetic):
         raise ValueError("give exactly one of --dataset DATASET or --synthetic")
+    if reward not in REWARDS:
+        raise ValueError(f"--reward {reward!r}: choose one of {list(REWARDS)}")
+    if reward == "sim" and (synthetic or world_model is not None):
+        raise ValueError("--reward sim replays sim demos: give --dataset, and no --world-model")
+    if reward == "world-model" and world_model is None:
+        raise ValueError("--reward world-model needs --world-model (atomvla train world-model), or use --reward sim")
     reward_keys = {"lambda_sub", "lambda_goal", "alpha"}
     weights = RewardWeights(
         **{k: overrides.pop(k) for k in list(overrides) if k in reward_keys and overrides[k] is not None}
@@ -518,11 +531,12 @@ def run_grpo_training(
     try:
         _, meta = read_checkpoint_config(init)
         policy = load_policy(init, device=info.device)
-        wm = LatentWorldModel.load(world_model, map_location=info.device)
+        wm = LatentWorldModel.load(world_model, map_location=info.device) if world_model is not None else None
         if synthetic:
             from atomvla_core.world_model.synthetic import synthetic_episodes as make
 
             h, _ = policy.config.backbone.image_size
+            assert wm is not None
             episodes: Iterable[Episode] = make(
                 synthetic_episodes, seed=cfg.seed + 1000, image_size=max(h, wm.encoder.crop_size)
             )
@@ -532,26 +546,43 @@ def run_grpo_training(
             episodes = open_dataset(dataset)
         from atomvla_core.data.lerobot import dataset_training_data
 
+        lineage = [(str(init), meta.get("training_data"), "grpo --init")]
+        if world_model is not None:
+            lineage.append((str(world_model), wm_training_data(world_model), "grpo --world-model"))
         meta = dict(
             meta,
             grpo_init=str(init),
-            grpo_world_model=str(world_model),
+            grpo_world_model=str(world_model) if world_model is not None else None,
+            grpo_reward=reward,
             grpo_training_data=({"sources": ["synthetic"]} if synthetic else dataset_training_data(dataset)),
-            grpo_lineage=[
-                (str(init), meta.get("training_data"), "grpo --init"),
-                (str(world_model), wm_training_data(world_model), "grpo --world-model"),
-            ],
+            grpo_lineage=lineage,
         )
+        reward_fn = None
+        if reward == "sim":
+            from atomvla_core.data.lerobot import read_dataset
+            from atomvla_core.train.sim_reward import SimRewardFn
+
+            reward_fn = SimRewardFn(
+                read_dataset(dataset, load_images=False),
+                cfg.state_stride,
+                policy.chunk_size,
+                cfg.reward,
+                progress=cfg.progress and info.is_main,
+            )
         if resume:  # the same pi_ref and world model as the run being continued
             if not (Path(out) / "config.json").is_file():
                 raise FileNotFoundError(f"--resume: {out} holds no checkpoint to continue; drop --resume to start")
             _, saved = read_checkpoint_config(out)
+            if saved.get("grpo_reward", "world-model") != reward:
+                raise ValueError(f"--resume: {out} was trained with --reward {saved.get('grpo_reward')}, not {reward}")
             for key, now in (("grpo_init", init), ("grpo_world_model", world_model)):
-                if saved.get(key) and Path(saved[key]).resolve() != Path(now).resolve():
+                if saved.get(key) and now is not None and Path(saved[key]).resolve() != Path(now).resolve():
                     raise ValueError(
                         f"--resume: {out} was trained with --{key[5:].replace('_', '-')} {saved[key]}, not {now}"
                     )
-        return train_grpo(policy, episodes, cfg, out, world_model=wm, info=info, init_meta=meta, resume=resume)
+        return train_grpo(
+            policy, episodes, cfg, out, world_model=wm, reward_fn=reward_fn, info=info, init_meta=meta, resume=resume
+        )
     finally:
         if info.distributed:
             shutdown_distributed()
