@@ -28,9 +28,15 @@ import numpy as np
 import torch
 
 from atomvla_core.data.episode import Episode
+from atomvla_core.robot import SIDES, arm_slice, gripper_index
 from atomvla_core.world_model.reward import RewardWeights, subgoal_frame
 
-REPLAY_TOLERANCE_RAD = 0.05  # replayed vs recorded arm joints at a state frame (feedback lags a frame)
+REPLAY_TOLERANCE_RAD = 0.05  # replayed vs recorded arm joints at a state frame (feedback lags < 10 ms)
+REPLAY_TOLERANCE_GRIPPER = 2.0  # the same for the grippers, in their 0..100 units
+
+
+GRIPPERS = [gripper_index(s) for s in SIDES]
+ARM = [i for s in SIDES for i in range(14)[arm_slice(s)]]
 
 
 class SimRewardError(ValueError):
@@ -134,11 +140,13 @@ class SimRewardFn:
             hand[k] = sim.grasp_position(side)
             obj[k] = sim.object_poses()[spec.moved_object][:3]
             if k in want:
-                err = float(np.abs(sim.joint_position() - ep.state[k]).max())
-                if err > REPLAY_TOLERANCE_RAD:
+                diff = np.abs(sim.joint_position() - ep.state[k])
+                arm, grip = float(diff[ARM].max()), float(diff[GRIPPERS].max())
+                if arm > REPLAY_TOLERANCE_RAD or grip > REPLAY_TOLERANCE_GRIPPER:
                     raise SimRewardError(
                         f"episode {e} ({task} seed {seed}, {perturbation}): the replay leaves the recorded joints "
-                        f"by {err:.3f} at frame {k} (> {REPLAY_TOLERANCE_RAD}); was it recorded with grasp jitter "
+                        f"at frame {k} (arms by {arm:.3f} rad, grippers by {grip:.2f}; allowed "
+                        f"{REPLAY_TOLERANCE_RAD} / {REPLAY_TOLERANCE_GRIPPER}); was it recorded with grasp jitter "
                         "or by another version of the expert?"
                     )
         self.current = e
@@ -198,4 +206,4 @@ class SimRewardFn:
         return terms
 
 
-__all__ = ["REPLAY_TOLERANCE_RAD", "SimRewardError", "SimRewardFn"]
+__all__ = ["REPLAY_TOLERANCE_GRIPPER", "REPLAY_TOLERANCE_RAD", "SimRewardError", "SimRewardFn"]
