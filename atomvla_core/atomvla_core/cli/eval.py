@@ -24,7 +24,12 @@ def eval_sim_cmd(
     ),
     policy: str = typer.Option(
         "checkpoint",
-        help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py).",
+        help="checkpoint (the VLA at --checkpoint) | oracle (the scripted expert's own plan: the control path's ceiling) | privileged (ground-truth object poses, scripts/train_privileged.py) | server (a policy served in openpi's protocol at --server).",
+    ),
+    server: Optional[str] = typer.Option(
+        None,
+        help="ws://HOST:PORT of a policy server in openpi's protocol (`atomvla serve`, or a peer's) for --policy "
+        "server (implied by --server); its metadata's training_data is checked against the seeds.",
     ),
     allow_train_seeds: bool = typer.Option(
         False,
@@ -110,6 +115,8 @@ def eval_sim_cmd(
     os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the mujoco import
     from .parsing import parse_delay, parse_size
 
+    if server and policy == "checkpoint":
+        policy = "server"
     try:
         code = _eval_sim(
             checkpoint,
@@ -118,6 +125,7 @@ def eval_sim_cmd(
             episodes=episodes,
             perturbations=[p.strip() for e in perturbation for p in e.split(",") if p.strip()],
             policy=policy,
+            server=server,
             allow_train_seeds=allow_train_seeds,
             oracle_chunk_size=oracle_chunk_size,
             device=device,
@@ -151,6 +159,7 @@ def _eval_sim(
     episodes: int,
     perturbations: Sequence[str],
     policy: str = "checkpoint",
+    server: str | None = None,
     allow_train_seeds: bool = False,
     oracle_chunk_size: int = 10,
     device: str = "cpu",
@@ -177,8 +186,15 @@ def _eval_sim(
 
     from atomvla_core.paths import demo_checkpoint
 
+    served = None
+    if policy == "server" and server:  # what the served policy trained on (its plans), from its metadata
+        from atomvla_core.eval.policies import server_metadata
+
+        served = server_metadata(server).get("training_data")
     plans, plans_note = known_plans(
-        None if policy == "oracle" else (checkpoint or (demo_checkpoint() if policy == "checkpoint" else None)), task
+        None if policy == "oracle" else (checkpoint or (demo_checkpoint() if policy == "checkpoint" else None)),
+        task,
+        training_data=served,
     )
     if not use_known_plans:
         plans, plans_note = (), None
@@ -198,6 +214,7 @@ def _eval_sim(
         device=device,
         threads=threads if cfg.workers == 1 else 1,
         build=cfg.workers == 1,
+        server=server,
     )
     con = Console()
     if plans_note:

@@ -1,5 +1,6 @@
 """The policies `eval sim` and `eval bag` score: a checkpoint's VLA, the scripted expert's own plan
-(oracle) or the privileged baseline; loading errors become EvalInputError (one line for the user).
+(oracle), the privileged baseline, or any policy served in openpi's protocol (server: ours from
+`atomvla serve`, or a peer's); loading errors become EvalInputError (one line for the user).
 The training-seed check (eval/train_seeds.py) runs before any weights load."""
 
 from __future__ import annotations
@@ -10,7 +11,30 @@ from atomvla_core.paths import demo_checkpoint
 
 from .errors import EvalInputError
 
-SIM_POLICIES = ("checkpoint", "oracle", "privileged")
+SIM_POLICIES = ("checkpoint", "oracle", "privileged", "server")
+
+
+def server_metadata(uri: str) -> dict:
+    """The metadata a policy server sends on connect (one probe connection), checked for the R1 Lite:
+    14-D state and actions, and a chunk size."""
+    from atomvla_core.robot.embodiment import R1_LITE
+    from atomvla_core.serve.client import RemotePolicy, RemotePolicyError
+
+    try:
+        with RemotePolicy(uri, timeout_s=30.0) as probe:
+            meta = dict(probe.metadata)
+    except RemotePolicyError as e:
+        raise EvalInputError(f"--server: {e}") from None
+    emb = meta.get("embodiment", R1_LITE.name)
+    dims = (meta.get("state_dim", R1_LITE.state_dim), meta.get("action_dim", R1_LITE.action_dim))
+    if emb != R1_LITE.name or tuple(int(d) for d in dims) != (R1_LITE.state_dim, R1_LITE.action_dim):
+        raise EvalInputError(
+            f"--server {uri} serves a {emb} policy ({dims[0]}-D state, {dims[1]}-D actions); the sim is the "
+            f"{R1_LITE.name} ({R1_LITE.state_dim}-D state and actions)"
+        )
+    if not isinstance(meta.get("action_horizon"), int) or meta["action_horizon"] < 1:
+        raise EvalInputError(f"--server {uri}: its metadata gives no action_horizon (the chunk size)")
+    return meta
 
 
 def load_checkpoint(checkpoint: str | Path, device: str = "cpu", threads: int = 0):
@@ -50,6 +74,7 @@ def build_sim_policy(
     policy_rate_hz: float = 15.0,
     device: str = "cpu",
     threads: int = 0,
+    server: str | None = None,
 ):
     """The policy object of `eval sim --policy KIND` (no checks of seeds; sim_policy does those).
     Module-level, so functools.partial(build_sim_policy, ...) is the picklable factory that each
@@ -58,6 +83,13 @@ def build_sim_policy(
         from .oracle import OraclePolicy
 
         return OraclePolicy(chunk_size=oracle_chunk_size, policy_rate_hz=policy_rate_hz)
+    if kind == "server":
+        from atomvla_core.serve.client import RemotePolicy, RemotePolicyError
+
+        try:
+            return RemotePolicy(str(server))
+        except RemotePolicyError as e:
+            raise EvalInputError(f"--server: {e}") from None
     if checkpoint is None:
         raise EvalInputError(f"--policy {kind} needs --checkpoint DIR")
     if kind == "checkpoint":
@@ -110,9 +142,11 @@ def sim_policy_factory(
     device: str = "cpu",
     threads: int = 0,
     build: bool = True,
+    server: str | None = None,
 ):
     """(policy or None, label, warnings, factory): the checks of sim_policy, then the policy built
-    here (build=True) and/or a picklable factory for worker processes."""
+    here (build=True) and/or a picklable factory for worker processes. kind "server": the seeds are
+    checked against the training_data the server's metadata gives (like a checkpoint's config)."""
     import functools
 
     from .train_seeds import check_eval_seeds
@@ -124,6 +158,18 @@ def sim_policy_factory(
         if checkpoint is not None:
             raise EvalInputError("--policy oracle replays the scripted expert and takes no --checkpoint; drop it")
         label = "oracle"
+    elif kind == "server":
+        if not server or checkpoint is not None:
+            raise EvalInputError(
+                "--policy server needs --server ws://HOST:PORT and no --checkpoint (the server has it)"
+            )
+        meta = server_metadata(server)
+        seeds = range(cfg.seed, cfg.seed + cfg.episodes)
+        what = f"the policy served at {server}"
+        warnings = check_eval_seeds(
+            meta.get("training_data"), seeds, allow_train_seeds=allow_train_seeds, checkpoint=what
+        )
+        label = f"server:{server}" + (f" ({meta['checkpoint']})" if meta.get("checkpoint") else "")
     else:
         if checkpoint is None and kind == "checkpoint":
             checkpoint = demo_checkpoint()
@@ -146,6 +192,7 @@ def sim_policy_factory(
         policy_rate_hz=cfg.policy_rate_hz,
         device=device,
         threads=threads,
+        server=server,
     )
     policy = factory() if build else None
     rate = getattr(policy, "rate_hz", None)
@@ -156,15 +203,20 @@ def sim_policy_factory(
     return policy, label, warnings, factory
 
 
-def known_plans(checkpoint: str | Path | None, task: str) -> tuple[tuple[tuple[str, ...], ...], str | None]:
+def known_plans(
+    checkpoint: str | Path | None, task: str, training_data: dict | None = None
+) -> tuple[tuple[tuple[str, ...], ...], str | None]:
     """(the subtask plans the policy was trained on, a note): the checkpoint's recorded plans
-    (train sft records them), else the sim task's own plan (the demo checkpoint predates the
-    record; its demos are that plan)."""
+    (train sft records them; for a served policy its metadata's training_data), else the sim task's
+    own plan (the demo checkpoint predates the record; its demos are that plan)."""
     from atomvla_core.sim.tasks import get_task
     from atomvla_core.subtasks.known_plans import trained_plans
     from atomvla_core.subtasks.plan import PlanError, plan_from_template
 
-    plans = trained_plans(checkpoint) if checkpoint is not None else ()
+    if training_data is not None:
+        plans = tuple(tuple(str(x) for x in p) for p in (training_data.get("plans") or []) if p)
+    else:
+        plans = trained_plans(checkpoint) if checkpoint is not None else ()
     if plans:
         return plans, None
     try:

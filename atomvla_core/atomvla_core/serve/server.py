@@ -144,6 +144,8 @@ def checkpoint_server(checkpoint, host: str = "127.0.0.1", port: int = 8000, dev
 
     from .protocol import IMAGE_PREFIX, LIBERO_IMAGE_KEYS
 
+    from atomvla_core.model.checkpoint import read_training_data
+
     policy = load_checkpoint(checkpoint, device=device)
     cfg = policy.config
     cameras = tuple(cfg.backbone.cameras)
@@ -160,5 +162,7 @@ def checkpoint_server(checkpoint, host: str = "127.0.0.1", port: int = 8000, dev
         "embodiment": cfg.embodiment,
         # instruction_subtask: send the current atomic subtask as "subtask" (the LIBERO harness does)
         "input_mode": cfg.backbone.input_mode,
+        # what it trained on (and its ancestors), so a remote evaluation can refuse its training layouts
+        "training_data": read_training_data(checkpoint),
     }
     return PolicyServer(policy, cameras, int(cfg.head.state_dim), meta, host, port)
