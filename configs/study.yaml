@@ -47,6 +47,13 @@ world_model:
   batch_size: 64
   save_every: 500
 
+reward_check:
+  # `atomvla study reward-check` of the world model, per task, on development seeds (issue 27 part 5):
+  # does its reward rank candidate chunks the way the sim does? Runs after the world model trains.
+  episodes: 10
+  seed: 2000
+  k: 8
+
 grpo:
   # `atomvla train grpo` options, the same for every GRPO row (the rows differ in reward weights only)
   steps: 200

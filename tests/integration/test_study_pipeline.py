@@ -25,6 +25,7 @@ TINY = {
     },
     "train": {"config": "tiny", "steps": 2, "batch_size": 2, "save_every": 1, "nproc": 1},
     "world_model": {"config": "tiny", "steps": 2, "batch_size": 4},
+    "reward_check": {"episodes": 1, "seed": 2000, "k": 2},
     "grpo": {"steps": 1, "states_per_step": 1, "candidates": 2, "state_stride": 50, "flow_steps": 2},
     "rows": {
         "R2": {"input_mode": "instruction"},
@@ -85,6 +86,15 @@ def test_a_grpo_row_starts_from_its_sft_row_against_the_world_model_it_names(stu
     meta = json.loads((out / "rows" / "R5" / "config.json").read_text())
     roles = {a["role"] for a in meta["training_data"]["ancestors"]}
     assert len(roles) >= 2, meta["training_data"]["ancestors"]  # the SFT policy and the world model
+    # the world model's reward against the sim, per task, in the report with the figures
+    for task in ("cube_to_bowl", "open_drawer"):
+        check = json.loads((out / "reward_check" / "h10" / f"{task}.json").read_text())
+        assert check["world_model"] == str(out / "world_model" / "h10") and len(check["states"]) == 3
+        assert (out / "figures" / f"reward_vs_sim_h10_{task}.png").stat().st_size > 1000
+    report = (out / "report.md").read_text()
+    assert "## The reward against the sim" in report and "| h10 / open_drawer |" in report
+    assert "![GRPO reward, KL and term spreads](figures/grpo.png)" in report
+    assert (out / "figures" / "success_development.png").stat().st_size > 1000
     recs = [json.loads(line) for line in (out / "rows" / "R5" / "metrics.jsonl").read_text().splitlines()]
     assert recs and {"reward_mean", "kl", "e_sub", "deviation", "e_sub_group_std", "deviation_group_std"} <= set(
         recs[-1]
@@ -122,6 +132,7 @@ def test_bad_configs_say_what_is_wrong(tmp_path):
         (dict(TINY, rows={"R3": {}, "R4": {"grpo_from": "R3", "input_mode": "instruction"}}), "unknown options"),
         ({k: v for k, v in TINY.items() if k != "world_model"}, "give a world_model: section"),
         (dict(TINY, grpo={"temperature": 1.0}), "grpo: unknown options ['temperature']"),
+        (dict(TINY, reward_check={"episodes": 5, "seed": 5000}), "reward_check: seeds 5000..5004 must lie in"),
         (dict(TINY, eval={**TINY["eval"], "seed": 10}), "must lie in the test range"),
         (dict(TINY, eval={**TINY["eval"], "dev_seed": 5000}), "must lie in 1000-4999"),
     ):

@@ -79,6 +79,13 @@ def test_grpo_rows_share_one_world_model_and_budget_and_differ_in_their_reward(t
     names = [s.name for s in steps]
     # only what the GRPO rows need: their SFT row, one world model of its chunk size, then GRPO
     assert [n for n in names if n.startswith(("train/", "world_model/"))] == ["train/R3", "world_model/h10"]
+    checks = [n for n in names if n.startswith("reward_check/")]  # part 5: the world model against the sim
+    assert checks == [f"reward_check/h10/{t}" for t in cfg.tasks]
+    assert names.index("world_model/h10") < names.index(checks[0]) and names.index(checks[-1]) < names.index("grpo/R4")
+    rc = steps[names.index(checks[0])].argv
+    assert 1000 <= int(_flag(rc, "--seed")) < 5000 and _flag(rc, "--world-model") == str(
+        tmp_path / "world_model" / "h10"
+    )
     wm = steps[names.index("world_model/h10")].argv
     assert _flag(wm, "--horizon") == "10" and _flag(wm, "--dataset") == str(tmp_path / "dataset")
     grpo = {n: steps[names.index(n)].argv for n in names if n.startswith("grpo/")}

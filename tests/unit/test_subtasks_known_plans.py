@@ -136,3 +136,51 @@ def test_instruction_map_keeps_wordings_that_could_mean_another_task(wording):
 
     m = InstructionMap([CUBE_BOWL], ["put the red cube into the bowl"])
     assert m(wording) == wording
+
+
+STUDY_TASKS = ("cube_to_bowl", "stack_bowls", "fruit_into_basket", "open_drawer", "drawer_tidy")
+
+
+@pytest.fixture(scope="module")
+def trained():
+    """What a policy trained on the study's five tasks records: each expert's own subtask strings."""
+    from atomvla_core.robot.kinematics import R1LiteKinematics
+    from atomvla_core.sim import RenderConfig, SimConfig, SimRobot, get_task
+
+    sim, kin, plans = SimRobot(SimConfig(render=RenderConfig(cameras={}))), R1LiteKinematics(), {}
+    for name in STUDY_TASKS:
+        t = get_task(name)
+        obs = sim.reset(name, 1000, render=False)
+        plan = t.make_expert(kin).plan(obs.joint_position, sim.layout.arm, *t.expert_poses(sim.object_poses()),
+                                       torso=sim.torso_position())  # fmt: skip
+        plans[name] = tuple(s.instruction for s in plan.subtasks)
+    sim.close()
+    return plans
+
+
+def test_a_reach_step_names_a_place_not_an_object_the_instruction_must_name(trained):
+    assert trained["open_drawer"][0] == "Move arm to the drawer handle"
+    assert plan_objects(trained["open_drawer"]) == ("drawer",)
+    assert match_known_plan("open the drawer", trained.values()) == trained["open_drawer"]
+
+
+@pytest.mark.parametrize("task", STUDY_TASKS)
+def test_every_study_layouts_instruction_gets_its_own_tasks_plan_or_a_named_refusal(task, trained):
+    """Over development layouts under every evaluation perturbation: the instruction maps onto its own
+    task's trained plan among all five, unless it does not name one of that plan's objects (a
+    paraphrase with a word outside SYNONYMS): then NoKnownPlan, never another task's plan."""
+    from atomvla_core.sim.tasks import make_layout
+
+    matched = refused = 0
+    for pert in ("none", "position", "distractor", "height", "paraphrase"):
+        for seed in range(1000, 1040):
+            words = make_layout(task, seed, pert).instruction
+            try:
+                got = match_known_plan(words, trained.values())
+            except NoKnownPlan:
+                assert not all(names(words, o) for o in plan_objects(trained[task])), words
+                refused += 1
+                continue
+            assert got == trained[task], (words, got)
+            matched += 1
+    assert matched >= 0.8 * (matched + refused), (matched, refused)

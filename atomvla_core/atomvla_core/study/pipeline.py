@@ -14,6 +14,8 @@ Steps, in order, each the project's own command in a subprocess (its output in O
     grpo/<row>                  `atomvla train grpo` from the row's `grpo_from` SFT row against that
                                 world model (or, `reward: sim`, the sim itself), the shared GRPO budget
                                 + the row's reward weights (resumes)
+    reward_check/h<N>/<task>    `atomvla study reward-check` of that world model on development seeds
+                                (the config's `reward_check:`; with a world-model GRPO row)
     eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...
     cells, report               OUT/cells.json (results/study format) and OUT/report.md
 A finished step leaves OUT/steps/<step>.json (its command, the seconds it took) and is never redone;
@@ -105,6 +107,7 @@ class StudyConfig:
     eval: EvalSpec = EvalSpec()
     world_model: dict[str, Any] = field(default_factory=dict)  # `train world-model` options (GRPO rows)
     grpo: dict[str, Any] = field(default_factory=dict)  # `train grpo` options shared by the GRPO rows
+    reward_check: dict[str, Any] = field(default_factory=dict)  # episodes, seed (development), k
     demo_seed: int = 0
     image_size: str = "320x180"
     cameras: tuple[str, ...] = ("head",)
@@ -158,6 +161,14 @@ class StudyConfig:
                 raise StudyError(
                     f"{self.source}: {section}: unknown options {bad}; known: {sorted(keys) + sorted(extra)}"
                 )
+        rc = self.reward_check
+        bad = sorted(set(rc) - {"episodes", "seed", "k"})
+        if bad:
+            raise StudyError(f"{self.source}: reward_check: unknown options {bad}; known: ['episodes', 'k', 'seed']")
+        if rc:
+            first, n = int(rc.get("seed", 2000)), int(rc.get("episodes", 10))
+            if n < 1 or first not in DEV_SEEDS or first + n - 1 not in DEV_SEEDS:
+                raise StudyError(f"{self.source}: reward_check: seeds {first}..{first + n - 1} must lie in 1000-4999")
         ev = self.eval
         if ev.st_episodes < 1 or ev.ge_seeds < 0:
             raise StudyError(f"{self.source}: eval: st_episodes must be >= 1 and ge_seeds >= 0")
@@ -207,6 +218,7 @@ def load_study_config(path: str | Path) -> StudyConfig:
             train=dict(doc.get("train") or {}),
             world_model=dict(doc.get("world_model") or {}),
             grpo=dict(doc.get("grpo") or {}),
+            reward_check=dict(doc.get("reward_check") or {}),
             eval=EvalSpec(**ev),
             demo_seed=int(demos.get("seed", 0)),
             image_size=str(demos.get("image_size", "320x180")),
@@ -285,6 +297,12 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
         for k, v in cfg.world_model.items():
             args += [WM_KEYS[k], str(v)]
         steps.append(Step(f"world_model/h{n}", _cli(*args)))
+        rc = cfg.reward_check
+        for t in tasks if rc else ():
+            args = ["study", "reward-check", "--task", t, "--world-model", str(out / "world_model" / f"h{n}")]
+            args += ["--episodes", str(rc.get("episodes", 10)), "--seed", str(rc.get("seed", 2000))]
+            args += ["--k", str(rc.get("k", 8)), "--out", str(out / "reward_check" / f"h{n}" / f"{t}.json")]
+            steps.append(Step(f"reward_check/h{n}/{t}", _cli(*args)))
     gproc = int(cfg.grpo.get("nproc", 1))
     for row in grpo_rows:
         opts = {**{k: v for k, v in cfg.grpo.items() if k != "nproc"}, **cfg.rows[row]}
@@ -400,6 +418,45 @@ def collect_cells(out: Path, rows: list[str], tasks: list[str]) -> list:
     return cells
 
 
+def _figures(out: Path, cells: list, rows: list[str], tasks: list[str], cfg: StudyConfig) -> list[str]:
+    """The report's figures (study/plots.py) from what is there: cells, GRPO metrics, reward checks."""
+    from atomvla_core.study import plots
+
+    fig = out / "figures"
+    lines: list[str] = []
+    for rng in ("development", "test"):
+        if any(c.range == rng for c in cells):
+            p = plots.success_by_task(fig / f"success_{rng}.png", cells, rows, tasks, rng)
+            lines += [f"![success per task, {rng} seeds]({p.relative_to(out)})", ""]
+    runs = {}
+    for row in rows:
+        m = out / "rows" / row / "metrics.jsonl"
+        if cfg.is_grpo(row) and m.is_file():
+            runs[row] = [json.loads(x) for x in m.read_text().splitlines() if x.strip()]
+    if runs:
+        p = plots.grpo_curves(fig / "grpo.png", runs)
+        lines += ["## GRPO", "", f"![GRPO reward, KL and term spreads]({p.relative_to(out)})", ""]
+    checks = sorted((out / "reward_check").glob("h*/*.json"))
+    if checks:
+        lines += ["## The reward against the sim (study reward-check)", ""]
+        lines += ["Mean Spearman over states (95 % bootstrap interval) of each scorer with the sim's progress:", ""]
+        lines += ["| world model / task | " + " | ".join(("random", "deviation", "e_sub", "e_goal", "reward")) + " |"]
+        lines += ["|---|" + "---|" * 5]
+        for c in checks:
+            rep = json.loads(c.read_text())
+            summ = rep["summary"]["progress"]
+            cols = []
+            for k in ("random", "deviation", "e_sub", "e_goal", "reward"):
+                v = summ.get(k) or {}
+                ci = v.get("ci95") or [None, None]
+                cols.append("-" if v.get("mean") is None else f"{v['mean']:+.2f} [{ci[0]:+.2f}, {ci[1]:+.2f}]")
+            lines.append(f"| {c.parent.name} / {c.stem} | " + " | ".join(cols) + " |")
+            plots.reward_vs_sim(fig / f"reward_vs_sim_{c.parent.name}_{c.stem}.png", rep)
+        lines += [""] + [f"![reward vs sim]({p.relative_to(out)})" for p in sorted(fig.glob("reward_vs_sim_*.png"))]
+        lines.append("")
+    return lines
+
+
 def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str]) -> Path:
     from atomvla_core.study.cells import cell_text, save_cells
 
@@ -433,6 +490,7 @@ def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str])
                     f"| {row} | " + " | ".join(cell_text(index[k]) if k in index else "-" for k in keys) + " |"
                 )
             lines.append("")
+    lines += _figures(out, cells, rows, tasks, cfg)
     lines += ["## Wall time per step (s, on this machine)", "", "| step | s |", "|---|---|"]
     lines += [f"| {k} | {v:.0f} |" for k, v in sorted(seconds.items())]
     path = out / "report.md"
@@ -468,7 +526,7 @@ def run_study(
         Step("report", None, fn=lambda: echo(f"[study] report: {write_report(cfg, out, rows, tasks)}"), key="report")
     )
     if only:
-        kinds = ("collect", "export", "train", "world_model", "grpo", "eval", "report")
+        kinds = ("collect", "export", "train", "world_model", "reward_check", "grpo", "eval", "report")
         bad = [k for k in only if k not in kinds]
         if bad:
             raise StudyError(f"--only {bad}: choose among {list(kinds)}")

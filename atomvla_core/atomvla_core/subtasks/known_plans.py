@@ -15,7 +15,7 @@ import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .vocabulary import PLACE, VocabularyError, object_mentions, parse_step
+from .vocabulary import MOVE, PLACE, VocabularyError, object_mentions, parse_step
 
 # Each group: words that name the same colour or the same kind of object in an instruction.
 SYNONYMS: tuple[frozenset[str], ...] = tuple(
@@ -93,7 +93,7 @@ def plan_objects(plan: Sequence[str]) -> tuple[str, ...]:
         except VocabularyError:
             continue
         step = parsed.step
-        if step is None:
+        if step is None or step.verb == MOVE:  # a reach names a place ("the drawer handle"), not an object
             continue
         for o in (step.obj, step.target if step.verb == PLACE else None):
             name = o.removeprefix("the ") if o else ""
