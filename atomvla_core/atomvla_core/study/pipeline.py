@@ -440,13 +440,14 @@ def _figures(out: Path, cells: list, rows: list[str], tasks: list[str], cfg: Stu
     if checks:
         lines += ["## The reward against the sim (study reward-check)", ""]
         lines += ["Mean Spearman over states (95 % bootstrap interval) of each scorer with the sim's progress:", ""]
-        lines += ["| world model / task | " + " | ".join(("random", "deviation", "e_sub", "e_goal", "reward")) + " |"]
-        lines += ["|---|" + "---|" * 5]
+        cols_of = ("random", "deviation", "e_sub", "e_goal", "reward", "reward_z")
+        lines += ["| world model / task | " + " | ".join(cols_of) + " |"]
+        lines += ["|---|" + "---|" * len(cols_of)]
         for c in checks:
             rep = json.loads(c.read_text())
             summ = rep["summary"]["progress"]
             cols = []
-            for k in ("random", "deviation", "e_sub", "e_goal", "reward"):
+            for k in cols_of:
                 v = summ.get(k) or {}
                 ci = v.get("ci95") or [None, None]
                 cols.append("-" if v.get("mean") is None else f"{v['mean']:+.2f} [{ci[0]:+.2f}, {ci[1]:+.2f}]")

@@ -12,8 +12,9 @@ of sigma per-joint stds, sigmas spread over `sigmas`). Per candidate, from sim t
     success   the expert's remaining plan, executed after the chunk, still succeeds (0/1).
 Scorers, each a number per candidate (higher = better): `random` (seeded), `-D` (the deviation
 from the expert chunk alone, in the world model's joint stds, or the candidates' own spread without
-one) and, with a world model, `-E_sub`, `-E_goal` and the combined reward r (world_model/reward.py,
-on the demonstration's rendered frames t, b(t), T-1). Per state the Spearman rank correlation of
+one) and, with a world model, `-E_sub`, `-E_goal`, the combined reward r (world_model/reward.py,
+on the demonstration's rendered frames t, b(t), T-1) and `reward_z`, r with each term standardised
+within the state's candidates first. Per state the Spearman rank correlation of
 each scorer with progress (and with success where both outcomes occur); the summary averages over
 states with a bootstrap 95 % interval (states resampled).
 
@@ -29,7 +30,19 @@ from typing import Iterable
 import numpy as np
 
 SCORERS_BASE = ("random", "deviation")
-SCORERS_WM = ("e_sub", "e_goal", "reward")
+SCORERS_WM = ("e_sub", "e_goal", "reward", "reward_z")
+
+
+def zscored_reward(scores: dict, weights=(0.3, 0.4, 0.3)) -> list[float]:
+    """The reward with each term standardised within the state's candidates first (the other
+    normalisation part 5 names: each term on its within-group spread): from the -E_sub, -E_goal
+    and -D scores of one state."""
+    out = np.zeros(len(scores["deviation"]))
+    for w, k in zip(weights, ("e_sub", "e_goal", "deviation"), strict=True):
+        x = np.asarray(scores[k], dtype=float)
+        sd = x.std()
+        out += w * ((x - x.mean()) / sd if sd > 1e-12 else 0.0 * x)
+    return out.tolist()
 
 
 @dataclass(frozen=True)
@@ -195,6 +208,7 @@ def reward_check(
                 scores["e_sub"] = (-terms.e_sub).tolist()
                 scores["e_goal"] = (-terms.e_goal).tolist()
                 scores["reward"] = terms.reward.tolist()
+                scores["reward_z"] = zscored_reward(scores)
             states.append(
                 {
                     "seed": int(seed), "t": t, "subgoal": b, "subtask": plan.subtasks[next(
