@@ -270,3 +270,74 @@ def test_import_libero_reads_a_lerobot_v30_dataset_with_videos_and_image2(tmp_pa
     top, bottom = back[0].images["image"][0, :12].mean(), back[0].images["image"][0, 20:].mean()
     assert top > 200 and bottom < 50
     np.testing.assert_allclose(back[1].action, eps[1].action, atol=1e-6)
+
+
+def test_import_libero_with_an_llm_annotator_keeps_the_heuristic_where_the_model_fails(tmp_path, monkeypatch):
+    """--annotator llm on LIBERO demos: a local OpenAI-compatible endpoint (loopback) segments the
+    agentview frames; a demo whose answer is refused twice keeps the heuristic's subtasks and is named."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    from typer.testing import CliRunner
+
+    from atomvla_core.cli import app
+    from atomvla_core.data.lerobot import read_dataset
+
+    answers = [
+        json.dumps(
+            {
+                "tasks": [
+                    {"instruction": "Pick up the ketchup", "start_frame": 0, "end_frame": 7},
+                    {"instruction": "Place the ketchup into the basket", "start_frame": 8, "end_frame": 19},
+                ]
+            }
+        ),  # fmt: skip
+        "no idea",  # demo 2: refused, re-asked, refused again -> the heuristic's subtasks stay
+        "still no idea",
+    ]
+    seen: list[dict] = []
+
+    class Chat(BaseHTTPRequestHandler):
+        def log_message(self, *a) -> None:
+            pass
+
+        def do_POST(self) -> None:
+            seen.append(json.loads(self.rfile.read(int(self.headers["Content-Length"]))))
+            body = json.dumps({"choices": [{"message": {"role": "assistant", "content": answers.pop(0)}}]}).encode()
+            self.send_response(200)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+    import h5py
+
+    path = tmp_path / "src" / "pick_up_the_ketchup_and_place_it_in_the_basket_demo.hdf5"
+    _write_libero_file(path, demos=2)
+    with h5py.File(path, "a") as f:  # demo 1 looks different (else the answer cache would hold it)
+        f["data/demo_1/obs/agentview_rgb"][:, 5, 5] = 128
+    monkeypatch.setenv("ATOMVLA_LLM_API_KEY", "test-key")
+    srv = ThreadingHTTPServer(("127.0.0.1", 0), Chat)
+    threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+    try:
+        res = CliRunner().invoke(app, [
+            "dataset", "import-libero", str(tmp_path / "src"), "--out", str(tmp_path / "ds"), "--no-progress",
+            "--annotator", "llm", "--model", "local-vlm", "--base-url", f"http://127.0.0.1:{srv.server_address[1]}/v1",
+            "--cache-dir", str(tmp_path / "cache"), "--frames", "4",
+        ])  # fmt: skip
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert res.exit_code == 0, res.output
+    assert "llm: 1 annotated, 1 kept the heuristic's" in res.output and ":demo_1:" in res.output
+    assert len(seen) == 3 and seen[0]["model"] == "local-vlm"
+    images = [p for p in seen[0]["messages"][1]["content"] if p["type"] == "image_url"]
+    assert len(images) == 4  # the agentview frames went to the model
+    back = read_dataset(tmp_path / "ds", load_images=False)
+    assert [(s.instruction, s.start_frame, s.end_frame) for s in back[0].subtasks] == [
+        ("Pick up the ketchup", 0, 7),
+        ("Place the ketchup into the basket", 8, 19),
+    ]
+    assert [(s.instruction, s.start_frame) for s in back[1].subtasks] == [
+        ("pick up the ketchup", 0),
+        ("place the ketchup in the basket", 5 + GRASP_STEPS),
+    ]

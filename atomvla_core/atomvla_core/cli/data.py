@@ -120,17 +120,42 @@ def dataset_import_libero(
     crf: int = typer.Option(18, help="Video quality (lower = better, larger)."),
     overwrite: bool = typer.Option(False, help="Replace an existing dataset folder."),
     progress: bool = typer.Option(True, help="Show a progress bar."),
+    annotator: str = typer.Option(
+        "heuristic",
+        help="Subtasks: heuristic (the recorder's boundaries, else the gripper-tracker rule of libero/subtasks.py) "
+        "or llm (an OpenAI-compatible model reads the agentview frames, as `atomvla annotate`; a demo it "
+        "cannot annotate keeps the heuristic's).",
+    ),
+    base_url: str = typer.Option(
+        "https://api.openai.com/v1", help="--annotator llm: OpenAI-compatible endpoint (a local vLLM/Ollama works)."
+    ),
+    model: str = typer.Option("gpt-4o", help="--annotator llm: model name at that endpoint."),
+    frames: int = typer.Option(12, min=2, help="--annotator llm: agentview frames sampled per demo."),
+    cache_dir: Optional[Path] = typer.Option(
+        None, help="--annotator llm: answer cache (default ~/.cache/atomvla/subtasks)."
+    ),
 ) -> None:
     """LIBERO demos -> one LeRobot v3 dataset for `train sft --config libero`: cameras image and
     wrist_image upright, 8-D state (EEF position, axis-angle, fingers), 7-D OSC_POSE actions (HDF5:
     20 fps; LeRobot sets keep theirs), subtasks from the recorder or the heuristic annotation
-    (libero/subtasks.py)."""
+    (libero/subtasks.py), or from a language model (--annotator llm; the key from ATOMVLA_LLM_API_KEY or
+    OPENAI_API_KEY)."""
     from atomvla_core.data.libero_import import import_libero
+    from atomvla_core.subtasks.annotate import make_annotator
 
     try:
-        report = import_libero(src, out, overwrite=overwrite, progress=progress, crf=crf)
-    except (ValueError, OSError) as e:  # LiberoImportError, DatasetError, unreadable HDF5
+        ann = None
+        if annotator != "heuristic":
+            ann = make_annotator(
+                annotator, base_url=base_url, model=model, cache_dir=cache_dir, frames=frames, camera="image"
+            )
+        report = import_libero(src, out, overwrite=overwrite, progress=progress, crf=crf, annotator=ann)
+    except (ValueError, OSError) as e:  # LiberoImportError, DatasetError, unreadable HDF5, a bad --annotator
         raise UserError(str(e)) from None
     typer.echo(
         f"{report['episodes']} episodes ({report['frames']} frames) from {report['files']} files -> {report['out']}"
     )
+    if ann is not None:
+        typer.echo(f"{annotator}: {report['annotated']} annotated, {len(report['fallbacks'])} kept the heuristic's")
+        for line in report["fallbacks"]:
+            typer.echo(f"  {line}")

@@ -273,9 +273,17 @@ def read_libero(src: Path) -> Iterator[Episode]:
     return read_libero_lerobot(src) if is_lerobot_dataset(src) else read_libero_hdf5(src)
 
 
-def import_libero(src: Path, out: Path, overwrite: bool = False, progress: bool = True, crf: int = 18) -> dict:
-    """Write the demos under `src` as one LeRobot v3 dataset at `out`; returns counts."""
+def import_libero(
+    src: Path, out: Path, overwrite: bool = False, progress: bool = True, crf: int = 18, annotator=None
+) -> dict:
+    """Write the demos under `src` as one LeRobot v3 dataset at `out`; returns counts.
+
+    annotator: an `atomvla annotate` annotator (subtasks.annotate.make_annotator, e.g. the LLM one on
+    the agentview camera "image") that re-segments every demo; a demo it cannot annotate (the
+    endpoint fails, or its answer is refused after the re-ask) keeps the heuristic's (or the
+    recorder's) subtasks, counted in "fallbacks" with the reason, so the import loses nothing."""
     from atomvla_core.data.lerobot import LeRobotDatasetWriter, VideoConfig
+    from atomvla_core.subtasks.schema import AnnotationError
 
     lerobot = is_lerobot_dataset(src)
     files = [src] if lerobot else hdf5_files(src)
@@ -285,12 +293,19 @@ def import_libero(src: Path, out: Path, overwrite: bool = False, progress: bool 
         from tqdm import tqdm
 
         bar = tqdm(desc="import-libero", unit="demo")
-    n = frames = 0
+    n = frames = annotated = 0
+    fallbacks: list[str] = []
     writer = LeRobotDatasetWriter(
         out, fps, LIBERO_PANDA.cameras, VideoConfig(crf=crf), robot_type=LIBERO_PANDA.name, overwrite=overwrite
     )
     with writer:
         for ep in read_libero(src):
+            if annotator is not None:
+                try:
+                    ep.subtasks = list(annotator.annotate(ep).subtasks)
+                    annotated += 1
+                except AnnotationError as e:
+                    fallbacks.append(f"{ep.meta.get('source', n)}: {e}")
             writer.add_episode(ep)
             n += 1
             frames += len(ep)
@@ -298,4 +313,7 @@ def import_libero(src: Path, out: Path, overwrite: bool = False, progress: bool 
                 bar.update(1)
     if bar is not None:
         bar.close()
-    return {"files": len(files), "episodes": n, "frames": frames, "out": str(out)}
+    report = {"files": len(files), "episodes": n, "frames": frames, "out": str(out)}
+    if annotator is not None:
+        report.update(annotator=annotator.name, annotated=annotated, fallbacks=fallbacks)
+    return report

@@ -195,7 +195,13 @@ def annotate_directory(
 
 
 def make_annotator(
-    kind: str, *, base_url: str | None = None, model: str | None = None, cache_dir: Path | None = None, frames: int = 12
+    kind: str,
+    *,
+    base_url: str | None = None,
+    model: str | None = None,
+    cache_dir: Path | None = None,
+    frames: int = 12,
+    camera: str = "head",
 ) -> Annotator:
     if kind == "heuristic":
         from atomvla_core.subtasks.heuristic import HeuristicAnnotator
@@ -206,7 +212,7 @@ def make_annotator(
         from atomvla_core.subtasks.llm_client import DEFAULT_BASE_URL, DEFAULT_MODEL, LLMClientConfig, OpenAIChatClient
 
         client = OpenAIChatClient(LLMClientConfig(base_url=base_url or DEFAULT_BASE_URL, model=model or DEFAULT_MODEL))
-        return LLMAnnotator(client, LLMAnnotatorConfig(num_frames=frames), cache_dir=cache_dir)
+        return LLMAnnotator(client, LLMAnnotatorConfig(num_frames=frames, camera=camera), cache_dir=cache_dir)
     raise ValueError(f"--annotator {kind!r}: choose 'heuristic' (offline) or 'llm' (OpenAI-compatible endpoint)")
 
 
