@@ -140,6 +140,7 @@ def _rosbags_counts(path: Path) -> tuple[dict[str, tuple[str, int]], dict[str, l
     return counts, qos
 
 
+@pytest.mark.realtime  # asserts the recorder sees the feedback at > 100 Hz (a fresh-clone CI saw 75.8 in the crowd)
 def test_recorded_episode_opens_in_rosbags(publisher, tmp_path, ros_node):
     rec = _start_recorder(tmp_path, "recorder_rosbags", diagnostics_period_s=0.3)
     try:

@@ -123,6 +123,7 @@ class Person:
         )
 
 
+@pytest.mark.realtime  # a person's key taps against a 120 s deadline per approach: ran out beside 3 workers
 def test_a_person_records_a_successful_teleop_demo_that_annotates_and_exports(tmp_path, ros_node, spin_until):
     from atomvla_core.data.mcap_reader import BagReader
     from atomvla_core.subtasks.annotate import sidecar_path
