@@ -5,8 +5,10 @@
         cells from `eval sim` report folders (their metrics.json): one per perturbation plus the
         seed-clustered GE cell; several RUNs with --setting are combined into one cell
     python scripts/results_tables.py render            print every table of results/tables.json, the
-                                                       LIBERO table (results/libero/*.json) and the experts'
-                                                       success (results/experts/*.json)
+                                                       LIBERO table (results/libero/*.json), the experts'
+                                                       success (results/experts/*.json) and the world
+                                                       model's reward against the sim
+                                                       (results/study/reward_check/*.json)
     python scripts/results_tables.py check             exit 1 unless docs/results.md holds them as rendered
     python scripts/results_tables.py write             put them into docs/results.md between their markers
 
@@ -29,6 +31,7 @@ from atomvla_core.study.cells import cells_from_metrics, combine, comparison_tab
 from atomvla_core.eval.errors import EvalInputError  # noqa: E402
 from atomvla_core.libero.summary import markdown_table  # noqa: E402
 from atomvla_core.sim.expert_check import expert_table  # noqa: E402
+from atomvla_core.study.reward_check import markdown_table as reward_check_table  # noqa: E402
 
 CELLS = REPO / "results" / "generalisation" / "cells.json"
 TABLES = REPO / "results" / "tables.json"
@@ -43,6 +46,9 @@ def libero_results() -> list[tuple[str, dict]]:
 def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
     specs = json.loads(tables_path.read_text())
     out = {"libero": markdown_table(libero_results())}
+    checks = sorted((REPO / "results" / "study" / "reward_check").glob("*.json"))
+    if checks:  # the world model's reward against the sim, one row per task
+        out["reward_check"] = reward_check_table([(p.stem, json.loads(p.read_text())) for p in checks])
     experts = sorted((REPO / "results" / "experts").glob("*.json"))  # later files (by name) win a cell
     if experts:
         out["experts"] = expert_table([r for p in experts for r in json.loads(p.read_text())["results"]])

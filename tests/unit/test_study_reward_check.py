@@ -79,3 +79,16 @@ def test_config_checks():
         RewardCheckConfig(fractions=(1.2,))
     with pytest.raises(ValueError, match="sigmas"):
         RewardCheckConfig(sigmas=(0.0,))
+
+
+def test_the_table_gives_each_scorers_mean_and_interval_and_a_dash_where_a_report_has_none():
+    from atomvla_core.study.reward_check import markdown_table
+
+    with_wm = {"summary": {"progress": {k: {"mean": 0.5, "ci95": [0.25, 0.75], "states": 3} for k in
+                                        ("random", "deviation", "e_sub", "e_goal", "reward", "reward_z")}}}  # fmt: skip
+    no_wm = {"summary": {"progress": {"random": {"mean": -0.1, "ci95": [-0.2, 0.0], "states": 3},
+                                      "deviation": {"mean": None, "ci95": None, "states": 0}}}}  # fmt: skip
+    rows = markdown_table([("cube_to_bowl", with_wm), ("open_drawer", no_wm)]).splitlines()
+    assert rows[0].startswith("| task | random | -D |") and len(rows) == 4
+    assert rows[2] == "| cube_to_bowl | " + " | ".join(["+0.50 [+0.25, +0.75]"] * 6) + " |"
+    assert rows[3] == "| open_drawer | -0.10 [-0.20, +0.00] | - | - | - | - | - |"

@@ -438,22 +438,15 @@ def _figures(out: Path, cells: list, rows: list[str], tasks: list[str], cfg: Stu
         lines += ["## GRPO", "", f"![GRPO reward, KL and term spreads]({p.relative_to(out)})", ""]
     checks = sorted((out / "reward_check").glob("h*/*.json"))
     if checks:
+        from atomvla_core.study.reward_check import markdown_table
+
+        reports = [(f"{c.parent.name} / {c.stem}", json.loads(c.read_text())) for c in checks]
         lines += ["## The reward against the sim (study reward-check)", ""]
         lines += ["Mean Spearman over states (95 % bootstrap interval) of each scorer with the sim's progress:", ""]
-        cols_of = ("random", "deviation", "e_sub", "e_goal", "reward", "reward_z")
-        lines += ["| world model / task | " + " | ".join(cols_of) + " |"]
-        lines += ["|---|" + "---|" * len(cols_of)]
-        for c in checks:
-            rep = json.loads(c.read_text())
-            summ = rep["summary"]["progress"]
-            cols = []
-            for k in cols_of:
-                v = summ.get(k) or {}
-                ci = v.get("ci95") or [None, None]
-                cols.append("-" if v.get("mean") is None else f"{v['mean']:+.2f} [{ci[0]:+.2f}, {ci[1]:+.2f}]")
-            lines.append(f"| {c.parent.name} / {c.stem} | " + " | ".join(cols) + " |")
-            plots.reward_vs_sim(fig / f"reward_vs_sim_{c.parent.name}_{c.stem}.png", rep)
-        lines += [""] + [f"![reward vs sim]({p.relative_to(out)})" for p in sorted(fig.glob("reward_vs_sim_*.png"))]
+        lines += [markdown_table(reports), ""]
+        for c, (_, rep) in zip(checks, reports, strict=True):
+            p = plots.reward_vs_sim(fig / f"reward_vs_sim_{c.parent.name}_{c.stem}.png", rep)
+            lines.append(f"![reward vs sim, {c.stem}]({p.relative_to(out)})")
         lines.append("")
     return lines
 

@@ -25,7 +25,7 @@ states with a bootstrap 95 % interval (states resampled).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -232,4 +232,24 @@ def reward_check(
     }
 
 
-__all__ = ["RewardCheckConfig", "reward_check", "spearman"]
+TABLE_COLUMNS = (("random", "random"), ("deviation", "-D"), ("e_sub", "-E_sub"), ("e_goal", "-E_goal"),
+                 ("reward", "r (0.3 / 0.4 / 0.3)"), ("reward_z", "r, terms standardised"))  # fmt: skip
+
+
+def markdown_table(reports: Sequence[tuple[str, dict]], outcome: str = "progress") -> str:
+    """One row per report (its label, e.g. the task): each scorer's mean Spearman with the sim's
+    `outcome` over states and its 95 % bootstrap interval ("-" where the report has no such scorer)."""
+    lines = ["| task | " + " | ".join(label for _, label in TABLE_COLUMNS) + " |"]
+    lines.append("|---|" + "---|" * len(TABLE_COLUMNS))
+    for name, rep in reports:
+        summ = rep["summary"][outcome]
+        cols = []
+        for key, _ in TABLE_COLUMNS:
+            v = summ.get(key) or {}
+            ci = v.get("ci95") or [None, None]
+            cols.append("-" if v.get("mean") is None else f"{v['mean']:+.2f} [{ci[0]:+.2f}, {ci[1]:+.2f}]")
+        lines.append(f"| {name} | " + " | ".join(cols) + " |")
+    return "\n".join(lines)
+
+
+__all__ = ["RewardCheckConfig", "markdown_table", "reward_check", "spearman", "zscored_reward"]
