@@ -28,8 +28,11 @@ from atomvla_ros.tools.preflight import run_preflight  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-# rates are not what these tests check: thresholds low enough for a loaded 2-core test machine
-FAST = dataclasses.replace(PreflightConfig(), window_s=1.5, min_feedback_hz=20.0, min_camera_hz=1.0)
+# rates and clock offsets are not what these tests check (tests/unit/test_runtime_preflight.py does):
+# thresholds loose enough for a loaded 2-core test machine, where messages arrive >100 ms late
+FAST = dataclasses.replace(
+    PreflightConfig(), window_s=1.5, min_feedback_hz=20.0, min_camera_hz=1.0, max_clock_offset_s=2.0
+)
 
 
 class Operator:
