@@ -27,6 +27,11 @@ LIBERO_PY = REPO / ".venv" / "libero" / "bin" / "python"
 N = r"\d+(?:\.\d+)?"  # a number
 # Per benchmark, the figure lines its --quick run must print (regex, searched line by line).
 FIGURES: dict[str, tuple[str, ...]] = {
+    "cloth_step_cost": (
+        rf"^\s+rigid, implicitfast \(baseline\)\s+{N}\s+1\.00x\s+{N}\s+1\.00x",
+        rf"^\s+6x6 towel, edge equality, implicitfast\s+{N}\s+{N}x\s+{N}\s+{N}x",
+        rf"^cloth\s+(control-period cost of a stable towel .*: cheapest {N}x, dearest {N}x|no towel stayed stable)",
+    ),
     "closed_loop": (
         r"^oracle\s+\d+/\d+\s+\d+%\s+\d+-\d+ %",
         rf"^checkpoint \(demo\)\s+\d+/\d+\s+\d+%\s+\d+-\d+ %\s+\S+\s+{N}\s+{N}\s+{N}\s+{N}$",
