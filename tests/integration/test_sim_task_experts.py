@@ -24,6 +24,7 @@ pytestmark = pytest.mark.slow
         ("fruit_into_basket", "position"),
         ("open_drawer", "distractor"),
         ("drawer_tidy", "none"),
+        ("hang_cup", "height"),
     ],
 )
 def test_the_expert_succeeds_on_held_out_seeds(task, perturbation):

@@ -1,5 +1,5 @@
-"""The tasks beside cube_to_bowl (issue 27): stack_bowls, fruit_into_basket, open_drawer and
-drawer_tidy. Layouts keep each task's rules under every perturbation; each success check accepts
+"""The tasks beside cube_to_bowl (issue 27): stack_bowls, fruit_into_basket, open_drawer,
+drawer_tidy and hang_cup. Layouts keep each task's rules under every perturbation; each success check accepts
 the goal state and rejects its near misses in real MuJoCo states; the drawer slides and stays put."""
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ from hypothesis import strategies as st
 from atomvla_core.sim import PERTURBATIONS, TASKS, RenderConfig, SimConfig, SimRobot, make_layout
 from atomvla_core.sim.layout import far_enough
 from atomvla_core.sim.scene import cabinet_drawer_interior
-from atomvla_core.sim.tasks import DrawerTask, PickPlaceTask
+from atomvla_core.sim.hang_cup import HangCupTask, peg_pose
+from atomvla_core.sim.scene import mug_handle_hole
+from atomvla_core.sim.tasks import DrawerTask, PickPlaceTask, pose_matrix
 
-NEW = ["stack_bowls", "fruit_into_basket", "open_drawer", "drawer_tidy"]
+NEW = ["stack_bowls", "fruit_into_basket", "open_drawer", "drawer_tidy", "hang_cup"]
 NO_CAMERAS = SimConfig(render=RenderConfig(cameras={}))
 
 
@@ -34,6 +36,11 @@ def test_every_layout_keeps_the_task_rules(seed, task, pert):
         assert region.contains(obj.xy) and region.contains(tgt.xy)
         gap = 0.04 if shifted else t.min_gap
         assert far_enough(obj.xy, obj.footprint_radius, [(tgt.xy, tgt.footprint_radius)], gap - 1e-9)
+    elif isinstance(t, HangCupTask):
+        mug, tree = lay.object("mug"), lay.object("mug_tree")
+        assert lay.workspace.region(lay.arm, extended=shifted).contains(mug.xy)
+        assert far_enough(mug.xy, mug.footprint_radius, [(tree.xy, tree.footprint_radius)], 0.04 - 1e-9)
+        assert (tree.pos[1] > 0) == (lay.arm == "left") or shifted
     else:
         assert isinstance(t, DrawerTask)
         cab = lay.object("cabinet")
@@ -186,6 +193,7 @@ def test_subtask_plans_name_the_instruction_objects():
             "Place the red cube into the drawer",
             "Close the drawer",
         ],
+        "hang_cup": ["Pick up the mug", "Place the mug on the mug tree"],
     }
     for task, names in want.items():
         obs = sim.reset(task, 1000, render=False)
@@ -195,6 +203,72 @@ def test_subtask_plans_name_the_instruction_objects():
         )
         assert [s.instruction for s in plan.subtasks] == names
         assert check_invariants(list(plan.subtasks), len(plan), sim.layout.instruction) == []
+
+
+def _mug_on_peg(sim: SimRobot, along: float, sideways: float = 0.0, beyond_tip: bool = False) -> np.ndarray:
+    """Teleport the mug upright with its handle's hole on the peg's axis `along` m from the root
+    (past the tip when `beyond_tip`), its top bar just above the peg, shifted `sideways` m along the
+    mug's x (out of the hole beyond +-1.1 cm). Returns the mug's target position."""
+    t = sim.task
+    tree = sim.layout.object("mug_tree")
+    peg = peg_pose(pose_matrix(sim.object_poses()["mug_tree"]), tree)
+    flat = peg[:3, 0] * [1, 1, 0]
+    my = flat / np.linalg.norm(flat)
+    mx = np.cross(my, [0.0, 0.0, 1.0])
+    (x0, x1), (_, z1) = mug_handle_hole(sim.layout.object("mug"))
+    s = tree.size[0] + 0.03 if beyond_tip else along
+    point = peg[:3, 3] + s * peg[:3, 0]
+    hole_top = np.array([(x0 + x1) / 2 + sideways, 0.0, z1 - tree.size[2] - 0.002])
+    pos = point - np.column_stack([mx, my, [0, 0, 1]]) @ hole_top
+    yaw = math.atan2(mx[1], mx[0])
+    sim.set_object_pose("mug", pos, np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]))
+    assert isinstance(t, HangCupTask)
+    return pos
+
+
+@pytest.mark.parametrize("seed,pert", [(1000, "none"), (1003, "height")])
+def test_hang_cup_needs_the_handle_on_the_peg_and_the_mug_at_rest(seed, pert):
+    sim = SimRobot(NO_CAMERAS)
+    sim.reset("hang_cup", seed, pert, render=False)
+    _mug_on_peg(sim, along=0.045)
+    assert sim.in_target() and not sim.is_success(), "threaded, but not yet at rest for the dwell"
+    # released upright it swings ~1.5 s (the expert lets go of it already hanging, and waits 2 s)
+    assert _settle(sim, 6.0), "it swings, comes to rest hanging by its handle: success"
+    mug_z = sim.object_poses()["mug"][2]
+    assert mug_z > sim.layout.workspace.table.height + 0.03  # hanging, not standing on the table
+    # near misses: the hole 2 cm beside the peg (the peg against the mug's wall, the mug falls);
+    # the hole on the peg's axis line but past its tip (it falls too)
+    for kwargs in ({"sideways": 0.02}, {"sideways": -0.025}, {"beyond_tip": True}):
+        sim.reset("hang_cup", seed, pert, render=False)
+        _mug_on_peg(sim, along=0.045, **kwargs)
+        assert not sim.in_target(), kwargs
+        assert not _settle(sim, 3.0), kwargs
+    # the mug where it started, upright on the table beside the tree
+    sim.reset("hang_cup", seed, pert, render=False)
+    assert not _settle(sim, 1.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(along=st.floats(0.0, 0.12), sideways=st.floats(-0.03, 0.03))
+def test_hang_cup_threaded_is_the_peg_through_the_hole(along, sideways):
+    """The check's geometry alone (no physics step): the peg's axis crosses the handle's mid-plane
+    inside the hole, and between the peg's root and tip."""
+    sim = _HANG_SIM
+    sim.reset("hang_cup", 1000, render=False)
+    _mug_on_peg(sim, along=along, sideways=sideways)
+    (x0, x1), (z0, z1) = mug_handle_hole(sim.layout.object("mug"))
+    half, length = (x1 - x0) / 2, sim.layout.object("mug_tree").size[0]
+    ok, dist = sim.task.threaded(sim.data, sim.index)
+    # _mug_on_peg puts the peg's axis 2 mm + its radius below the hole's top
+    below_centre = (z1 - z0) / 2 - sim.layout.object("mug_tree").size[2] - 0.002
+    assert dist == pytest.approx(math.hypot(sideways, below_centre), abs=2e-3)
+    if abs(sideways) < half - 1e-3 and 1e-3 < along < length - 1e-3:
+        assert ok
+    elif abs(sideways) > half + 1e-3 or along > length + 1e-3:
+        assert not ok
+
+
+_HANG_SIM = SimRobot(NO_CAMERAS)
 
 
 def test_evaluations_default_to_the_tasks_episode_length():

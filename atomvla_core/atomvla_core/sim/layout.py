@@ -15,7 +15,9 @@ import numpy as np
 
 from atomvla_core.robot import Side
 
-ObjectKind = Literal["cube", "bowl", "basket", "cabinet", "cylinder", "sphere", "box", "capsule"]
+ObjectKind = Literal["cube", "bowl", "basket", "cabinet", "mug", "mug_tree", "cylinder", "sphere", "box", "capsule"]
+# kinds fixed to the surface they stand on (no free joint: the robot cannot knock them over)
+FIXED_KINDS = ("cabinet", "mug_tree")
 
 
 @dataclass(frozen=True)
@@ -104,7 +106,12 @@ class ObjectSpec:
     cabinet (half depth along its x, half width, height, drawer travel): a fixed chest with one
     drawer that opens towards its -x face (the robot's side at yaw 0); `pos` is the centre of its
     base on the surface it stands on, and the drawer is a body `<name>_drawer` on a slide joint
-    `<name>_joint` (sim/scene.py)."""
+    `<name>_joint` (sim/scene.py);
+    mug (outer radius, height, wall thickness, handle hole width, handle hole height): a cup with a
+    loop handle on its +x side whose hole's axis is the mug's y; `pos` as a bowl's;
+    mug_tree (peg length, peg height above the base, peg radius, peg tilt up in rad): a fixed stand,
+    a post with one peg pointing along its -x from the post (the robot's side at yaw 0); `pos` is
+    the centre of its base plate on the surface (sim/scene.py mug_tree_peg gives the peg's axis)."""
 
     name: str
     kind: ObjectKind
@@ -130,6 +137,10 @@ class ObjectSpec:
             return self.size[0] + self.size[1]
         if self.kind == "cabinet":  # about `pos`, covering the drawer pulled fully open and its handle
             return math.hypot(self.size[0] + self.size[3] + CABINET_HANDLE_REACH, self.size[1])
+        if self.kind == "mug":  # the handle sticks out hole width + bar beyond the wall
+            return self.size[0] + self.size[3] + MUG_HANDLE_BAR
+        if self.kind == "mug_tree":  # the base plate (the peg overhangs it: see base_radius)
+            return max(MUG_TREE_BASE, self.size[0] * math.cos(self.size[3]) + self.size[2])
         return self.size[0]
 
     @property
@@ -138,6 +149,8 @@ class ObjectSpec:
         pulled out): the size of a platform raising the object."""
         if self.kind == "cabinet":
             return math.hypot(self.size[0], self.size[1])
+        if self.kind == "mug_tree":
+            return MUG_TREE_BASE * math.sqrt(2)
         return self.footprint_radius
 
     @property
@@ -151,9 +164,9 @@ class ObjectSpec:
             return self.size[0]
         if self.kind == "cylinder":
             return self.size[1]
-        if self.kind == "cabinet":
+        if self.kind in FIXED_KINDS:
             return 0.0
-        return BOWL_BOTTOM_THICKNESS  # bowl, basket: pos is on top of its bottom plate
+        return BOWL_BOTTOM_THICKNESS  # bowl, basket, mug: pos is on top of its bottom plate
 
     @property
     def is_container(self) -> bool:
@@ -169,6 +182,8 @@ class ObjectSpec:
 
 BOWL_BOTTOM_THICKNESS = 0.008
 CABINET_HANDLE_REACH = 0.05  # the drawer's handle stands this far in front of its front plate
+MUG_HANDLE_BAR = 0.008  # thickness of the mug handle's bars
+MUG_TREE_BASE = 0.05  # half side of a mug tree's square base plate
 
 
 @dataclass(frozen=True)

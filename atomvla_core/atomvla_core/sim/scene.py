@@ -20,7 +20,17 @@ import numpy as np
 
 from atomvla_core.robot import JOINT_NAMES, SIDES, arm_joint_names
 
-from .layout import BOWL_BOTTOM_THICKNESS, CABINET_HANDLE_REACH, ObjectSpec, Platform, TableConfig, TaskLayout
+from .layout import (
+    BOWL_BOTTOM_THICKNESS,
+    CABINET_HANDLE_REACH,
+    FIXED_KINDS,
+    MUG_HANDLE_BAR,
+    MUG_TREE_BASE,
+    ObjectSpec,
+    Platform,
+    TableConfig,
+    TaskLayout,
+)
 
 ROBOT_ROOT_BODY = "base_link"
 TORSO_JOINTS = ("torso_joint1", "torso_joint2", "torso_joint3")
@@ -132,6 +142,9 @@ def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
     if o.kind == "cabinet":  # fixed to the table; only its drawer moves
         _add_cabinet_geoms(body, o)
         return
+    if o.kind == "mug_tree":  # fixed to the table
+        _add_mug_tree_geoms(body, o)
+        return
     body.add_freejoint(name=f"{o.name}_joint")
     common = dict(rgba=list(o.rgba), friction=[1.0, 0.01, 0.0005], condim=4)
     G = mujoco.mjtGeom
@@ -166,6 +179,8 @@ def _add_object(spec: mujoco.MjSpec, o: ObjectSpec) -> None:
         _add_bowl_geoms(body, o, common)
     elif o.kind == "basket":
         _add_basket_geoms(body, o, common)
+    elif o.kind == "mug":
+        _add_mug_geoms(body, o, common)
     else:
         raise ValueError(f"object {o.name!r}: unknown kind {o.kind!r}")
 
@@ -227,6 +242,119 @@ def _add_basket_geoms(body: mujoco.MjsBody, o: ObjectSpec, common: dict) -> None
             mass=m_each,
             **common,
         )
+
+
+MUG_HANDLE_HALF_WIDTH = 0.006  # the handle's bars along the mug's y (the hole's axis)
+MUG_HANDLE_BOTTOM = 0.02  # the hole's lower edge above the mug's inner bottom
+MUG_HANDLE_MASS = 0.1  # the handle's share of the mug's mass
+
+
+def mug_handle_hole(o: ObjectSpec) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(x, z) ranges of the mug handle's hole in the mug's frame (its axis is the mug's y): where a
+    peg must pass for the mug to hang."""
+    r, _, _, w, hh = o.size
+    return (r, r + w), (MUG_HANDLE_BOTTOM, MUG_HANDLE_BOTTOM + hh)
+
+
+def _mug_handle_bars(o: ObjectSpec) -> list[tuple[str, list[float], list[float]]]:
+    """(name suffix, half sizes, centre) of the handle's three boxes, in the mug's frame."""
+    r, _, t, _, _ = o.size
+    b, hy = MUG_HANDLE_BAR, MUG_HANDLE_HALF_WIDTH
+    (_, x1), (z0, z1) = mug_handle_hole(o)
+    arm_x0 = r - t / 2  # the horizontal bars start inside the wall: no gap for a peg to wedge in
+    bars = [
+        (name, [(x1 + b - arm_x0) / 2, hy, b / 2], [(x1 + b + arm_x0) / 2, 0.0, z])
+        for name, z in (("bottom", z0 - b / 2), ("top", z1 + b / 2))
+    ]
+    bars.append(("outer", [b / 2, hy, (z1 - z0) / 2 + b], [x1 + b / 2, 0.0, (z0 + z1) / 2]))
+    return bars
+
+
+def mug_centre_of_mass(o: ObjectSpec) -> np.ndarray:
+    """The mug's centre of mass in its frame (as _add_mug_geoms distributes the mass): where the
+    expert puts its pinch axis, so the mug neither swings about it nor tilts in the grasp."""
+    _, h, _, _, _ = o.size
+    body_mass = (1 - MUG_HANDLE_MASS) / 17  # the bottom disc and each of the 16 walls
+    com = body_mass * np.array([0.0, 0.0, -BOWL_BOTTOM_THICKNESS / 2]) + 16 * body_mass * np.array([0.0, 0.0, h / 2])
+    for _, _, centre in _mug_handle_bars(o):
+        com += MUG_HANDLE_MASS / 3 * np.asarray(centre)
+    return com
+
+
+def _add_mug_geoms(body: mujoco.MjsBody, o: ObjectSpec, common: dict) -> None:
+    """A cup from primitives: a bottom disc, 16 wall boxes and a loop handle of three bars on +x
+    (mug_handle_hole). The body origin is the centre of the inner bottom surface, like a bowl's."""
+    r, h, t, w, hh = o.size
+    if MUG_HANDLE_BOTTOM + hh + MUG_HANDLE_BAR > h:
+        raise ValueError(f"mug {o.name!r}: a {hh} m handle hole does not fit under its {h} m rim")
+    n_walls = 16
+    m_wall = (1 - MUG_HANDLE_MASS) * o.mass / (n_walls + 1)
+    m_bar = MUG_HANDLE_MASS * o.mass / 3
+    body.add_geom(
+        name=f"{o.name}_bottom",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, BOWL_BOTTOM_THICKNESS / 2, 0],
+        pos=[0, 0, -BOWL_BOTTOM_THICKNESS / 2],
+        mass=m_wall,
+        **common,
+    )
+    r_mid = r - t / 2
+    half_len = math.pi * r / n_walls * 1.08
+    for k in range(n_walls):
+        a = 2 * math.pi * k / n_walls
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[t / 2, half_len, h / 2],
+            pos=[r_mid * math.cos(a), r_mid * math.sin(a), h / 2],
+            quat=_yaw_quat(a),
+            mass=m_wall,
+            **common,
+        )
+    for name, size, centre in _mug_handle_bars(o):
+        body.add_geom(
+            name=f"{o.name}_handle_{name}", type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=centre, mass=m_bar, **common
+        )
+
+
+MUG_TREE_POST = 0.01  # radius of a mug tree's post
+
+
+def mug_tree_peg(o: ObjectSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(root, tip) of the mug tree's peg axis in the tree's frame: the peg leaves the post towards -x,
+    tilted up by size[3]."""
+    length, height, _, tilt = o.size
+    root = np.array([-MUG_TREE_POST, 0.0, height])
+    return root, root + length * np.array([-math.cos(tilt), 0.0, math.sin(tilt)])
+
+
+def _add_mug_tree_geoms(body: mujoco.MjsBody, o: ObjectSpec) -> None:
+    """A mug tree: a square base plate, a post and one peg (a capsule, so its tip is round)."""
+    _, height, peg_r, _ = o.size
+    wood = dict(rgba=list(o.rgba), friction=[1.0, 0.01, 0.0005], condim=4)
+    plate = 0.006
+    body.add_geom(
+        name=f"{o.name}_base",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[MUG_TREE_BASE, MUG_TREE_BASE, plate],
+        pos=[0, 0, plate],
+        **wood,
+    )
+    top = height + 0.03
+    body.add_geom(
+        name=f"{o.name}_post",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[MUG_TREE_POST, (top - 2 * plate) / 2, 0],
+        pos=[0, 0, 2 * plate + (top - 2 * plate) / 2],
+        **wood,
+    )
+    root, tip = mug_tree_peg(o)
+    body.add_geom(
+        name=f"{o.name}_peg",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[*(root + [MUG_TREE_POST, 0, 0]), *tip],
+        size=[peg_r, 0, 0],
+        **wood,
+    )
 
 
 CABINET_WALL = 0.008
@@ -348,7 +476,7 @@ class SceneIndex:
     torso_dof: np.ndarray
     torso_actuators: np.ndarray
     actuators14: np.ndarray  # actuator ids in JOINT_NAMES order
-    object_qpos: dict[str, int]  # free-joint qpos address of each free object (not cabinets)
+    object_qpos: dict[str, int]  # free-joint qpos address of each free object (not FIXED_KINDS)
     object_dof: dict[str, int]
     cameras: dict[str, int]  # camera key -> id
     drawer_qpos: dict[str, int] = field(default_factory=dict)  # cabinet -> its slide joint's qpos address
@@ -376,7 +504,8 @@ class SceneIndex:
         cabinets = [o.name for o in layout.objects if o.kind == "cabinet"]
         names = (*layout.object_names, *(f"{c}_drawer" for c in cabinets), *(p.name for p in layout.platforms), "table")
         bodies = {n: need(B, n, "body") for n in names}
-        obj_j = {o: need(J, f"{o}_joint", "joint") for o in layout.object_names if o not in cabinets}
+        fixed = [o.name for o in layout.objects if o.kind in FIXED_KINDS]
+        obj_j = {o: need(J, f"{o}_joint", "joint") for o in layout.object_names if o not in fixed}
         drawer_j = {c: need(J, f"{c}_joint", "joint") for c in cabinets}
         return cls(
             model=model,
