@@ -5,7 +5,7 @@
 SETUP_INPUTS := $(wildcard requirements/*.txt) scripts/setup.sh scripts/setup_libero.sh atomvla_core/setup.py atomvla_ros/setup.py robot_description/setup.py
 STAMP := .venv/.stamp
 
-.PHONY: setup test lint format demo bench colcon clean libero
+.PHONY: setup test lint format demo bench colcon clean libero lerobot-venv
 setup: $(STAMP)
 $(STAMP): $(SETUP_INPUTS)
 	bash scripts/setup.sh
@@ -24,6 +24,10 @@ format: setup
 # LIBERO's interpreter alone (.venv/libero; make setup builds it too)
 libero:
 	bash scripts/setup_libero.sh
+
+# LeRobot's interpreter (.venv/lerobot, ~8 GB; not part of setup): the study's peer row R0 (configs/study.yaml)
+lerobot-venv:
+	bash scripts/setup_lerobot.sh
 
 demo: setup
 	bash scripts/demo.sh

@@ -63,10 +63,24 @@ grpo:
   save_every: 25
   nproc: 2
 
+peer:
+  # R0's `lerobot-train` (study/peer.py): LeRobot's own ACT (LeRobot 0.4.4 in its own venv, .venv/lerobot:
+  # `make lerobot-venv`, ~8 GB) on the same demos at the resolution our policy reads (160x96, the
+  # export/160x96 step), LeRobot's defaults otherwise except no ImageNet backbone weights (torchvision
+  # would download them; our backbone starts from random weights too). The same steps and global batch
+  # as train:. About 1.5 s a step on these 2 cores at 160x96 (~14 s at 320x180): ~8 h (docs/results.md).
+  image_size: 160x96
+  steps: 20000
+  batch_size: 32
+  save_every: 500
+  num_workers: 2
+
 rows:
   # name: the `train sft` options that make the row differ, or for a GRPO row `grpo_from` (the SFT row
   # it starts from, also its KL reference), its reward weights (default 0.3 / 0.4 / 0.3) and `reward`
-  # (world-model, or sim: R7). Not in this pipeline yet: R0 (LeRobot ACT): see docs/results.md.
+  # (world-model, or sim: R7), or for the peer row `peer` (what a user would pick instead, trained by
+  # its own project's trainer and served to the same evaluation).
+  R0: {peer: lerobot_act}
   R1: {input_mode: image_only}
   R2: {input_mode: instruction}
   R3: {input_mode: instruction_subtask}

@@ -33,6 +33,8 @@ def test_the_committed_config_plans_disjoint_training_seeds_and_one_budget(tmp_p
     budgets = set()
     for s in trains.values():
         argv = s.argv
+        if cfg.is_peer(s.name.split("/")[1]):  # lerobot-train: tests/unit/test_study_peer.py
+            continue
         assert "torch.distributed.run" in argv and _flag(argv, "--nproc_per_node") == "2"
         assert int(_flag(argv, "--batch-size")) * 2 == cfg.train["batch_size"]  # the global batch
         budgets.add((_flag(argv, "--steps"), _flag(argv, "--lr"), _flag(argv, "--dataset")))

@@ -1,5 +1,5 @@
-"""`atomvla study run | reward-check`: the issue-27 study (configs/study.yaml) as one resumable pipeline, and
-the check of the reward against the sim."""
+"""`atomvla study run | reward-check | serve-eval`: the issue-27 study (configs/study.yaml) as one resumable
+pipeline, the check of the reward against the sim, and a peer's checkpoint evaluated behind its own server."""
 
 from __future__ import annotations
 
@@ -65,6 +65,26 @@ def study_run(
         )
     except StudyError as e:
         raise UserError(str(e)) from None
+
+
+@study_app.command("serve-eval", context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+def study_serve_eval(
+    ctx: typer.Context,
+    python: Path = typer.Option(
+        Path(".venv/lerobot/bin/python"), help="The peer's interpreter (LeRobot's venv: make lerobot-venv)."
+    ),
+    checkpoint: Path = typer.Option(..., help="The peer's checkpoint (lerobot-train's pretrained_model/ folder)."),
+) -> None:
+    """Serve a peer's checkpoint (a LeRobot policy: atomvla_core/peers/lerobot_server.py) on 127.0.0.1 from
+    its own venv and run `atomvla eval sim ARGS --policy server` against it; the server stops afterwards.
+    ARGS (after --) are eval sim's own: --task, --seed, --episodes, --out, ..."""
+    from atomvla_core.study.peer import PeerError, peer_python, serve_and_eval
+
+    try:
+        rc = serve_and_eval(peer_python({"python": str(python)}), checkpoint, list(ctx.args))
+    except PeerError as e:
+        raise UserError(str(e)) from None
+    raise typer.Exit(rc)
 
 
 @study_app.command("reward-check")

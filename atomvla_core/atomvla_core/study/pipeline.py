@@ -7,8 +7,11 @@ Steps, in order, each the project's own command in a subprocess (its output in O
     collect/<task>/<variation>  `atomvla sim collect` into OUT/demos (seeds below 1000, disjoint
                                 blocks per variation; resumes episode by episode)
     export                      `atomvla dataset export` of all the demos -> OUT/dataset
+    export/<WxH>                the same demos at the peer's image_size -> OUT/dataset_<WxH> (peer rows)
     train/<row>                 `atomvla train sft` with the shared budget + the row's options
-                                -> OUT/rows/<row> (resumes from its last --save-every checkpoint)
+                                -> OUT/rows/<row> (resumes from its last --save-every checkpoint);
+                                a peer row (R0, `peer: lerobot_act`): `lerobot-train` in LeRobot's venv
+                                with the config's `peer:` budget (study/peer.py; resumes likewise)
     world_model/h<N>            `atomvla train world-model` on the same dataset, one per chunk size N
                                 a GRPO row starts from -> OUT/world_model/h<N> (resumes)
     grpo/<row>                  `atomvla train grpo` from the row's `grpo_from` SFT row against that
@@ -16,7 +19,8 @@ Steps, in order, each the project's own command in a subprocess (its output in O
                                 + the row's reward weights (resumes)
     reward_check/h<N>/<task>    `atomvla study reward-check` of that world model on development seeds
                                 (the config's `reward_check:`; with a world-model GRPO row)
-    eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...
+    eval/<row>/<task>/<st|ge>   `atomvla eval sim` on the same seeds for every row -> OUT/eval/...; a peer
+                                row's checkpoint served for it (`atomvla study serve-eval`)
     cells, report               OUT/cells.json (results/study format) and OUT/report.md
 A finished step leaves OUT/steps/<step>.json (its command, the seconds it took) and is never redone;
 a finished step whose command the config now changes is an error, not a silent redo: remove its
@@ -36,6 +40,18 @@ from pathlib import Path
 from typing import Any, Callable
 
 from atomvla_core.eval.errors import EvalInputError
+
+from .peer import (
+    DEFAULT_PYTHON,
+    PEER_KEYS,
+    PEERS,
+    PeerError,
+    checkpoint_of,
+    is_lerobot_train,
+    lerobot_train_argv,
+    peer_python,
+    resume_lerobot_train,
+)
 
 GE = ("position", "distractor", "height", "paraphrase")
 TRAIN_KEYS = {  # study.yaml `train:` / row keys -> `train sft` flags
@@ -106,6 +122,7 @@ class StudyConfig:
     train: dict[str, Any] = field(default_factory=dict)
     eval: EvalSpec = EvalSpec()
     world_model: dict[str, Any] = field(default_factory=dict)  # `train world-model` options (GRPO rows)
+    peer: dict[str, Any] = field(default_factory=dict)  # the peer row's `lerobot-train` budget (study/peer.py)
     grpo: dict[str, Any] = field(default_factory=dict)  # `train grpo` options shared by the GRPO rows
     reward_check: dict[str, Any] = field(default_factory=dict)  # episodes, seed (development), k
     demo_seed: int = 0
@@ -135,12 +152,17 @@ class StudyConfig:
                 f"{TRAIN_SEEDS.start}..{TRAIN_SEEDS.stop - 1}"
             )
         for row, opts in self.rows.items():
-            if "grpo_from" in opts:
+            if "peer" in opts:
+                bad = sorted(set(opts) - {"peer"})
+                known = ["peer"]
+                if opts["peer"] not in PEERS:
+                    raise StudyError(f"{self.source}: row {row}: peer {opts['peer']!r}: known peers {sorted(PEERS)}")
+            elif "grpo_from" in opts:
                 bad = sorted(set(opts) - set(GRPO_KEYS) - {"grpo_from"})
                 known = sorted(GRPO_KEYS) + ["grpo_from"]
                 init = opts["grpo_from"]
-                if init not in self.rows or self.is_grpo(init):
-                    sft = [r for r in self.rows if not self.is_grpo(r)]
+                if init not in self.rows or self.is_grpo(init) or self.is_peer(init):
+                    sft = [r for r in self.rows if not self.is_grpo(r) and not self.is_peer(r)]
                     raise StudyError(f"{self.source}: row {row}: grpo_from {init!r} must be an SFT row: one of {sft}")
                 if opts.get("reward", "world-model") not in ("world-model", "sim"):
                     raise StudyError(f"{self.source}: row {row}: reward {opts['reward']!r}: use world-model or sim")
@@ -155,6 +177,7 @@ class StudyConfig:
             ("train", TRAIN_KEYS, {"nproc"}),
             ("world_model", WM_KEYS, set()),
             ("grpo", GRPO_KEYS, {"nproc"}),
+            ("peer", dict.fromkeys(PEER_KEYS), {"image_size"}),
         ):
             bad = sorted(set(getattr(self, section)) - set(keys) - extra)
             if bad:
@@ -184,6 +207,15 @@ class StudyConfig:
 
     def is_grpo(self, row: str) -> bool:
         return "grpo_from" in self.rows.get(row, {})
+
+    def is_peer(self, row: str) -> bool:
+        """A peer row (R0): another project's policy, trained by its own trainer (study/peer.py)."""
+        return "peer" in self.rows.get(row, {})
+
+    def peer_dataset(self, out: Path) -> Path:
+        """The dataset a peer row trains on: the study's, or its copy at the peer's image_size."""
+        size = self.peer.get("image_size")
+        return out / (f"dataset_{size}" if size else "dataset")
 
     def sim_reward(self, row: str) -> bool:
         """A GRPO row scored by the sim itself (R7) rather than by the world model."""
@@ -218,6 +250,7 @@ def load_study_config(path: str | Path) -> StudyConfig:
             train=dict(doc.get("train") or {}),
             world_model=dict(doc.get("world_model") or {}),
             grpo=dict(doc.get("grpo") or {}),
+            peer=dict(doc.get("peer") or {}),
             reward_check=dict(doc.get("reward_check") or {}),
             eval=EvalSpec(**ev),
             demo_seed=int(demos.get("seed", 0)),
@@ -275,11 +308,16 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
             seed += n
     export = ["dataset", "export", str(out / "demos"), "--out", str(out / "dataset"), "--overwrite"]
     steps.append(Step("export", _cli(*export, "--cameras", ",".join(cfg.cameras))))
+    peers = [r for r in rows if cfg.is_peer(r)]
+    if peers and cfg.peer.get("image_size"):  # the peer reads what our policy reads, not the 320x180 demos
+        size = str(cfg.peer["image_size"])
+        args = ["dataset", "export", str(out / "demos"), "--out", str(cfg.peer_dataset(out)), "--overwrite"]
+        steps.append(Step(f"export/{size}", _cli(*args, "--cameras", ",".join(cfg.cameras), "--image-size", size)))
     nproc = int(cfg.train.get("nproc", 1))
     sft_rows: list[str] = []  # the SFT rows the chosen rows need: a GRPO row's SFT row first
     for row in rows:
         for r in ([cfg.rows[row]["grpo_from"]] if cfg.is_grpo(row) else []) + [row]:
-            if not cfg.is_grpo(r) and r not in sft_rows:
+            if not cfg.is_grpo(r) and not cfg.is_peer(r) and r not in sft_rows:
                 sft_rows.append(r)
     for row in sft_rows:
         opts = {**{k: v for k, v in cfg.train.items() if k != "nproc"}, **cfg.rows[row]}
@@ -314,6 +352,9 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
         for k, v in opts.items():
             args += [GRPO_KEYS[k], str(v)]
         steps.append(Step(f"grpo/{row}", _launch(args, gproc), key=" ".join(args)))
+    for row in peers:  # after our own rows: R2, R3, R4 first (issue 27)
+        argv = lerobot_train_argv(cfg.peer, cfg.rows[row]["peer"], cfg.peer_dataset(out), out / "rows" / row)
+        steps.append(Step(f"train/{row}", argv, key=" ".join(argv[1:])))  # not the interpreter's path
     e = cfg.eval
     seed = e.seed if seed_range == "test" else e.dev_seed
     for row in rows:
@@ -322,7 +363,7 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
                 if episodes < 1:
                     continue
                 folder = out / "eval" / seed_range / row / t / setting
-                args = ["eval", "sim", "--checkpoint", str(out / "rows" / row), "--task", t, "--seed", str(seed)]
+                args = ["--task", t, "--seed", str(seed)]
                 args += [
                     "--episodes",
                     str(episodes),
@@ -334,6 +375,12 @@ def plan_steps(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str], s
                 args += ["--inference-delay", e.inference_delay, "--envs", str(e.envs), "--workers", str(e.workers)]
                 if e.max_duration is not None:
                     args += ["--max-duration", str(e.max_duration)]
+                if cfg.is_peer(row):  # served from the peer's own venv for the evaluation's length
+                    py = str(cfg.peer.get("python", DEFAULT_PYTHON))
+                    ckpt = checkpoint_of(out / "rows" / row)
+                    args = ["study", "serve-eval", "--python", py, "--checkpoint", str(ckpt), "--", *args]
+                else:
+                    args = ["eval", "sim", "--checkpoint", str(out / "rows" / row), *args]
                 steps.append(Step(f"eval/{seed_range}/{row}/{t}/{setting}", _cli(*args), key=" ".join(args)))
     return steps
 
@@ -383,7 +430,13 @@ def _run_step(out: Path, step: Step, echo: Callable[[str], None]) -> None:
     t0 = time.time()
     if step.argv is not None:
         argv = list(step.argv)
-        if step.name.split("/")[0] in ("train", "world_model", "grpo"):
+        if is_lerobot_train(argv):
+            try:
+                peer_python({"python": argv[0]})
+            except PeerError as e:
+                raise StudyError(f"step {step.name}: {e}") from None
+            argv = resume_lerobot_train(argv)
+        elif step.name.split("/")[0] in ("train", "world_model", "grpo"):
             argv = _train_argv(argv)
         env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
         with open(log, "a") as f:
@@ -414,7 +467,9 @@ def collect_cells(out: Path, rows: list[str], tasks: list[str]) -> list:
             for setting, rng in ((s, r) for r in ("development", "test") for s in ("st", "ge")):
                 m = out / "eval" / rng / row / t / setting / "metrics.json"
                 if m.is_file():
-                    cells = merge_cells(cells, cells_from_metrics(m, row, checkpoint=str(out / "rows" / row)))
+                    ckpt = out / "rows" / row
+                    ckpt = checkpoint_of(ckpt) if (ckpt / "checkpoints").is_dir() else ckpt  # a peer's
+                    cells = merge_cells(cells, cells_from_metrics(m, row, checkpoint=str(ckpt)))
     return cells
 
 
@@ -466,7 +521,12 @@ def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str])
         "",
         f"Demos: {sum(cfg.demos.values())} per task ({', '.join(f'{v} {k}' for k, v in cfg.demos.items())}), "
         f"seeds {cfg.demo_seed}..{cfg.demo_seed + sum(cfg.demos.values()) - 1}; training budget, the same for "
-        f"every row: {', '.join(f'{k} {v}' for k, v in cfg.train.items())}.",
+        f"every row: {', '.join(f'{k} {v}' for k, v in cfg.train.items())}."
+        + (
+            f" The peer row's (lerobot-train): {', '.join(f'{k} {v}' for k, v in cfg.peer.items() if k != 'python')}."
+            if any(cfg.is_peer(r) for r in rows)
+            else ""
+        ),
         f"Evaluation: {cfg.eval.st_episodes} standard layouts and {cfg.eval.ge_seeds} per GE perturbation, from "
         f"seed {cfg.eval.seed} (test) or {cfg.eval.dev_seed} (development); fixed inference delay "
         f"{cfg.eval.inference_delay} s. Compare variants on the development range; the test range "
