@@ -66,14 +66,20 @@ grpo:
 peer:
   # R0's `lerobot-train` (study/peer.py): LeRobot's own ACT (LeRobot 0.4.4 in its own venv, .venv/lerobot:
   # `make lerobot-venv`, ~8 GB) on the same demos at the resolution our policy reads (160x96, the
-  # export/160x96 step), LeRobot's defaults otherwise except no ImageNet backbone weights (torchvision
-  # would download them; our backbone starts from random weights too). The same steps and global batch
-  # as train:. About 1.5 s a step on these 2 cores at 160x96 (~14 s at 320x180): ~8 h (docs/results.md).
+  # export/160x96 step) and at the study's chunk size (10, as R1-R3), LeRobot's defaults otherwise
+  # (52M parameters) except no ImageNet backbone weights (torchvision would download them; our backbone
+  # starts from random weights too). The same steps and global batch as train:. Measured alone on these
+  # 2 cores: 4.2 s a step (8 s with ACT's default 100-step chunk, 14 s at 320x180), so ~23 h here;
+  # `device: cuda` on a GPU host (`study run --rows R0 --only train` there) takes minutes.
   image_size: 160x96
   steps: 20000
   batch_size: 32
   save_every: 500
   num_workers: 2
+  device: cpu
+  options:
+    policy.chunk_size: 10
+    policy.n_action_steps: 10
 
 rows:
   # name: the `train sft` options that make the row differ, or for a GRPO row `grpo_from` (the SFT row

@@ -32,6 +32,7 @@ def test_the_committed_peer_row_trains_act_on_the_study_demos_with_the_same_budg
     assert f["policy.type"] == "act" and f["policy.pretrained_backbone_weights"] == "null"  # no downloads
     assert f["dataset.root"] == str(tmp_path / "dataset_160x96") and f["output_dir"] == str(tmp_path / "rows" / "R0")
     assert (int(f["steps"]), int(f["batch_size"])) == (cfg.train["steps"], cfg.train["batch_size"])  # one budget
+    assert f["policy.chunk_size"] == f["policy.n_action_steps"] == str(cfg.chunk_size("R3"))  # the rows' chunk
     # the issue's order: our SFT rows train first, the export the peer reads comes before it
     assert names.index("export/160x96") < names.index("train/R0")
     assert all(names.index(f"train/{r}") < names.index("train/R0") for r in ("R1", "R2", "R3"))

@@ -8,9 +8,10 @@ export in LeRobot's venv, served in openpi's protocol (peers/lerobot_server.py) 
 
 The peer config (configs/study.yaml `peer:`): python (LeRobot's interpreter, default
 .venv/lerobot/bin/python: `make lerobot-venv`), steps, batch_size, save_every, num_workers, seed,
-and options: more `lerobot-train` flags as {flag: value} (e.g. policy.chunk_size: 100). ACT keeps
-LeRobot's defaults except what cannot run here: no ImageNet backbone weights (torchvision would
-download them; our own backbone starts from random weights too) and the CPU.
+device (cpu, or cuda on a GPU host) and options: more `lerobot-train` flags as {flag: value} (e.g.
+policy.chunk_size: 10). ACT keeps LeRobot's defaults except what cannot run here: no ImageNet
+backbone weights (torchvision would download them; our own backbone starts from random weights too).
+The server evaluates on the CPU whatever device trained it.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from typing import Any, Iterator
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_PYTHON = ".venv/lerobot/bin/python"
 PEERS = {"lerobot_act": "act"}  # study row `peer:` -> LeRobot policy type
-PEER_KEYS = ("python", "steps", "batch_size", "save_every", "num_workers", "seed", "options")
+PEER_KEYS = ("python", "steps", "batch_size", "save_every", "num_workers", "seed", "device", "options")
 TRAIN_MODULE = "lerobot.scripts.lerobot_train"
 LAST = Path("checkpoints") / "last" / "pretrained_model"  # lerobot-train's latest save in its output_dir
 
@@ -53,7 +54,7 @@ def lerobot_train_argv(peer: dict[str, Any], kind: str, dataset: Path, out_dir: 
         raise PeerError(f"unknown peer {kind!r}; known: {sorted(PEERS)}")
     flags: dict[str, Any] = {
         "policy.type": PEERS[kind],
-        "policy.device": "cpu",
+        "policy.device": peer.get("device", "cpu"),  # cuda on a GPU host (`--only train --rows R0` there)
         "policy.pretrained_backbone_weights": "null",
         "policy.push_to_hub": "false",
         "dataset.repo_id": "atomvla/study",
