@@ -95,3 +95,20 @@ def test_bad_peer_rows_are_refused(tmp_path, rows, match):
     p.write_text(yaml.safe_dump(doc))
     with pytest.raises(StudyError, match="peer: unknown options"):
         load_study_config(p)
+
+
+def test_a_run_with_the_peer_row_and_no_lerobot_venv_stops_before_anything_runs(tmp_path):
+    from atomvla_core.study.pipeline import run_study
+
+    doc = yaml.safe_load((REPO / "configs" / "study.yaml").read_text())
+    doc["peer"]["python"] = str(tmp_path / "no-venv" / "bin" / "python")
+    p = tmp_path / "study.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    cfg = load_study_config(p)
+    out = tmp_path / "out"
+    with pytest.raises(StudyError, match=r"rows \['R0'\].*make lerobot-venv.*--rows"):
+        run_study(cfg, out, rows=["R0", "R3"], echo=lambda _m: None)
+    assert not out.exists()  # nothing ran
+    said: list[str] = []
+    run_study(cfg, out, rows=["R0"], dry_run=True, echo=said.append)  # a dry run still lists the plan
+    assert any("train/R0: would run" in m for m in said)

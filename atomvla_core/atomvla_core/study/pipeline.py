@@ -576,6 +576,12 @@ def run_study(
     if seed_range not in ("development", "test"):
         raise StudyError(f"--range {seed_range!r}: use development or test")
     steps = plan_steps(cfg, out, rows, tasks, seed_range)
+    peers = [r for r in rows if cfg.is_peer(r)]
+    if peers and not dry_run and (not only or {"train", "eval"} & set(only)):
+        try:  # before anything runs: a missing venv would stop the run at the peer's first step
+            peer_python(cfg.peer)
+        except PeerError as e:
+            raise StudyError(f"rows {peers}: {e}; or leave them out (--rows)") from None
     steps.append(
         Step("report", None, fn=lambda: echo(f"[study] report: {write_report(cfg, out, rows, tasks)}"), key="report")
     )
