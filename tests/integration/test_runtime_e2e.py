@@ -121,6 +121,8 @@ def _instruct(node) -> None:
     )
 
 
+@pytest.mark.realtime  # chunks must arrive before the streamer starves: two fresh-clone CIs beside other
+# work (2026-12-25) saw 83 starvations, the watchdog stop and 81 stale chunks refused
 def test_policy_node_in_remote_mode_gets_its_chunks_from_a_policy_server(
     ros_node, start_node, spin_until, demo_checkpoint
 ):

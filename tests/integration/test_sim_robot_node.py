@@ -222,6 +222,8 @@ def test_feedback_and_task_info_arrive(shim):
     assert probe.last["success"].data is False
 
 
+@pytest.mark.realtime  # a 10 s wall-clock deadline on a shim stepping in real time: a fresh-clone CI beside
+# other work (2026-12-25) had the arm 0.10 rad short at the deadline
 def test_joint_and_gripper_targets_converge(shim):
     proc, probe, log = shim
     _wait_for_feedback(probe, log)
