@@ -2,9 +2,10 @@
 
 The mug stands on the table with its handle pointing to the arm's outer side (within +-0.6 rad);
 the mug tree stands beside it, its peg pointing back towards the robot (within +-0.25 rad). The
-expert (HangExpert) grasps the mug from above across its body, fingers square to the handle, lifts
-it, brings the handle's hole in line with the peg 3.5 cm beyond its tip, threads it along the peg,
-lowers it until the handle's top bar rests on the peg, lets go and rises.
+expert (HangExpert) grasps the mug from above across its body, fingers square to the handle and the
+pinch axis through its centre of mass, lifts it, brings the handle's hole in line with the peg
+4.5 cm beyond its tip (from 10 cm above), threads it along the peg, lowers it until the handle's top
+bar rests on the peg, lets go, rises and waits for the mug to stop swinging.
 
 In target: the peg's axis, between its root and its tip, passes through the handle's hole (in the
 mug's frame, where the axis crosses the handle's mid-plane lies inside the hole): a mug leaning on
