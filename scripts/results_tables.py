@@ -13,7 +13,9 @@
     python scripts/results_tables.py write             put them into docs/results.md between their markers
 
 A table sits in docs/results.md between `<!-- table:NAME -->` and `<!-- /table -->`; results/tables.json
-says, per NAME, its cells file (default --cells), the task, the two rows compared, the settings and labels (atomvla_core/study/cells.py).
+says, per NAME, its cells file (default --cells) and its kind (atomvla_core/study/cells.py): a comparison
+(default: the task, the two rows compared, the settings and labels), a study table (rows, tasks, setting,
+labels, the paper's figures) or the claims' paired tests (tasks, settings; the pairs of study/pipeline.py).
 """
 
 from __future__ import annotations
@@ -27,7 +29,17 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "atomvla_core"))
 
-from atomvla_core.study.cells import cells_from_metrics, combine, comparison_table, load_cells, merge_cells, save_cells  # noqa: E402
+from atomvla_core.study.cells import (  # noqa: E402
+    cells_from_metrics,
+    claims_table,
+    combine,
+    comparison_table,
+    load_cells,
+    merge_cells,
+    save_cells,
+    study_table,
+)
+from atomvla_core.study.pipeline import CLAIM_PAIRS  # noqa: E402
 from atomvla_core.eval.errors import EvalInputError  # noqa: E402
 from atomvla_core.libero.summary import markdown_table  # noqa: E402
 from atomvla_core.sim.expert_check import expert_table  # noqa: E402
@@ -54,14 +66,23 @@ def render_all(cells_path: Path, tables_path: Path) -> dict[str, str]:
         out["experts"] = expert_table([r for p in experts for r in json.loads(p.read_text())["results"]])
     for name, t in specs.items():
         cells = load_cells(REPO / t["cells"] if "cells" in t else cells_path)
-        out[name] = comparison_table(
-            cells, t["task"], tuple(t["rows"]), t["settings"], t["title"], t.get("labels", {}), t.get("range", "test")
-        )
+        rng = t.get("range", "test")
+        kind = t.get("kind", "comparison")
+        if kind == "study":  # the study's rows down, its tasks across, pooled, the paper's figure
+            out[name] = study_table(cells, t["rows"], t["tasks"], t["setting"], rng, t.get("labels"), t.get("paper"))
+        elif kind == "claims":  # every claim's pair that is measured, all tasks pooled
+            pairs = [(f"{a} -> {b}", a, b) for a, b in CLAIM_PAIRS]
+            out[name] = claims_table(cells, pairs, t["tasks"], t.get("settings", ("standard", "ge")), rng)
+        else:
+            out[name] = comparison_table(
+                cells, t["task"], tuple(t["rows"]), t["settings"], t["title"], t.get("labels", {}), rng
+            )
     return out
 
 
 def _block(name: str) -> re.Pattern:
-    return re.compile(rf"(<!-- table:{re.escape(name)} -->\n)(.*?)(\n<!-- /table -->)", re.S)
+    # the body may be empty (a new block): it never runs past the next marker
+    return re.compile(rf"<!-- table:{re.escape(name)} -->\n(?:((?:(?!<!-- /?table).)*?)\n)?<!-- /table -->", re.S)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,9 +121,9 @@ def main(argv: list[str] | None = None) -> int:
             m = _block(name).search(doc)
             if m is None:
                 stale.append(f"{name}: no <!-- table:{name} --> block in {a.doc}")
-            elif m.group(2) != text:
+            elif (m.group(1) or "") != text:
                 stale.append(f"{name}: {a.doc} differs from the cells")
-                doc = doc[: m.start(2)] + text + doc[m.end(2) :]
+                doc = doc[: m.start()] + f"<!-- table:{name} -->\n{text}\n<!-- /table -->" + doc[m.end() :]
         if a.cmd == "write":
             a.doc.write_text(doc)
             print(f"wrote {len(tables)} tables into {a.doc}")

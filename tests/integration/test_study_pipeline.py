@@ -69,6 +69,10 @@ def test_every_row_task_and_setting_has_a_cell_on_the_same_seeds(study):
         assert by[("R2", task, "standard")]["range"] == "development"
     report = (out / "report.md").read_text()
     assert "## development: ge" in report and "| R3 |" in report and "train/R2" in report
+    # the claims' pairs the rows make (R2 -> R3 the subtask), pooled over both tasks: 2 layouts in ST
+    assert "## development: the claims' pairs, all tasks pooled" in report
+    assert "| R2 -> R3 | ST | " in report and "| R2 -> R3 | GE | " in report
+    assert [ln for ln in report.splitlines() if ln.startswith("| R2 -> R3 | ST |")][0].count("/2 = ") == 2
     # the demos: two per task, named by task and seed, each with the expert's subtasks
     demos = sorted(p.name for p in (out / "demos").glob("*.mcap"))
     assert demos == [f"{t}_seed000{s}.mcap" for t in ("cube_to_bowl", "open_drawer") for s in (0, 1)]

@@ -13,7 +13,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from atomvla_core.study.cells import Cell, cells_from_metrics, combine, paired_test, seed_bootstrap, sign_flip_p
+from atomvla_core.study.cells import (
+    Cell,
+    cells_from_metrics,
+    claims_table,
+    combine,
+    paired_test,
+    paired_units,
+    pool_tasks,
+    seed_bootstrap,
+    sign_flip_p,
+    study_table,
+)
 from atomvla_core.eval.errors import EvalInputError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -65,6 +76,42 @@ def test_paired_ge_counts_and_symmetry(pairs):
     assert t.method == "sign-flip" and 0 < t.p <= 1
 
 
+def test_pooling_tasks_keys_layouts_by_task_and_seed():
+    # the same seeds on two tasks are two scenes: 2 x 10 layouts, one episode each, so McNemar over 20
+    seeds = list(range(5000, 5010))
+    a = [Cell("a", "ck", t, "standard", seeds, [0] * 10) for t in ("t1", "t2")]
+    b = [Cell("b", "ck", t, "standard", seeds, [1] * 5 + [0] * 5) for t in ("t1", "t2")]
+    pa, pb = pool_tasks(a), pool_tasks(b)
+    assert len(pa) == 20 and pa[("t2", 5003)] == [0] and pb[("t1", 5004)] == [1]
+    t = paired_units(pa, pb)
+    assert (t.only_a, t.only_b, t.method) == (0, 10, "mcnemar") and t.p == pytest.approx(2 / 1024)
+    with pytest.raises(EvalInputError, match="two cells of task t1"):
+        pool_tasks([a[0], a[0]])
+
+
+def test_study_and_claims_tables_from_hand_made_cells():
+    seeds = list(range(5000, 5004))
+    cells = [
+        Cell("R2", "ck", "t1", "standard", seeds, [1, 0, 0, 0]),
+        Cell("R2", "ck", "t2", "standard", seeds, [0, 0, 0, 0]),
+        Cell("R3", "ck", "t1", "standard", seeds, [1, 1, 1, 0]),
+        Cell("R3", "ck", "t2", "standard", seeds, [1, 1, 0, 0]),
+        Cell("R4", "ck", "t1", "standard", seeds, [1, 1, 1, 1]),  # t2 not measured yet
+    ]
+    table = study_table(cells, ["R2", "R3", "R4", "R5"], ["t1", "t2"], "standard", paper={"R3": "66.7"})
+    lines = table.splitlines()
+    assert lines[0] == "| row | t1 | t2 | all tasks | paper |"
+    assert lines[2].startswith("| R2 | 1/4 = 25 % | 0/4 = 0 % | 1/8 = 12.5 % (")
+    assert lines[3].startswith("| R3 | 3/4 = 75 % | 2/4 = 50 % | 5/8 = 62.5 % (") and lines[3].endswith(" 66.7 |")
+    assert lines[4] == "| R4 | 4/4 = 100 % | - | - |  |"  # no pool over a task not measured
+    assert len(lines) == 5  # R5 has no cell: left out
+    claims = claims_table(cells, [("subtask", "R2", "R3"), ("grpo", "R3", "R4")], ["t1", "t2"], ("standard",))
+    rows = claims.splitlines()[2:]
+    # R2 -> R3: R3 alone wins 4 layouts, R2 alone none: p = 2 / 16; R3 -> R4 lacks t2, so it is left out
+    assert rows == ["| subtask | ST | 1/8 = 12.5 % | 5/8 = 62.5 % | 0 / 4 | 0.12 (mcnemar) |"]
+    assert claims_table(cells, [("grpo", "R3", "R4")], ["t1", "t2"], ("standard",)).startswith("No claim's pair")
+
+
 def test_cells_from_an_eval_report_and_combining_wordings(tmp_path):
     eps = [
         {"perturbation": p, "seed": s, "success": (s + i) % 2 == 0}
@@ -89,3 +136,25 @@ def test_the_committed_tables_are_the_committed_cells():
         check=False,
     )
     assert run.returncode == 0, run.stderr
+
+
+def test_writing_a_new_empty_table_block_leaves_the_next_block_alone(tmp_path):
+    """A block just added is empty; filling it must not swallow the blocks after it."""
+    spec = {"a": {"kind": "study", "cells": str(tmp_path / "cells.json"), "range": "test", "setting": "standard"}}
+    spec["a"].update(tasks=["t1"], rows=["R3"])
+    spec["b"] = {**spec["a"], "setting": "ge"}
+    seeds = list(range(5000, 5002))
+    cells = [Cell("R3", "ck", "t1", "standard", seeds, [1, 0]), Cell("R3", "ck", "t1", "ge", seeds * 4, [1] * 8)]
+    (tmp_path / "cells.json").write_text(json.dumps([c.__dict__ for c in cells]))
+    (tmp_path / "tables.json").write_text(json.dumps(spec))
+    doc = tmp_path / "doc.md"
+    doc.write_text("x\n<!-- table:a -->\n<!-- /table -->\nmiddle\n<!-- table:b -->\nold\n<!-- /table -->\nend\n")
+    script = [sys.executable, str(REPO / "scripts" / "results_tables.py"), "--tables", str(tmp_path / "tables.json")]
+    write = subprocess.run([*script, "--doc", str(doc), "write"], capture_output=True, text=True, check=False)
+    assert write.returncode == 0, write.stderr
+    text = doc.read_text()
+    assert text.count("<!-- table:") == 2 and text.count("<!-- /table -->") == 2
+    assert "\nmiddle\n" in text and text.endswith("<!-- /table -->\nend\n") and "old" not in text
+    assert "| R3 | 1/2 = 50 % | 1/2 = 50 % (" in text and "| R3 | 8/8 = 100 % | 8/8 = 100 % (" in text
+    again = subprocess.run([*script, "--doc", str(doc), "write"], capture_output=True, text=True, check=False)
+    assert again.returncode == 0 and doc.read_text() == text  # a filled block is found and kept as it is

@@ -71,10 +71,7 @@ class Cell:
 
     def interval95(self) -> tuple[float, float]:
         """Wilson for one setting; the seed bootstrap where seeds repeat (a ge cell)."""
-        per = self.per_seed()
-        if all(len(v) == 1 for v in per.values()):
-            return wilson_interval(self.successes, self.n)
-        return seed_bootstrap(per)
+        return units_interval(self.per_seed())
 
 
 def seed_range(seeds: Iterable[int]) -> str:
@@ -176,18 +173,41 @@ class Paired:
 
 def paired_test(a: Cell, b: Cell) -> Paired:
     """A against B on the seeds they share (both cells of one setting, or both ge)."""
-    pa, pb = a.per_seed(), b.per_seed()
+    return paired_units(a.per_seed(), b.per_seed(), f"{a.key} and {b.key}")
+
+
+def paired_units(pa: dict, pb: dict, what: str = "the two rows") -> Paired:
+    """A against B on the units (layouts: a seed, or a (task, seed) pair) they share: the exact McNemar
+    test where each unit is one episode, else the sign-flip test on the per-unit differences."""
     common = sorted(set(pa) & set(pb))
     if not common:
-        raise EvalInputError(f"{a.key} and {b.key} share no seeds: they cannot be paired")
+        raise EvalInputError(f"{what} share no seeds: they cannot be paired")
     if any(len(pa[s]) != len(pb[s]) for s in common):
-        raise EvalInputError(f"{a.key} and {b.key} have different episodes per seed")
+        raise EvalInputError(f"{what} have different episodes per seed")
     only_a = sum(int(x and not y) for s in common for x, y in zip(pa[s], pb[s], strict=True))
     only_b = sum(int(y and not x) for s in common for x, y in zip(pa[s], pb[s], strict=True))
     if all(len(pa[s]) == 1 for s in common):
         return Paired(only_a, only_b, mcnemar_exact(only_a, only_b), "mcnemar")
     diffs = np.array([sum(pb[s]) - sum(pa[s]) for s in common], dtype=np.int64)
     return Paired(only_a, only_b, sign_flip_p(diffs), "sign-flip")
+
+
+def units_interval(per_unit: dict) -> tuple[float, float]:
+    """Wilson where each unit is one episode; the bootstrap over units where they repeat."""
+    if all(len(v) == 1 for v in per_unit.values()):
+        return wilson_interval(sum(v[0] for v in per_unit.values()), len(per_unit))
+    return seed_bootstrap(per_unit)
+
+
+def pool_tasks(cells: Sequence[Cell]) -> dict[tuple[str, int], list[int]]:
+    """One row's cells of one setting over several tasks, keyed by layout (task, seed): seed 5000 of
+    two tasks is two different scenes, so two units."""
+    out: dict[tuple[str, int], list[int]] = {}
+    for c in cells:
+        if any(c.task == t for t, _ in out):
+            raise EvalInputError(f"pool_tasks: two cells of task {c.task}")
+        out.update({(c.task, s): o for s, o in c.per_seed().items()})
+    return out
 
 
 def sign_flip_p(diffs: np.ndarray, draws: int = 200_000, seed: int = 0) -> float:
@@ -257,3 +277,72 @@ def ungrouped_p_value(a: Cell, b: Cell) -> float:
     pa, pb = a.per_seed(), b.per_seed()
     pairs = [(x, y) for s in sorted(set(pa) & set(pb)) for x, y in zip(pa[s], pb[s], strict=True)]
     return mcnemar_exact(sum(int(x and not y) for x, y in pairs), sum(int(y and not x) for x, y in pairs))
+
+
+def _rate_text(per_unit: dict, interval: bool = True) -> str:
+    k = sum(sum(v) for v in per_unit.values())
+    n = sum(len(v) for v in per_unit.values())
+    lo, hi = units_interval(per_unit)
+    return f"{k}/{n} = {_pct(k / n if n else 0.0)} %" + (f" ({_pct(lo)}-{_pct(hi)} %)" if interval else "")
+
+
+def study_table(
+    cells: Sequence[Cell],
+    rows: Sequence[str],
+    tasks: Sequence[str],
+    setting: str,
+    seed_range: str = "test",
+    labels: dict[str, str] | None = None,
+    paper: dict[str, str] | None = None,
+) -> str:
+    """Rows down, tasks across, then all tasks pooled (each (task, seed) layout a unit) and, where
+    given, the paper's figure for the row. A task not measured yet shows "-" (and so does the pool);
+    a row with no cell at all is left out."""
+    index = {c.key: c for c in cells}
+    labels = labels or {}
+    head = "| row | " + " | ".join(tasks) + " | all tasks |" + (" paper |" if paper else "")
+    out = [head, "|---|" + "---|" * (len(tasks) + 1 + bool(paper))]
+    for row in rows:
+        mine = [index.get((row, t, setting, seed_range)) for t in tasks]
+        if all(c is None for c in mine):
+            continue
+        line = f"| {labels.get(row, row)} | " + " | ".join(
+            "-" if c is None else cell_text(c, interval=False) for c in mine
+        )
+        have = [c for c in mine if c is not None]
+        pooled = _rate_text(pool_tasks(have)) if len(have) == len(tasks) else "-"
+        line += f" | {pooled} |" + (f" {paper.get(row, '')} |" if paper else "")
+        out.append(line)
+    if len(out) == 2:
+        raise EvalInputError(f"no row of {list(rows)} has a {setting} cell on the {seed_range} range")
+    return "\n".join(out)
+
+
+def claims_table(
+    cells: Sequence[Cell],
+    pairs: Sequence[tuple[str, str, str]],
+    tasks: Sequence[str],
+    settings: Sequence[str] = ("standard", "ge"),
+    seed_range: str = "test",
+) -> str:
+    """Each claim's pair (claim, A, B), paired over all tasks pooled: per setting B's rate against A's,
+    the layouts won by A alone / B alone and the exact test. A pair without every cell is left out
+    (with none left, a sentence that says so)."""
+    index = {c.key: c for c in cells}
+    out = ["| claim (A -> B) | setting | A | B | only A / only B | p (test) |", "|---|---|---|---|---|---|"]
+    for claim, a, b in pairs:
+        for s in settings:
+            ca = [index[k] for k in ((a, t, s, seed_range) for t in tasks) if k in index]
+            cb = [index[k] for k in ((b, t, s, seed_range) for t in tasks) if k in index]
+            if len(ca) < len(tasks) or len(cb) < len(tasks):
+                continue
+            pa, pb = pool_tasks(ca), pool_tasks(cb)
+            t = paired_units(pa, pb, f"{a} and {b} ({s})")
+            name = {"standard": "ST", "ge": "GE"}.get(s, s)
+            out.append(
+                f"| {claim} | {name} | {_rate_text(pa, False)} | {_rate_text(pb, False)} | "
+                f"{t.only_a} / {t.only_b} | {_p(t.p)} ({t.method}) |"
+            )
+    if len(out) == 2:
+        return f"No claim's pair has both rows measured on every task on the {seed_range} range yet."
+    return "\n".join(out)

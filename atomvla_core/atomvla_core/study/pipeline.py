@@ -54,6 +54,19 @@ from .peer import (
 )
 
 GE = ("position", "distractor", "height", "paraphrase")
+# (A, B) of each claim's paired test (issue 27 section 3), A the row the claim says B beats
+CLAIM_PAIRS = (
+    ("R1", "R2"),  # the instruction
+    ("R2", "R3"),  # claim 1: the subtask
+    ("R3", "R4"),  # claim 2: world-model GRPO
+    ("R5", "R4"),  # the reward ablation: E_sub + D against all three
+    ("R6", "R4"),  # E_goal + D against all three
+    ("R4", "R7"),  # the sim's own reward: what a perfect world model would give
+    ("R0", "R4"),  # the peer, what a user would pick instead
+    ("R3", "R3_chunk4"),  # claim 4: chunk 4 against the study's 10
+    ("R3_chunk16", "R3_chunk4"),
+    ("R3_chunk32", "R3_chunk4"),
+)
 TRAIN_KEYS = {  # study.yaml `train:` / row keys -> `train sft` flags
     "config": "--config",
     "steps": "--steps",
@@ -507,7 +520,7 @@ def _figures(out: Path, cells: list, rows: list[str], tasks: list[str], cfg: Stu
 
 
 def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str]) -> Path:
-    from atomvla_core.study.cells import cell_text, save_cells
+    from atomvla_core.study.cells import claims_table, save_cells, study_table
 
     cells = collect_cells(out, rows, tasks)
     save_cells(out / "cells.json", cells)
@@ -535,15 +548,12 @@ def write_report(cfg: StudyConfig, out: Path, rows: list[str], tasks: list[str])
     ]
     for rng in ("development", "test"):
         for setting in ("standard", *GE, "ge"):
-            if not any(k[2] == setting and k[3] == rng for k in index):
-                continue
-            lines += [f"## {rng}: {setting}", "", "| row | " + " | ".join(tasks) + " |", "|---|" + "---|" * len(tasks)]
-            for row in rows:
-                keys = [(row, t, setting, rng) for t in tasks]
-                lines.append(
-                    f"| {row} | " + " | ".join(cell_text(index[k]) if k in index else "-" for k in keys) + " |"
-                )
-            lines.append("")
+            if any(k[2] == setting and k[3] == rng for k in index):
+                lines += [f"## {rng}: {setting}", "", study_table(cells, rows, tasks, setting, rng), ""]
+        pairs = [(f"{a} -> {b}", a, b) for a, b in CLAIM_PAIRS if a in rows and b in rows]
+        if any(c.range == rng for c in cells):
+            table = claims_table(cells, pairs, tasks, ("standard", "ge"), rng)
+            lines += [f"## {rng}: the claims' pairs, all tasks pooled", "", table, ""]
     lines += _figures(out, cells, rows, tasks, cfg)
     lines += ["## Wall time per step (s, on this machine)", "", "| step | s |", "|---|---|"]
     lines += [f"| {k} | {v:.0f} |" for k, v in sorted(seconds.items())]
