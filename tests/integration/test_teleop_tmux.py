@@ -74,6 +74,8 @@ class Person:
         self.spin_until(self.node, lambda: False, seconds)
 
     def type(self, key: str) -> None:
+        if key in "-=":  # the jogger's speed keys; it starts at index 2 of its 4 scales
+            self.speed = min(3, max(0, getattr(self, "speed", 2) + (1 if key == "=" else -1)))
         args = ["tmux", "-L", self.socket, "send-keys", "-t", self.target]
         args += ["Tab"] if key == "\t" else ["-l", key]
         subprocess.run(args, check=True)
@@ -99,6 +101,8 @@ class Person:
 
         goal = grasp_pose(xyz, np.pi / 2, yaw)
         end = time.monotonic() + timeout
+        last: dict[str, str] = {}  # the last key of each axis, to see an overshoot
+        reversals, slowed = 0, 0
         while time.monotonic() < end:
             H = self.hand()
             e = goal[:3, 3] - H[:3, 3]
@@ -114,8 +118,19 @@ class Person:
                 self.wait(0.5)  # let it settle, then look again
                 H = self.hand()
                 if np.abs(goal[:3, 3] - H[:3, 3]).max() <= 1.5 * tol:
+                    for _ in range(slowed):  # back to the speed it came with
+                        self.type("=")
                     return
                 continue
+            axis = {"J": "r", "L": "r", "i": "x", "k": "x", "j": "y", "l": "y", "u": "z", "o": "z"}[key]
+            if last.get(axis, key) != key:
+                reversals += 1
+                # a tap that steps past the goal both ways (a tap's hold and the smoothing's lag
+                # under load) never settles: slow down, as a person would
+                if reversals >= 3 and getattr(self, "speed", 2) > 0:
+                    self.type("-")
+                    slowed, reversals = slowed + 1, 0
+            last[axis] = key
             self.type(key)
             self.wait(0.06)
         raise AssertionError(
